@@ -1,0 +1,163 @@
+"""The whole bake: scene arrays and receivers in, one RGB value per receiver out.
+
+Pipeline (ALGORITHM.md sections 1-7), every quantity expressed as E / pi, the radiance a white
+Lambertian surface would reflect (Cycles' Diffuse bake convention):
+
+1. surfels cover the scene; the cluster tree is built over them once.
+2. direct light D at every surfel: lamps and world with shadow rays, plus emission seen directly
+   (a gather of the emitted radiance).
+3. bounces: B_1 = albedo * D, B_{k+1} = albedo * gather(B_k) at the surfels; the tree's SH power
+   sums are recomputed each time, the topology is not.
+4. one final gather at the receivers of the summed radiance (emission if the direct pass is on,
+   plus B_1 + ... + B_n if the indirect pass is on: the gather is linear in radiance), plus the
+   lamps and world at the receivers for the direct pass; the COLOR pass multiplies by albedo.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .cl_runtime import Runtime, get_runtime
+from .cluster_tree import build_cluster_tree
+from .direct import direct_light
+from .errors import BakeCancelled, PbgiError
+from .gather import Gatherer
+from .scene import Receivers, SceneArrays
+from .settings import BakeSettings
+from .surfels import make_surfels, target_surfel_area
+
+ProgressFn = Callable[[str, float], None]
+CancelFn = Callable[[], bool]
+
+
+@dataclass(frozen=True)
+class BakeResult:
+    """Bake output.
+
+    - `rgb`: float32 (R, 3), one row per receiver in the receivers' order.
+    - `stats`: 'surfels', 'receivers', 'nodes', 'device', 'seconds' (stage -> seconds).
+    """
+
+    rgb: np.ndarray
+    stats: dict = field(default_factory=dict)
+
+
+class _Stages:
+    """Timing and progress of the named stages of one bake."""
+
+    def __init__(self, progress: ProgressFn | None, cancel: CancelFn | None, weights: dict):
+        self.progress = progress
+        self.cancel = cancel
+        self.weights = weights
+        self.total = sum(weights.values())
+        self.done = 0.0
+        self.seconds: dict[str, float] = {}
+        self._name = ""
+        self._t0 = 0.0
+
+    def start(self, name: str) -> None:
+        self.check_cancel()
+        self._name, self._t0 = name, time.perf_counter()
+        self.report(0.0)
+
+    def finish(self) -> None:
+        self.seconds[self._name] = self.seconds.get(self._name, 0.0) + (
+            time.perf_counter() - self._t0)
+        self.done += self.weights.get(self._name, 0.0)
+        self.report(0.0)
+
+    def report(self, fraction: float) -> None:
+        if self.progress is not None:
+            part = self.weights.get(self._name, 0.0) * fraction
+            self.progress(self._name, min(1.0, (self.done + part) / max(self.total, 1e-9)))
+
+    def check_cancel(self) -> None:
+        if self.cancel is not None and self.cancel():
+            raise BakeCancelled("Bake cancelled")
+
+
+def bake(scene: SceneArrays, receivers: Receivers, settings: BakeSettings | None = None, *,
+         device: str | None = None, runtime: Runtime | None = None,
+         progress: ProgressFn | None = None, cancel: CancelFn | None = None) -> BakeResult:
+    """Bake the passes `settings` asks for at `receivers` (see the module docstring)."""
+    settings = settings or BakeSettings()
+    if not isinstance(scene, SceneArrays):
+        raise ValueError(f"scene: expected SceneArrays, got {type(scene).__name__}")
+    if not isinstance(receivers, Receivers):
+        raise ValueError(f"receivers: expected Receivers, got {type(receivers).__name__}")
+    if not isinstance(settings, BakeSettings):
+        raise ValueError(f"settings: expected BakeSettings, got {type(settings).__name__}")
+    light_passes = settings.use_direct or settings.use_indirect
+    if receivers.count == 0:
+        return BakeResult(np.zeros((0, 3), np.float32), {"receivers": 0, "surfels": 0})
+    if not light_passes:  # COLOR alone is the albedo
+        return BakeResult(receivers.albedo.copy(), {"receivers": receivers.count, "surfels": 0})
+
+    bounce_gathers = settings.bounces - 1 if settings.use_indirect else 0
+    weights = {"surfels": 1, "tree": 1, "direct at surfels": 3 if settings.use_indirect else 0,
+               "emission at surfels": 2, "bounces": 4 * bounce_gathers,
+               "gather at receivers": 4, "direct at receivers": 2 if settings.use_direct else 0}
+    stages = _Stages(progress, cancel, weights)
+    rt = runtime or get_runtime(device)
+
+    stages.start("surfels")
+    surfels = make_surfels(scene, settings)
+    stages.finish()
+    if surfels.count == 0:
+        raise PbgiError("Nothing to bake: the scene has no faces with area. Add mesh objects "
+                        "with faces (objects hidden from render do not count).")
+
+    stages.start("tree")
+    tree = build_cluster_tree(surfels)
+    radius0 = float(np.sqrt(target_surfel_area(scene, settings) / np.pi))
+    gatherer = Gatherer(rt, tree, res=settings.raster_resolution,
+                        max_solid_angle=settings.max_solid_angle, offset=0.01 * radius0)
+    stages.finish()
+
+    def run_gather(pos, nrm, radiance) -> np.ndarray:
+        return gatherer.gather(pos, nrm, radiance, cancel=cancel, progress=stages.report)
+
+    emission = surfels.emission.astype(np.float32)
+    has_emission = bool(np.any(emission > 0))
+    radiance_sum = np.zeros_like(emission)
+    if settings.use_indirect:
+        stages.start("direct at surfels")
+        direct_s = direct_light(rt, scene, surfels.position, surfels.normal, settings,
+                                cancel=cancel)
+        stages.finish()
+        if has_emission:
+            stages.start("emission at surfels")
+            direct_s = direct_s + run_gather(surfels.position, surfels.normal, emission)
+            stages.finish()
+        bounce = surfels.albedo * direct_s
+        radiance_sum += bounce
+        for _ in range(bounce_gathers):
+            stages.start("bounces")
+            bounce = surfels.albedo * run_gather(surfels.position, surfels.normal, bounce)
+            radiance_sum += bounce
+            stages.finish()
+
+    final_radiance = radiance_sum if settings.use_indirect else np.zeros_like(emission)
+    if settings.use_direct:
+        final_radiance = final_radiance + emission
+    value = np.zeros((receivers.count, 3), np.float32)
+    if np.any(final_radiance > 0):
+        stages.start("gather at receivers")
+        value += run_gather(receivers.position, receivers.normal, final_radiance)
+        stages.finish()
+    if settings.use_direct:
+        stages.start("direct at receivers")
+        value += direct_light(rt, scene, receivers.position, receivers.normal, settings,
+                              cancel=cancel)
+        stages.finish()
+    if settings.use_color:
+        value = value * receivers.albedo
+    stats = {"surfels": surfels.count, "receivers": receivers.count, "nodes": tree.node_count,
+             "device": rt.info.label, "seconds": dict(stages.seconds)}
+    if progress is not None:
+        progress("done", 1.0)
+    return BakeResult(np.maximum(value, 0).astype(np.float32), stats)

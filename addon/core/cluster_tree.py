@@ -1,0 +1,100 @@
+"""The cluster tree over surfels, with spherical-harmonic summaries.
+
+How it works
+------------
+1. Topology: a median-split kd-tree over surfel centers (`kdtree.build_kd_topology`), leaves
+   of at most 8 surfels, nodes in level order with the two children of a node adjacent.
+   Surfels are permuted into tree order so each node owns a contiguous range.
+2. Geometry per node: the bounding box of its disks (center +- radius), its area-weighted
+   center, and the SH of its projected area A(w) = sum_i A_i max(0, n_i . w), where w points
+   from the node toward the viewer. These never change.
+3. Power per node: the SH of P(w) = sum_i B_i A_i max(0, n_i . w) per RGB channel, with B_i the
+   surfel's outgoing radiance. SH projection is linear, so a parent is the sum of its children
+   and `node_power()` recomputes all of them from new radiances in one prefix-sum pass; the
+   bounce loop calls it once per bounce with the topology unchanged.
+
+Seen from a viewer at distance r in direction w, a node covers the solid angle A(w) / r^2 and
+has radiance P(w) / A(w).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .kdtree import KdTopology, build_kd_topology, node_bounds, reduce_to_nodes
+from .records import NODE_DTYPE, SURFEL_DTYPE
+from .sh import clamped_cosine_sh
+from .surfels import Surfels
+
+LEAF_SIZE = 8
+
+
+@dataclass(frozen=True)
+class ClusterTree:
+    """Flat node array plus the surfel permutation.
+
+    - `nodes`: NODE_DTYPE (K,), level order; node 0 is the root.
+    - `surfels`: SURFEL_DTYPE (S,), in tree order.
+    - `surfel_order`: int64 (S,), tree order -> surfel order (`Surfels` index).
+    - `surfel_sh`: float32 (S, 9), each surfel's projected-area SH, tree order.
+    - `topology`: the `KdTopology` the nodes came from.
+    """
+
+    nodes: np.ndarray
+    surfels: np.ndarray
+    surfel_order: np.ndarray
+    surfel_sh: np.ndarray
+    topology: KdTopology
+
+    @property
+    def node_count(self) -> int:
+        return int(self.nodes.shape[0])
+
+    @property
+    def depth(self) -> int:
+        return int(self.topology.node_level.max()) + 1 if self.node_count else 0
+
+    def node_power(self, surfel_radiance: np.ndarray) -> np.ndarray:
+        """SH of emitted power per node, float32 (K, 3, 9) [node, rgb, coefficient].
+
+        `surfel_radiance`: float (S, 3) outgoing radiance in *surfel order*.
+        """
+        rad = np.asarray(surfel_radiance, np.float64)[self.surfel_order]
+        per_surfel = rad[:, :, None] * self.surfel_sh[:, None, :].astype(np.float64)
+        return reduce_to_nodes(self.topology, per_surfel).astype(np.float32)
+
+
+def build_cluster_tree(surfels: Surfels, leaf_size: int = LEAF_SIZE) -> ClusterTree:
+    """Build the tree over `surfels` (see the module docstring)."""
+    if surfels.count == 0:
+        raise ValueError("build_cluster_tree: no surfels (the scene has no surface area)")
+    topo = build_kd_topology(surfels.position, leaf_size)
+    order = topo.order
+    pos = surfels.position[order].astype(np.float64)
+    nrm = surfels.normal[order].astype(np.float64)
+    area = surfels.area[order].astype(np.float64)
+    radius = np.sqrt(area / np.pi)
+
+    rec = np.zeros(order.shape[0], SURFEL_DTYPE)
+    rec["position"] = pos
+    rec["normal"] = nrm
+    rec["area"] = area
+    rec["radius"] = radius
+
+    sh = clamped_cosine_sh(nrm, area)
+    lo, hi = node_bounds(topo, pos - radius[:, None], pos + radius[:, None])
+    node_area = reduce_to_nodes(topo, area)
+    center = reduce_to_nodes(topo, pos * area[:, None]) / np.maximum(node_area, 1e-30)[:, None]
+
+    nodes = np.zeros(topo.node_total, NODE_DTYPE)
+    nodes["lo"] = lo
+    nodes["hi"] = hi
+    nodes["center"] = center
+    nodes["first_child"] = topo.node_first_child
+    nodes["surfel_begin"] = topo.node_begin
+    nodes["surfel_count"] = topo.node_count
+    nodes["sh_area"] = reduce_to_nodes(topo, sh)
+    return ClusterTree(nodes=nodes, surfels=rec, surfel_order=order,
+                       surfel_sh=sh.astype(np.float32), topology=topo)

@@ -1,0 +1,139 @@
+"""Balanced kd-tree topology over points, built level by level with numpy.
+
+How it works
+------------
+Every node owns a contiguous range of a permutation of the input points ("tree order"). The
+root owns all of them. Level by level, each node whose range holds more than `leaf_size`
+points is split in two halves by count (the left half gets the larger half when odd): its points
+are sorted along the longest axis of their bounding box, so the split is a median split of a
+kd-tree. All nodes of one level are sorted in one `np.lexsort` (key: node, then coordinate), so
+the build costs O(n log n) per level and about log2(n / leaf_size) levels, with no Python loop
+over nodes.
+
+Nodes come out in level order (breadth first) and the two children of a node are adjacent.
+This is the layout the chunked traversal wants (ALGORITHM.md section 6); stack traversal does
+not care. The same topology serves the cluster tree (over surfels), the shadow-ray BVH (over
+triangle centroids) and receiver reordering (over positions and normals).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class KdTopology:
+    """Topology of a binary kd-tree in level order.
+
+    - `order`: int64 (N,), tree order -> input index: `points[order]` is in tree order.
+    - `node_begin`, `node_count`: int64 (K,), the node's range in tree order.
+    - `node_first_child`: int64 (K,), index of the left child (the right one follows it),
+      -1 for leaves.
+    - `node_level`: int32 (K,), depth (root = 0).
+    """
+
+    order: np.ndarray
+    node_begin: np.ndarray
+    node_count: np.ndarray
+    node_first_child: np.ndarray
+    node_level: np.ndarray
+
+    @property
+    def node_total(self) -> int:
+        return int(self.node_begin.shape[0])
+
+    @property
+    def is_leaf(self) -> np.ndarray:
+        return self.node_first_child < 0
+
+
+def build_kd_topology(points: np.ndarray, leaf_size: int = 8) -> KdTopology:
+    """Median-split kd-tree over `points` (float (N, D)), leaves of at most `leaf_size`."""
+    pts = np.asarray(points, np.float64)
+    if pts.ndim != 2:
+        raise ValueError(f"points: expected shape (N, D), got {pts.shape}")
+    if leaf_size < 1:
+        raise ValueError(f"leaf_size: expected >= 1, got {leaf_size}")
+    n = pts.shape[0]
+    order = np.arange(n, dtype=np.int64)
+    begins = [np.zeros(1, np.int64)]
+    counts = [np.array([n], np.int64)]
+    levels_first_child = []
+    level = 0
+    cur_begin, cur_count = begins[0], counts[0]
+    next_index = 1
+    while True:
+        split = cur_count > leaf_size
+        first_child = np.full(cur_count.shape[0], -1, np.int64)
+        if not np.any(split):
+            levels_first_child.append(first_child)
+            break
+        sb, sc = cur_begin[split], cur_count[split]
+        # Points of the nodes that split: one lexsort by (node, coordinate along longest axis).
+        seg = np.repeat(np.arange(sb.shape[0]), sc)
+        idx = np.repeat(sb - np.cumsum(np.concatenate([[0], sc[:-1]])), sc) + np.arange(sc.sum())
+        p = pts[order[idx]]
+        starts = np.concatenate([[0], np.cumsum(sc)[:-1]])
+        lo = np.minimum.reduceat(p, starts, axis=0)
+        hi = np.maximum.reduceat(p, starts, axis=0)
+        axis = np.argmax(hi - lo, axis=1)
+        key = p[np.arange(p.shape[0]), axis[seg]]
+        perm = np.lexsort((key, seg))
+        order[idx] = order[idx][perm]
+        left = (sc + 1) // 2
+        child_begin = np.column_stack([sb, sb + left]).reshape(-1)
+        child_count = np.column_stack([left, sc - left]).reshape(-1)
+        first_child[split] = next_index + 2 * np.arange(sb.shape[0])
+        next_index += child_begin.shape[0]
+        levels_first_child.append(first_child)
+        begins.append(child_begin)
+        counts.append(child_count)
+        cur_begin, cur_count = child_begin, child_count
+        level += 1
+    node_level = np.concatenate([np.full(b.shape[0], i, np.int32) for i, b in enumerate(begins)])
+    return KdTopology(
+        order=order,
+        node_begin=np.concatenate(begins),
+        node_count=np.concatenate(counts),
+        node_first_child=np.concatenate(levels_first_child),
+        node_level=node_level,
+    )
+
+
+def node_bounds(topology: KdTopology, lo_items: np.ndarray, hi_items: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Bounding boxes of every node from per-item boxes given in tree order.
+
+    `lo_items`, `hi_items`: float (N, 3) in tree order. Returns float (K, 3) lo and hi.
+    Leaves reduce their items; parents reduce their children, deepest level first.
+    """
+    k = topology.node_total
+    lo = np.empty((k, lo_items.shape[1]), lo_items.dtype)
+    hi = np.empty((k, hi_items.shape[1]), hi_items.dtype)
+    leaf = np.flatnonzero(topology.is_leaf & (topology.node_count > 0))
+    if leaf.size:
+        starts = topology.node_begin[leaf]
+        # reduceat needs increasing starts: leaves are disjoint ranges, sort them.
+        srt = np.argsort(starts)
+        leaf, starts = leaf[srt], starts[srt]
+        lo[leaf] = np.minimum.reduceat(lo_items, starts, axis=0)
+        hi[leaf] = np.maximum.reduceat(hi_items, starts, axis=0)
+        # reduceat runs to the next start; clip ranges that are followed by a gap (none here,
+        # because leaves partition the items), so this is exact.
+    for level in range(int(topology.node_level.max()), -1, -1):
+        inner = np.flatnonzero((topology.node_level == level) & ~topology.is_leaf)
+        if inner.size:
+            c = topology.node_first_child[inner]
+            lo[inner] = np.minimum(lo[c], lo[c + 1])
+            hi[inner] = np.maximum(hi[c], hi[c + 1])
+    return lo, hi
+
+
+def reduce_to_nodes(topology: KdTopology, item_values: np.ndarray) -> np.ndarray:
+    """Sum of `item_values` (float (N, ...) in tree order) over each node's range. (K, ...)."""
+    csum = np.concatenate([np.zeros((1,) + item_values.shape[1:], np.float64),
+                           np.cumsum(item_values, axis=0, dtype=np.float64)])
+    b = topology.node_begin
+    return csum[b + topology.node_count] - csum[b]

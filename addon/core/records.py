@@ -1,0 +1,35 @@
+"""GPU record layouts, defined once as numpy dtypes (kernels/records.h mirrors them).
+
+A test builds a tiny kernel that writes `sizeof` and `offsetof` of the C structs and compares
+them with these dtypes, so the two cannot drift apart.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+SH_COEFFS = 9  # band 0..2 real spherical harmonics (kernels/sh.h)
+
+SURFEL_DTYPE = np.dtype([
+    ("position", np.float32, 3),
+    ("radius", np.float32),
+    ("normal", np.float32, 3),
+    ("area", np.float32),
+])
+"""One surfel (disk) in tree order: world position, disk radius, unit normal, area."""
+
+NODE_DTYPE = np.dtype([
+    ("lo", np.float32, 3),
+    ("hi", np.float32, 3),
+    ("center", np.float32, 3),
+    ("first_child", np.int32),
+    ("surfel_begin", np.int32),
+    ("surfel_count", np.int32),
+    ("sh_area", np.float32, SH_COEFFS),
+])
+"""One cluster-tree node: bounds of its disks, area-weighted center, left child (the right one
+follows; -1 for a leaf), its surfel range in tree order, and the SH of its projected area.
+The SH of emitted power (27 floats per node) lives in a separate array because it changes every
+bounce while these records do not."""
+
+C_STRUCTS = {"pbgi_surfel": SURFEL_DTYPE, "pbgi_node": NODE_DTYPE}

@@ -1,0 +1,60 @@
+"""Bake settings as seen by the engine, validated again here (scripts call the core directly)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+def _check_range(name: str, value, lo, hi, kind=float):
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"{name}: expected a number, got {value!r}")
+    if kind is int and int(value) != value:
+        raise ValueError(f"{name}: expected an integer, got {value!r}")
+    if not (lo <= value <= hi):
+        raise ValueError(f"{name}: expected a value in [{lo}, {hi}], got {value!r}")
+
+
+@dataclass(frozen=True)
+class BakeSettings:
+    """What to compute and how accurately.
+
+    | field | meaning | default |
+    |---|---|---|
+    | `use_direct` | include direct light (lamps, emission seen directly, world) | False |
+    | `use_indirect` | include light after 1..`bounces` diffuse bounces | True |
+    | `use_color` | multiply by the receiver's diffuse albedo (alone: the albedo) | False |
+    | `bounces` | indirect diffuse bounces, 1..8 | 1 |
+    | `max_solid_angle` | cluster acceptance threshold in sr; smaller = slower, closer | 0.03 |
+    | `surfel_budget` | target number of surfels when `surfel_size` is 0 | 100000 |
+    | `surfel_size` | surfel diameter in world units; 0 = from `surfel_budget` | 0.0 |
+    | `raster_resolution` | pixels per raster-cube face edge (even) | 8 |
+    | `light_samples` | shadow rays per lamp with an extent (area, soft point/spot, sun) | 16 |
+    | `world_samples` | occlusion rays for the world color | 64 |
+    """
+
+    use_direct: bool = False
+    use_indirect: bool = True
+    use_color: bool = False
+    bounces: int = 1
+    max_solid_angle: float = 0.03
+    surfel_budget: int = 100_000
+    surfel_size: float = 0.0
+    raster_resolution: int = 8
+    light_samples: int = 16
+    world_samples: int = 64
+
+    def __post_init__(self) -> None:
+        for name in ("use_direct", "use_indirect", "use_color"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name}: expected True or False, got {getattr(self, name)!r}")
+        if not (self.use_direct or self.use_indirect or self.use_color):
+            raise ValueError("use_direct, use_indirect, use_color: enable at least one pass")
+        _check_range("bounces", self.bounces, 1, 8, int)
+        _check_range("max_solid_angle", self.max_solid_angle, 1e-4, 1.0)
+        _check_range("surfel_budget", self.surfel_budget, 16, 50_000_000, int)
+        _check_range("surfel_size", self.surfel_size, 0.0, 1e9)
+        _check_range("raster_resolution", self.raster_resolution, 4, 32, int)
+        if self.raster_resolution % 2:
+            raise ValueError(f"raster_resolution: must be even, got {self.raster_resolution}")
+        _check_range("light_samples", self.light_samples, 1, 1024, int)
+        _check_range("world_samples", self.world_samples, 1, 4096, int)

@@ -1,0 +1,36 @@
+"""Real spherical harmonics, bands 0..2 (numpy twin of kernels/sh.h).
+
+A surfel of area A and normal n has projected area A * max(0, n . w) toward direction w; its SH
+projection is A * Ahat_l * Y_lm(n) with the clamped-cosine constants Ahat = (pi, 2pi/3, pi/4)
+(Ramamoorthi and Hanrahan 2001). Sums of these are node summaries; evaluating them at w gives
+the node's projected area (and, weighted by radiance, its emitted power) toward w.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+CLAMPED_COSINE_BAND = np.array([np.pi, 2 * np.pi / 3, 2 * np.pi / 3, 2 * np.pi / 3,
+                                np.pi / 4, np.pi / 4, np.pi / 4, np.pi / 4, np.pi / 4])
+
+
+def sh_basis(d: np.ndarray) -> np.ndarray:
+    """Basis values float64 (..., 9) at unit directions `d` (..., 3)."""
+    d = np.asarray(d, np.float64)
+    x, y, z = d[..., 0], d[..., 1], d[..., 2]
+    return np.stack([
+        np.full_like(x, 0.28209479177387814),
+        0.4886025119029199 * y,
+        0.4886025119029199 * z,
+        0.4886025119029199 * x,
+        1.0925484305920792 * x * y,
+        1.0925484305920792 * y * z,
+        0.31539156525252005 * (3 * z * z - 1),
+        1.0925484305920792 * x * z,
+        0.5462742152960396 * (x * x - y * y),
+    ], axis=-1)
+
+
+def clamped_cosine_sh(normal: np.ndarray, area: np.ndarray) -> np.ndarray:
+    """SH (..., 9) of area * max(0, normal . w) as a function of w."""
+    return np.asarray(area, np.float64)[..., None] * CLAMPED_COSINE_BAND * sh_basis(normal)

@@ -1,0 +1,142 @@
+"""Surfels: the scene's surfaces as disks of roughly uniform size.
+
+How it works
+------------
+A target disk area `a0` comes from the settings (`surfel_size`, or the total area divided by
+`surfel_budget`). A triangle of area `A >= a0` is cut into `k * k` congruent sub-triangles
+(`k = ceil(sqrt(A / a0))`, the midpoint subdivision repeated) and each becomes one surfel at its
+centroid with area `A / k^2`. Triangles smaller than `a0 / 2` share: they are grouped by grid
+cell (edge `sqrt(a0)`), coarse normal direction, object and material, and each group becomes
+one surfel whose area is the group's total, placed at the area-weighted centroid. Either way
+every surfel's area is an exact share of the surface: the areas of the surfels of a mesh sum to
+the mesh's area (tested).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .scene import SceneArrays
+from .settings import BakeSettings
+
+
+@dataclass(frozen=True)
+class Surfels:
+    """Disks covering the scene (surfel order: as generated, no spatial meaning).
+
+    - `position`: float32 (S, 3), disk center on the surface.
+    - `normal`: float32 (S, 3), unit normal (interpolated shading normal).
+    - `area`: float32 (S,), disk area; `radius` = sqrt(area / pi).
+    - `albedo`: float32 (S, 3), diffuse albedo.
+    - `emission`: float32 (S, 3), emitted radiance.
+    - `triangle`: int32 (S,), a source triangle (the largest one for merged surfels).
+    """
+
+    position: np.ndarray
+    normal: np.ndarray
+    area: np.ndarray
+    albedo: np.ndarray
+    emission: np.ndarray
+    triangle: np.ndarray
+
+    @property
+    def count(self) -> int:
+        return int(self.area.shape[0])
+
+    @property
+    def radius(self) -> np.ndarray:
+        return np.sqrt(self.area / np.float32(np.pi)).astype(np.float32)
+
+
+def target_surfel_area(scene: SceneArrays, settings: BakeSettings) -> float:
+    """Disk area a0 the settings ask for."""
+    if settings.surfel_size > 0:
+        return float(np.pi * (0.5 * settings.surfel_size) ** 2)
+    total = float(scene.triangle_area().sum())
+    return total / settings.surfel_budget if total > 0 else 1.0
+
+
+def _subdivision_centroids(k: int) -> np.ndarray:
+    """Barycentric (u, v) of the centroids of the k*k sub-triangles. float64 (k*k, 2)."""
+    i, j = np.meshgrid(np.arange(k), np.arange(k), indexing="ij")
+    up = (i + j) < k
+    upright = np.column_stack([i[up] + 1 / 3, j[up] + 1 / 3])
+    down = (i + j) < k - 1
+    inverted = np.column_stack([i[down] + 2 / 3, j[down] + 2 / 3])
+    return np.concatenate([upright, inverted]) / k
+
+
+def _normalize(v: np.ndarray) -> np.ndarray:
+    length = np.linalg.norm(v, axis=-1, keepdims=True)
+    return v / np.maximum(length, 1e-30)
+
+
+def make_surfels(scene: SceneArrays, settings: BakeSettings) -> Surfels:
+    """Cover every triangle of `scene` with surfels (see the module docstring)."""
+    a0 = target_surfel_area(scene, settings)
+    area = scene.triangle_area()
+    tv = scene.triangle_vertices.astype(np.float64)
+    tn = scene.triangle_normals.astype(np.float64)
+    keep = area > 0
+    big = np.flatnonzero(keep & (area >= 0.5 * a0))
+    small = np.flatnonzero(keep & (area < 0.5 * a0))
+
+    pos_parts, nrm_parts, area_parts, tri_parts = [], [], [], []
+    if big.size:
+        k_all = np.maximum(1, np.ceil(np.sqrt(area[big] / a0) - 1e-9)).astype(np.int64)
+        for k in np.unique(k_all):
+            tris = big[k_all == k]
+            uv = _subdivision_centroids(int(k))
+            w = np.column_stack([1 - uv.sum(axis=1), uv[:, 0], uv[:, 1]])  # (k*k, 3)
+            p = np.einsum("sc,tcx->tsx", w, tv[tris]).reshape(-1, 3)
+            n = np.einsum("sc,tcx->tsx", w, tn[tris]).reshape(-1, 3)
+            pos_parts.append(p)
+            nrm_parts.append(n)
+            area_parts.append(np.repeat(area[tris] / (k * k), w.shape[0]))
+            tri_parts.append(np.repeat(tris, w.shape[0]))
+    if small.size:
+        p, n, a, t = _merge_small(scene, small, area[small], tv[small], tn[small], a0)
+        pos_parts += [p]
+        nrm_parts += [n]
+        area_parts += [a]
+        tri_parts += [t]
+    if not pos_parts:
+        z3 = np.zeros((0, 3), np.float32)
+        return Surfels(z3, z3, np.zeros(0, np.float32), z3, z3, np.zeros(0, np.int32))
+    position = np.concatenate(pos_parts)
+    normal = _normalize(np.concatenate(nrm_parts))
+    triangle = np.concatenate(tri_parts).astype(np.int32)
+    material = scene.triangle_material[triangle]
+    return Surfels(
+        position=position.astype(np.float32),
+        normal=normal.astype(np.float32),
+        area=np.concatenate(area_parts).astype(np.float32),
+        albedo=scene.material_albedo[material],
+        emission=scene.material_emission[material],
+        triangle=triangle,
+    )
+
+
+def _merge_small(scene: SceneArrays, tris: np.ndarray, area: np.ndarray, tv: np.ndarray,
+                 tn: np.ndarray, a0: float):
+    """Group small triangles into shared surfels with exact total areas."""
+    centroid = tv.mean(axis=1)
+    normal = _normalize(tn.mean(axis=1))
+    cell = np.floor(centroid / np.sqrt(a0)).astype(np.int64)
+    ndir = np.round(normal * 1.5).astype(np.int64)  # about 45-degree normal buckets
+    key = np.column_stack([cell, ndir, scene.triangle_object[tris],
+                           scene.triangle_material[tris]])
+    _, group = np.unique(key, axis=0, return_inverse=True)
+    group = group.reshape(-1)
+    g = int(group.max()) + 1
+    total = np.bincount(group, weights=area, minlength=g)
+    pos = np.column_stack([np.bincount(group, weights=area * centroid[:, c], minlength=g)
+                           for c in range(3)]) / total[:, None]
+    nrm = np.column_stack([np.bincount(group, weights=area * normal[:, c], minlength=g)
+                           for c in range(3)])
+    # The representative triangle is the largest of the group (its material is the group's).
+    order = np.lexsort((-area, group))
+    first = order[np.searchsorted(group[order], np.arange(g))]
+    return pos, nrm, total, tris[first]

@@ -1,0 +1,214 @@
+/* The raster cube (microbuffer) of one receiver: pixel layout, splatting, compositing.
+ *
+ * The cube is aligned with the receiver's tangent frame (T, B, N). Only the hemisphere above N
+ * matters, so it holds the top face (+N, RES x RES pixels) and the upper halves of the four side
+ * faces (+T, -T, +B, -B; RES x RES/2 pixels each): NPIX = 3 * RES * RES pixels.
+ * Face coordinates (a, b) are the direction divided by its component along the face axis;
+ * a, b in [-1, 1] on the top face and a in [-1, 1], b in [0, 1] (b = height above the horizon)
+ * on the side faces. Pixel edge D = 2 / RES on every face.
+ *
+ * Compositing: each pixel keeps a front layer (depth, coverage, premultiplied RGB) and a back
+ * layer (coverage, RGB) that sums everything behind it. A fragment within DEPTH_TOL (relative)
+ * of the front depth adds to the front layer (pieces of one surface add up), a farther one adds
+ * to the back layer, a nearer one pushes the front layer back and becomes the new front. A pixel
+ * shows front (coverage clamped to 1) over back (clamped). addon/core/gather_reference.py is
+ * the numpy twin.
+ */
+#ifndef PBGI_RASTER_H
+#define PBGI_RASTER_H
+
+#ifndef RES
+#define RES 8
+#endif
+#define HALF_RES (RES / 2)
+#define NPIX (3 * RES * RES)
+#define PIX_D (2.0f / RES)
+#ifndef DEPTH_TOL
+#define DEPTH_TOL 0.5f
+#endif
+#ifndef CLAMP_FRONT
+#define CLAMP_FRONT 0
+#endif
+#define SUBS 2 /* subsamples per pixel edge for exactly drawn disks */
+
+typedef struct {
+    float front_z[NPIX];
+    float front_cov[NPIX];
+    float front_rgb[3 * NPIX];
+    float back_cov[NPIX];
+    float back_rgb[3 * NPIX];
+} raster_cube;
+
+inline void raster_clear(raster_cube *rc)
+{
+    for (int p = 0; p < NPIX; ++p) {
+        rc->front_z[p] = INFINITY;
+        rc->front_cov[p] = 0.0f;
+        rc->back_cov[p] = 0.0f;
+    }
+    for (int p = 0; p < 3 * NPIX; ++p) {
+        rc->front_rgb[p] = 0.0f;
+        rc->back_rgb[p] = 0.0f;
+    }
+}
+
+inline void raster_add(raster_cube *rc, int p, float cov, float3 col, float z)
+{
+    if (!(cov > 0.0f))
+        return;
+    float zf = rc->front_z[p];
+    if (z > zf * (1.0f + DEPTH_TOL)) {
+        rc->back_cov[p] += cov;
+        rc->back_rgb[3 * p + 0] += cov * col.x;
+        rc->back_rgb[3 * p + 1] += cov * col.y;
+        rc->back_rgb[3 * p + 2] += cov * col.z;
+    } else if (z >= zf * (1.0f - DEPTH_TOL)) {
+        rc->front_cov[p] += cov;
+        rc->front_rgb[3 * p + 0] += cov * col.x;
+        rc->front_rgb[3 * p + 1] += cov * col.y;
+        rc->front_rgb[3 * p + 2] += cov * col.z;
+    } else {
+        rc->back_cov[p] += rc->front_cov[p];
+        rc->back_rgb[3 * p + 0] += rc->front_rgb[3 * p + 0];
+        rc->back_rgb[3 * p + 1] += rc->front_rgb[3 * p + 1];
+        rc->back_rgb[3 * p + 2] += rc->front_rgb[3 * p + 2];
+        rc->front_z[p] = z;
+        rc->front_cov[p] = cov;
+        rc->front_rgb[3 * p + 0] = cov * col.x;
+        rc->front_rgb[3 * p + 1] = cov * col.y;
+        rc->front_rgb[3 * p + 2] = cov * col.z;
+    }
+}
+
+/* Sum over pixels of the composited radiance times the pixel's cosine-weighted solid angle. */
+inline float3 raster_integrate(const raster_cube *rc, __constant const float *pixel_weight)
+{
+    float3 e = (float3)(0.0f);
+    for (int p = 0; p < NPIX; ++p) {
+        float fc = rc->front_cov[p];
+        float bc = rc->back_cov[p];
+        if (fc <= 0.0f && bc <= 0.0f)
+            continue;
+        float3 f = (float3)(rc->front_rgb[3 * p], rc->front_rgb[3 * p + 1], rc->front_rgb[3 * p + 2]);
+        float3 b = (float3)(rc->back_rgb[3 * p], rc->back_rgb[3 * p + 1], rc->back_rgb[3 * p + 2]);
+#if CLAMP_FRONT
+        if (fc > 1.0f) {
+            f /= fc;
+            fc = 1.0f;
+        }
+#endif
+        if (bc > 1.0f)
+            b /= bc;
+        e += (f + fmax(0.0f, 1.0f - fc) * b) * pixel_weight[p];
+    }
+    return e;
+}
+
+inline int face_pixel(int face, int i, int j)
+{
+    return face == 0 ? i + RES * j : RES * RES + (face - 1) * RES * HALF_RES + i + RES * j;
+}
+
+/* Component of local direction u along the face axis; (a, b) its face coordinates. */
+inline float face_coords(int face, float3 u, float *a, float *b)
+{
+    float m;
+    if (face == 0) { m = u.z; *a = u.x; *b = u.y; }
+    else if (face == 1) { m = u.x; *a = u.y; *b = u.z; }
+    else if (face == 2) { m = -u.x; *a = u.y; *b = u.z; }
+    else if (face == 3) { m = u.y; *a = u.x; *b = u.z; }
+    else { m = -u.y; *a = u.x; *b = u.z; }
+    if (m > 0.0f) {
+        *a /= m;
+        *b /= m;
+    }
+    return m;
+}
+
+/* Unnormalized local direction through face point (a, b). */
+inline float3 face_direction(int face, float a, float b)
+{
+    if (face == 0) return (float3)(a, b, 1.0f);
+    if (face == 1) return (float3)(1.0f, a, b);
+    if (face == 2) return (float3)(-1.0f, a, b);
+    if (face == 3) return (float3)(a, 1.0f, b);
+    return (float3)(a, -1.0f, b);
+}
+
+inline float overlap1(float lo0, float hi0, float lo1, float hi1)
+{
+    return fmax(0.0f, fmin(hi0, hi1) - fmax(lo0, lo1));
+}
+
+/* A primitive of solid angle omega seen in local direction u (unit), drawn as a square of that
+ * solid angle on each face it reaches, with exact square/pixel overlaps as coverage. */
+inline void splat_square(raster_cube *rc, float3 u, float omega, float3 col, float z)
+{
+    for (int face = 0; face < 5; ++face) {
+        float a, b;
+        float m = face_coords(face, u, &a, &b);
+        /* Beyond twice the face extent the square's share belongs to the other faces. */
+        if (m <= 0.0f || fabs(a) > 2.0f || fabs(b) > 2.0f)
+            continue;
+        float j = 1.0f + a * a + b * b;
+        float h = 0.5f * sqrt(omega * j * sqrt(j));
+        float bmin = face == 0 ? -1.0f : 0.0f;
+        int rows = face == 0 ? RES : HALF_RES;
+        int i0 = max(0, (int)floor((a - h + 1.0f) / PIX_D));
+        int i1 = min(RES - 1, (int)floor((a + h + 1.0f) / PIX_D));
+        int j0 = max(0, (int)floor((b - h - bmin) / PIX_D));
+        int j1 = min(rows - 1, (int)floor((b + h - bmin) / PIX_D));
+        for (int jj = j0; jj <= j1; ++jj) {
+            float ob = overlap1(b - h, b + h, bmin + jj * PIX_D, bmin + (jj + 1) * PIX_D);
+            for (int ii = i0; ii <= i1; ++ii) {
+                float oa = overlap1(a - h, a + h, -1.0f + ii * PIX_D, -1.0f + (ii + 1) * PIX_D);
+                raster_add(rc, face_pixel(face, ii, jj), oa * ob / (PIX_D * PIX_D), col, z);
+            }
+        }
+    }
+}
+
+/* A disk (center c, unit normal n, radius r; local frame, relative to the receiver) drawn
+ * exactly: SUBS x SUBS rays per pixel near its bounding cone, coverage = fraction that hit. */
+inline void splat_disk(raster_cube *rc, float3 c, float3 n, float r, float3 col)
+{
+    float d = length(c);
+    float3 chat = c / d;
+    float alpha = d > r ? asin(r / d) : M_PI_F;
+    float cos_limit = cos(fmin(alpha + 1.5f / RES, M_PI_F));
+    float cn = dot(c, n);
+    for (int face = 0; face < 5; ++face) {
+        int rows = face == 0 ? RES : HALF_RES;
+        float bmin = face == 0 ? -1.0f : 0.0f;
+        for (int jj = 0; jj < rows; ++jj) {
+            for (int ii = 0; ii < RES; ++ii) {
+                float a0 = -1.0f + ii * PIX_D, b0 = bmin + jj * PIX_D;
+                float3 w = normalize(face_direction(face, a0 + 0.5f * PIX_D, b0 + 0.5f * PIX_D));
+                if (dot(w, chat) < cos_limit)
+                    continue;
+                int hits = 0;
+                float zsum = 0.0f;
+                for (int sj = 0; sj < SUBS; ++sj) {
+                    for (int si = 0; si < SUBS; ++si) {
+                        float3 ws = normalize(face_direction(face, a0 + (si + 0.5f) * PIX_D / SUBS,
+                                                             b0 + (sj + 0.5f) * PIX_D / SUBS));
+                        float wn = dot(ws, n);
+                        if (wn == 0.0f)
+                            continue;
+                        float t = cn / wn;
+                        float3 q = ws * t - c;
+                        if (t > 0.0f && dot(q, q) <= r * r) {
+                            ++hits;
+                            zsum += t;
+                        }
+                    }
+                }
+                if (hits)
+                    raster_add(rc, face_pixel(face, ii, jj), (float)hits / (SUBS * SUBS), col,
+                               zsum / hits);
+            }
+        }
+    }
+}
+
+#endif

@@ -1,0 +1,24 @@
+/* GPU record layouts. Mirrors addon/core/records.py (a test checks sizeof and offsetof). */
+#ifndef PBGI_RECORDS_H
+#define PBGI_RECORDS_H
+
+#define PBGI_SH_COEFFS 9
+
+typedef struct {
+    float position[3];
+    float radius;
+    float normal[3];
+    float area;
+} pbgi_surfel;
+
+typedef struct {
+    float lo[3];
+    float hi[3];
+    float center[3];
+    int first_child;   /* left child; the right child is first_child + 1; -1 = leaf */
+    int surfel_begin;  /* first surfel in tree order */
+    int surfel_count;
+    float sh_area[PBGI_SH_COEFFS];
+} pbgi_node;
+
+#endif

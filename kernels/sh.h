@@ -1,0 +1,20 @@
+/* Real spherical harmonics, bands 0..2, the one place their order and normalization live.
+ * Order: Y00, Y1-1 (y), Y10 (z), Y11 (x), Y2-2 (xy), Y2-1 (yz), Y20, Y21 (xz), Y22 (x^2-y^2).
+ * addon/core/sh.py is the numpy twin. */
+#ifndef PBGI_SH_H
+#define PBGI_SH_H
+
+inline void sh_basis(float3 d, float *y)
+{
+    y[0] = 0.28209479177387814f;
+    y[1] = 0.4886025119029199f * d.y;
+    y[2] = 0.4886025119029199f * d.z;
+    y[3] = 0.4886025119029199f * d.x;
+    y[4] = 1.0925484305920792f * d.x * d.y;
+    y[5] = 1.0925484305920792f * d.y * d.z;
+    y[6] = 0.31539156525252005f * (3.0f * d.z * d.z - 1.0f);
+    y[7] = 1.0925484305920792f * d.x * d.z;
+    y[8] = 0.5462742152960396f * (d.x * d.x - d.y * d.y);
+}
+
+#endif
