@@ -1,0 +1,483 @@
+"""Direct light at arbitrary points (surfels or receivers), with shadow rays.
+
+How it works
+------------
+`direct_light` uploads the points, the lights (as `LIGHT_RECORD_DTYPE` rows) and a
+`TriangleBVH`, then launches `kernels/direct.cl` over ranges of points (batch bounds are launch
+arguments, so nothing recompiles), checking `cancel()` between batches. Each point gets, in RGB,
+E / pi: the radiance a white Lambertian surface reflects under the lamps and the world
+(ALGORITHM.md section 0). The kernel's header comment gives the per-light method: exact
+unshadowed irradiance times a visible fraction from stratified shadow rays, with a per-point hash
+rotation of the sample set, so results are deterministic and do not depend on batching.
+
+`direct_light_reference` is the slow numpy twin: the same samples, every ray tested against
+every triangle, float64 after the (float32) sample generation. Tests compare the two.
+
+Conventions (Cycles, measured; see tests/core/test_direct_vs_cycles.py):
+- point/spot of P watts: intensity P / (4 pi) W/sr, so E / pi = P cos / (4 pi^2 d^2); a sphere
+  of `radius` gives the same value seen from outside. Spot cone: Cycles' smoothstep blend.
+- sun of strength S: E / pi = S cos / pi.
+- area light of P watts and area A: radiance P / (pi A) towards `direction` only.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from .bvh import TriangleBVH
+from .cl_runtime import cl
+from .errors import BakeCancelled, PbgiError
+from .scene import (
+    LIGHT_AREA_DISK,
+    LIGHT_AREA_RECT,
+    LIGHT_POINT,
+    LIGHT_SPOT,
+    LIGHT_SUN,
+    Lights,
+    SceneArrays,
+)
+from .settings import BakeSettings
+
+BVH_STACK_SIZE = 64
+AREA_NGON = 32          # polygon standing in for an ellipse in the closed-form irradiance
+AREA_SMALL = 0.01       # lights smaller than this fraction of their distance: point form
+RAY_FAR = 1e30
+RAYS_PER_LAUNCH = 1 << 20  # batch size target: short launches keep cancel responsive
+PBGI_ERROR_BVH_STACK = 1
+
+# Mirrors `LightRecord` in kernels/direct.cl (checked by tests/cl/test_direct.py).
+LIGHT_RECORD_DTYPE = np.dtype(
+    [
+        ("position", np.float32, (3,)),
+        ("kind", np.int32),
+        ("direction", np.float32, (3,)),
+        ("radius", np.float32),
+        ("axis_u", np.float32, (3,)),
+        ("spot_cos_half", np.float32),
+        ("axis_v", np.float32, (3,)),
+        ("spot_smooth", np.float32),
+        ("power", np.float32, (3,)),
+        ("sun_half_angle", np.float32),
+    ],
+    align=False,
+)
+assert LIGHT_RECORD_DTYPE.itemsize == 80
+
+
+def light_records(lights: Lights) -> np.ndarray:
+    """`lights` as LIGHT_RECORD_DTYPE (L,) rows, in table order."""
+    rec = np.zeros(lights.count, LIGHT_RECORD_DTYPE)
+    for key in LIGHT_RECORD_DTYPE.names:
+        rec[key] = getattr(lights, key)
+    return rec
+
+
+def kernel_defines() -> dict[str, object]:
+    """The -D options of direct.cl (light type ids come from scene.py, the one source)."""
+    return {
+        "PBGI_LIGHT_POINT": LIGHT_POINT,
+        "PBGI_LIGHT_SPOT": LIGHT_SPOT,
+        "PBGI_LIGHT_SUN": LIGHT_SUN,
+        "PBGI_LIGHT_AREA_RECT": LIGHT_AREA_RECT,
+        "PBGI_LIGHT_AREA_DISK": LIGHT_AREA_DISK,
+        "BVH_STACK_SIZE": BVH_STACK_SIZE,
+        "AREA_NGON": AREA_NGON,
+    }
+
+
+def shadow_epsilon(scene: SceneArrays, position: np.ndarray) -> float:
+    """Offset of shadow-ray origins along the normal: 1e-4 of the scene's diagonal (points
+    included), plus a few float32 ulps of the largest coordinate for scenes far from the origin.
+    """
+    lo, hi = scene.bounds()
+    if position.shape[0]:
+        lo = np.minimum(lo, position.min(axis=0)) if scene.triangle_count else position.min(0)
+        hi = np.maximum(hi, position.max(axis=0)) if scene.triangle_count else position.max(0)
+    diag = float(np.linalg.norm(np.asarray(hi, np.float64) - lo))
+    far = float(max(np.abs(lo).max(initial=0.0), np.abs(hi).max(initial=0.0)))
+    return max(1e-4 * diag + 8.0 * far * 2.0**-23, 1e-7)
+
+
+def _check_points(position, normal) -> tuple[np.ndarray, np.ndarray]:
+    p = np.ascontiguousarray(position, np.float32)
+    if p.ndim != 2 or p.shape[1] != 3:
+        raise ValueError(f"position: expected shape (N, 3), got {p.shape}")
+    n = np.ascontiguousarray(normal, np.float32)
+    if n.shape != p.shape:
+        raise ValueError(f"normal: expected shape {p.shape} like position, got {n.shape}")
+    if not (np.all(np.isfinite(p)) and np.all(np.isfinite(n))):
+        raise ValueError("position, normal: contain NaN or infinite values")
+    if p.shape[0] and np.min(np.linalg.norm(n, axis=1)) <= 0.0:
+        raise ValueError("normal: contains zero-length normals")
+    return p, n
+
+
+def rays_per_point(scene: SceneArrays, settings: BakeSettings) -> int:
+    """Shadow rays one point casts: 1 per hard lamp, `light_samples` per lamp with an extent,
+    `world_samples` when the world is not black."""
+    lt = scene.lights
+    soft = ((lt.kind == LIGHT_AREA_RECT) | (lt.kind == LIGHT_AREA_DISK)
+            | ((lt.kind == LIGHT_SUN) & (lt.sun_half_angle > 0))
+            | (((lt.kind == LIGHT_POINT) | (lt.kind == LIGHT_SPOT)) & (lt.radius > 0)))
+    rays = int(np.sum(np.where(soft, settings.light_samples, 1)))
+    if np.any(scene.world_color > 0):
+        rays += settings.world_samples
+    return rays
+
+
+def direct_light(rt, scene: SceneArrays, position, normal, settings: BakeSettings, *,
+                 bvh: TriangleBVH | None = None,
+                 cancel: Callable[[], bool] | None = None,
+                 batch_points: int | None = None) -> np.ndarray:
+    """E / pi from every lamp and the world at each point, with shadows. float32 (N, 3), RGB.
+
+    `position`, `normal`: float (N, 3), world space, unit normals (normalized again on the
+    device). `bvh` may be passed to reuse one built for `scene`. `cancel()` is called before
+    each batch; True raises `BakeCancelled`. `batch_points` overrides the batch size (tests).
+    """
+    p, n = _check_points(position, normal)
+    count = p.shape[0]
+    if count == 0:
+        return np.zeros((0, 3), np.float32)
+    bvh = TriangleBVH.build(scene) if bvh is None else bvh
+    if bvh.depth > BVH_STACK_SIZE:
+        raise PbgiError(f"The shadow-ray BVH is {bvh.depth} levels deep, more than the "
+                        f"traversal stack of {BVH_STACK_SIZE}; split the scene.")
+    kernel = rt.kernel("direct.cl", "direct_light", kernel_defines())
+    lights = light_records(scene.lights)
+    world = scene.world_color
+    d_pos, d_nrm = rt.to_device(p), rt.to_device(n)
+    d_nodes, d_tris = rt.to_device(bvh.nodes), rt.to_device(bvh.triangles)
+    d_lights = rt.to_device(lights)
+    d_out = rt.empty(p.nbytes)
+    d_err = rt.empty(4)
+    cl.enqueue_copy(rt.queue, d_err, np.zeros(1, np.int32))
+    if batch_points is None:
+        batch_points = max(256, RAYS_PER_LAUNCH // max(rays_per_point(scene, settings), 1))
+    batch_points = int(max(1, batch_points))
+    local = 64
+    eps = np.float32(shadow_epsilon(scene, p))
+    for begin in range(0, count, batch_points):
+        if cancel is not None and cancel():
+            raise BakeCancelled("Direct lighting was cancelled.")
+        end = min(begin + batch_points, count)
+        size = -(-(end - begin) // local) * local
+        kernel(rt.queue, (size,), None, np.int32(begin), np.int32(end), d_pos, d_nrm,
+               d_nodes, np.int32(bvh.node_count), d_tris, d_lights, np.int32(lights.shape[0]),
+               np.float32(world[0]), np.float32(world[1]), np.float32(world[2]), eps,
+               np.int32(settings.light_samples), np.int32(settings.world_samples), d_out, d_err)
+        rt.queue.finish()
+    err = rt.read(d_err, np.int32, (1,))[0]
+    if err & PBGI_ERROR_BVH_STACK:
+        raise PbgiError("Shadow-ray BVH traversal overflowed its stack (BVH_STACK_SIZE "
+                        f"{BVH_STACK_SIZE}); this is a bug, please report it.")
+    return rt.read(d_out, np.float32, (count, 3))
+
+
+# ---------------------------------------------------------------------------------------------
+# The numpy twin. Same sample sets as the kernel (generated in float32 with the same integer
+# hash), then float64 geometry and brute-force ray-triangle tests.
+
+
+def _hash_u32(x: np.ndarray) -> np.ndarray:
+    x = np.asarray(x, np.uint32).copy()
+    x ^= x >> np.uint32(16)
+    x *= np.uint32(0x7FEB352D)
+    x ^= x >> np.uint32(15)
+    x *= np.uint32(0x846CA68B)
+    x ^= x >> np.uint32(16)
+    return x
+
+
+def _point_seed(p: np.ndarray) -> np.ndarray:
+    bits = np.ascontiguousarray(p, np.float32).view(np.uint32)
+    return _hash_u32(bits[:, 0] ^ _hash_u32(bits[:, 1] ^ _hash_u32(bits[:, 2])))
+
+
+def _sample_rotation(seed: np.ndarray, light: int) -> np.ndarray:
+    salt = np.uint32((0x9E3779B9 * (light + 1)) & 0xFFFFFFFF)
+    h1 = _hash_u32(seed ^ salt)
+    h2 = _hash_u32(h1 ^ np.uint32(0x68BC21EB))
+    scale = np.float32(1.0 / 16777216.0)
+    return np.stack([(h1 >> np.uint32(8)).astype(np.float32) * scale,
+                     (h2 >> np.uint32(8)).astype(np.float32) * scale], axis=-1)
+
+
+def _radical_inverse2(k: np.ndarray) -> np.ndarray:
+    i = np.asarray(k, np.uint32).copy()
+    i = (i << np.uint32(16)) | (i >> np.uint32(16))
+    for shift, mask in [(8, 0x00FF00FF), (4, 0x0F0F0F0F), (2, 0x33333333), (1, 0x55555555)]:
+        m, sh = np.uint32(mask), np.uint32(shift)
+        i = ((i & m) << sh) | ((i >> sh) & m)
+    return (i >> np.uint32(8)).astype(np.float32) * np.float32(1.0 / 16777216.0)
+
+
+def _samples2(n: int, rot: np.ndarray) -> np.ndarray:
+    """float32 (N, n, 2): Hammersley set of n shifted by rot (N, 2) modulo 1."""
+    k = np.arange(n)
+    a = (k.astype(np.float32) + np.float32(0.5)) / np.float32(n)
+    b = _radical_inverse2(k)
+    s = np.stack([a[None, :] + rot[:, None, 0], b[None, :] + rot[:, None, 1]], axis=-1)
+    return (s - np.floor(s)).astype(np.float32)
+
+
+def _concentric_disk(u: np.ndarray) -> np.ndarray:
+    a = 2.0 * u[..., 0].astype(np.float64) - 1.0
+    b = 2.0 * u[..., 1].astype(np.float64) - 1.0
+    first = np.abs(a) > np.abs(b)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = np.where(first, a, b)
+        phi = np.where(first, (np.pi / 4) * (b / a), np.pi / 2 - (np.pi / 4) * (a / b))
+    zero = (a == 0) & (b == 0)
+    r = np.where(zero, 0.0, r)
+    phi = np.where(zero, 0.0, phi)
+    return np.stack([r * np.cos(phi), r * np.sin(phi)], axis=-1)
+
+
+def _onb(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    s = np.copysign(1.0, n[..., 2])
+    a = -1.0 / (s + n[..., 2])
+    c = n[..., 0] * n[..., 1] * a
+    t = np.stack([1.0 + s * n[..., 0] ** 2 * a, s * c, -s * n[..., 0]], axis=-1)
+    b = np.stack([c, s + n[..., 1] ** 2 * a, -n[..., 1]], axis=-1)
+    return t, b
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.sum(a * b, axis=-1)
+
+
+def _cone_directions(axis: np.ndarray, omc: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """(N, K, 3) directions in the cones around axis (N, 3) with 1 - cos = omc (N,)."""
+    t, b = _onb(axis)
+    rr = np.sum(d * d, axis=-1)
+    om = omc[:, None]
+    ct = 1.0 - rr * om
+    g = np.sqrt(np.maximum(om * (2.0 - rr * om), 0.0))
+    w = (t[:, None] * (d[..., 0] * g)[..., None] + b[:, None] * (d[..., 1] * g)[..., None]
+         + axis[:, None] * ct[..., None])
+    return _unit(w)
+
+
+def _occluded(org: np.ndarray, direction: np.ndarray, tmax: np.ndarray,
+              tris: np.ndarray) -> np.ndarray:
+    """bool (R,): does any triangle (T, 3, 3: v0, e1, e2) block org + t dir, 0 < t < tmax?"""
+    r = org.shape[0]
+    hit = np.zeros(r, bool)
+    if tris.shape[0] == 0 or r == 0:
+        return hit
+    v0, e1, e2 = (tris[None, :, k] for k in range(3))
+    step = max(1, 2_000_000 // tris.shape[0])
+    for s in range(0, r, step):
+        o = org[s:s + step, None]
+        d = direction[s:s + step, None]
+        tm = tmax[s:s + step, None]
+        pv = np.cross(d, e2)
+        det = _dot(e1, pv)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv = 1.0 / det
+            tv = o - v0
+            u = _dot(tv, pv) * inv
+            qv = np.cross(tv, e1)
+            v = _dot(d, qv) * inv
+            t = _dot(e2, qv) * inv
+        ok = (det != 0) & (u >= 0) & (u <= 1) & (v >= 0) & (u + v <= 1) & (t > 0) & (t < tm)
+        hit[s:s + step] = ok.any(axis=1)
+    return hit
+
+
+def _spot_attenuation(lights: Lights, li: int, dir_from_light: np.ndarray) -> np.ndarray:
+    c = _dot(dir_from_light, lights.direction[li].astype(np.float64))
+    cos_half = float(lights.spot_cos_half[li])
+    smooth = float(lights.spot_smooth[li])
+    if smooth <= 0:
+        return (c > cos_half).astype(np.float64)
+    f = np.clip((c - cos_half) / smooth, 0.0, 1.0)
+    return f * f * (3.0 - 2.0 * f)
+
+
+def _edge_term(a: np.ndarray, b: np.ndarray, n: np.ndarray) -> np.ndarray:
+    c = np.cross(a, b)
+    ln = np.linalg.norm(c, axis=-1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        term = np.arctan2(ln, _dot(a, b)) * _dot(n, c) / ln
+    return np.where(ln > 0, term, 0.0)
+
+
+def _area_polygon(lights: Lights, li: int) -> np.ndarray:
+    """float64 (V, 3) vertices of the area light's polygon (rectangle, or equal-area n-gon)."""
+    c = lights.position[li].astype(np.float64)
+    u = lights.axis_u[li].astype(np.float64)
+    v = lights.axis_v[li].astype(np.float64)
+    if lights.kind[li] == LIGHT_AREA_RECT:
+        su = np.array([-1.0, 1.0, 1.0, -1.0])
+        sv = np.array([-1.0, -1.0, 1.0, 1.0])
+    else:
+        step = 2 * np.pi / AREA_NGON
+        phi = step * np.arange(AREA_NGON)
+        scale = np.sqrt(step / np.sin(step))
+        su, sv = scale * np.cos(phi), scale * np.sin(phi)
+    return c + su[:, None] * u + sv[:, None] * v
+
+
+def _polygon_factor(poly: np.ndarray, p: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """(N,) Lambert's edge sum of the polygon clipped to each point's upper hemisphere."""
+    total = np.zeros(p.shape[0])
+    ex = np.zeros_like(p)
+    en = np.zeros_like(p)
+    has_ex = np.zeros(p.shape[0], bool)
+    has_en = np.zeros(p.shape[0], bool)
+    nv = poly.shape[0]
+    for k in range(nv):
+        a = poly[k] - p
+        b = poly[(k + 1) % nv] - p
+        ha, hb = _dot(n, a), _dot(n, b)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x = a + (b - a) * (ha / (ha - hb))[:, None]
+        both = (ha >= 0) & (hb >= 0)
+        leave = (ha >= 0) & (hb < 0)
+        enter = (ha < 0) & (hb >= 0)
+        total += np.where(both, _edge_term(a, b, n), 0.0)
+        total += np.where(leave, _edge_term(a, np.where(leave[:, None], x, a), n), 0.0)
+        total += np.where(enter, _edge_term(np.where(enter[:, None], x, b), b, n), 0.0)
+        ex = np.where(leave[:, None], x, ex)
+        en = np.where(enter[:, None], x, en)
+        has_ex |= leave
+        has_en |= enter
+    closing = has_ex & has_en
+    total += np.where(closing, _edge_term(ex, en, n), 0.0)
+    return np.abs(total)
+
+
+def _visible_weight(org, w, tmax, weight, tris) -> np.ndarray:
+    """(N,) sum over the K samples of weight * visible (rays of zero weight are not cast)."""
+    nk = w.shape[0] * w.shape[1]
+    idx = np.flatnonzero(weight.reshape(nk) > 0)
+    vis = np.zeros(nk, bool)
+    o = np.repeat(org, w.shape[1], axis=0)
+    vis[idx] = ~_occluded(o[idx], w.reshape(nk, 3)[idx], tmax.reshape(nk)[idx], tris)
+    return np.sum(weight * vis.reshape(weight.shape), axis=1)
+
+
+def _ratio(num: np.ndarray, den: np.ndarray) -> np.ndarray:
+    """num / den, 1 where den = 0 (as the kernel: no sample above the horizon = unshadowed)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(den > 0, num / den, 1.0)
+
+
+def direct_light_reference(scene: SceneArrays, position, normal,
+                           settings: BakeSettings) -> np.ndarray:
+    """Slow numpy twin of `direct_light` (no BVH): float32 (N, 3). For tests on small inputs."""
+    p32, n32 = _check_points(position, normal)
+    count = p32.shape[0]
+    out = np.zeros((count, 3))
+    if count == 0:
+        return out.astype(np.float32)
+    tris = TriangleBVH.build(scene).triangles[:, :, :3].astype(np.float64)
+    lights = scene.lights
+    p = p32.astype(np.float64)
+    n = _unit(n32.astype(np.float64))
+    org = p + n * float(np.float32(shadow_epsilon(scene, p32)))
+    seed = _point_seed(p32)
+    ks = settings.light_samples
+    far = np.full((count, 1), RAY_FAR)
+    for li in range(lights.count):
+        kind = int(lights.kind[li])
+        power = lights.power[li].astype(np.float64)
+        rot = _sample_rotation(seed, li)
+        if kind == LIGHT_SUN:
+            to_sun = -lights.direction[li].astype(np.float64)
+            cosb = n @ to_sun
+            half = float(lights.sun_half_angle[li])
+            if half <= 0:
+                w = np.broadcast_to(to_sun, (count, 1, 3))
+                frac = _visible_weight(org, w, far, np.ones((count, 1)), tris)
+            else:
+                omc = np.full(count, 2.0 * np.sin(0.5 * np.float32(half)) ** 2)
+                w = _cone_directions(np.broadcast_to(to_sun, (count, 3)), omc,
+                                     _concentric_disk(_samples2(ks, rot)))
+                cw = np.maximum(_dot(n[:, None], w), 0.0)
+                num = _visible_weight(org, w, np.full((count, ks), RAY_FAR), cw, tris)
+                frac = _ratio(num, cw.sum(axis=1))
+            out += np.where(cosb > 0, cosb * frac / np.pi, 0.0)[:, None] * power
+        elif kind in (LIGHT_POINT, LIGHT_SPOT):
+            c = lights.position[li].astype(np.float64)
+            v = c - p
+            d2 = _dot(v, v)
+            cosb = _dot(n, v) / np.sqrt(d2)
+            vo = c - org
+            do2 = _dot(vo, vo)
+            dist_o = np.sqrt(do2)
+            axis = vo / dist_o[:, None]
+            r = float(lights.radius[li])
+            spot = kind == LIGHT_SPOT
+            hard = (r <= 0) | (do2 <= r * r)
+            frac = np.zeros(count)
+            if np.any(hard):
+                h = np.flatnonzero(hard)
+                att = _spot_attenuation(lights, li, -axis[h]) if spot else np.ones(h.size)
+                frac[h] = _visible_weight(org[h], axis[h][:, None], dist_o[h][:, None],
+                                          att[:, None], tris)
+            if not np.all(hard):
+                s = np.flatnonzero(~hard)
+                sin2 = r * r / do2[s]
+                omc = sin2 / (1.0 + np.sqrt(1.0 - sin2))
+                w = _cone_directions(axis[s], omc, _concentric_disk(_samples2(ks, rot[s])))
+                cw = np.maximum(_dot(n[s, None], w), 0.0)
+                att = _spot_attenuation(lights, li, -w) if spot else np.ones_like(cw)
+                tc = _dot(vo[s, None], w)
+                tmax = tc - np.sqrt(np.maximum(r * r - (do2[s, None] - tc * tc), 0.0))
+                # Attenuated visible weight over the unattenuated one: the spot cone scales the
+                # analytic (cone-free) irradiance.
+                num = _visible_weight(org[s], w, tmax, cw * att, tris)
+                frac[s] = _ratio(num, cw.sum(axis=1))
+            e = np.where((cosb > 0) & (d2 > 0), cosb * frac / (4 * np.pi**2 * d2), 0.0)
+            out += e[:, None] * power
+        else:
+            c = lights.position[li].astype(np.float64)
+            nl = lights.direction[li].astype(np.float64)
+            u = lights.axis_u[li].astype(np.float64)
+            v = lights.axis_v[li].astype(np.float64)
+            a = np.linalg.norm(np.cross(u, v))
+            area = 4 * a if kind == LIGHT_AREA_RECT else np.pi * a
+            pc = p - c
+            front = pc @ nl > 0
+            if area <= 0 or not np.any(front):
+                continue
+            d2 = _dot(pc, pc)
+            extent = np.linalg.norm(u) + np.linalg.norm(v)
+            small = extent**2 < AREA_SMALL**2 * d2
+            cr = np.maximum(-_dot(n, pc), 0.0) / np.sqrt(d2)
+            cl_ = (pc @ nl) / np.sqrt(d2)
+            factor = np.where(small, area * cr * cl_ / (np.pi * d2),
+                              _polygon_factor(_area_polygon(lights, li), p, n) / (2 * np.pi))
+            s2 = _samples2(ks, rot)
+            if kind == LIGHT_AREA_RECT:
+                q2 = 2.0 * s2.astype(np.float64) - 1.0
+            else:
+                q2 = _concentric_disk(s2)
+            q = c + q2[..., :1] * u + q2[..., 1:] * v
+            dq = q - org[:, None]
+            r2 = _dot(dq, dq)
+            w = dq / np.sqrt(r2)[..., None]
+            wgt = np.maximum(_dot(n[:, None], w), 0.0) * np.maximum(-(w @ nl), 0.0) / r2
+            frac = _ratio(_visible_weight(org, w, np.sqrt(r2), wgt, tris), wgt.sum(axis=1))
+            e = np.where(front & (factor > 0), factor * frac / (np.pi * area), 0.0)
+            out += e[:, None] * power
+    world = scene.world_color.astype(np.float64)
+    if np.any(world > 0):
+        kw = settings.world_samples
+        rot = _sample_rotation(seed, lights.count)
+        d = _concentric_disk(_samples2(kw, rot))
+        z = np.sqrt(np.maximum(1.0 - np.sum(d * d, axis=-1), 0.0))
+        t, b = _onb(n)
+        w = _unit(t[:, None] * d[..., :1] + b[:, None] * d[..., 1:] + n[:, None] * z[..., None])
+        num = _visible_weight(org, w, np.full((count, kw), RAY_FAR), np.ones((count, kw)), tris)
+        out += (num / kw)[:, None] * world
+    return out.astype(np.float32)

@@ -1,0 +1,428 @@
+/* Direct light at points (surfels or receivers), with shadow rays through the triangle BVH.
+ *
+ * Output per point: E / pi in RGB (E = irradiance from lamps and world), the radiance a white
+ * Lambertian surface would reflect (ALGORITHM.md section 0). addon/core/direct.py drives it and
+ * holds the numpy twin `direct_light_reference`, which follows this file step by step.
+ *
+ * Every light is "exact unshadowed irradiance x weighted visible fraction":
+ *   - point/spot: E = I cos / d^2 with I = P / (4 pi); a sphere of `radius` lit from outside
+ *     gives the same value, and its shadow is the visible fraction of stratified directions in
+ *     the cone it subtends (weights: receiver cosine x spot attenuation).
+ *   - sun: E = S cos; soft shadows from stratified directions in the cone of `sun_half_angle`.
+ *   - area (rectangle, ellipse): radiance L = P / (pi A) from the emitting side only; E from
+ *     Lambert's polygon formula clipped to the receiver's upper hemisphere (an ellipse is an
+ *     equal-area AREA_NGON-gon), so large, close lights are exact; visibility from stratified
+ *     points on the shape weighted by cos_r cos_l / r^2.
+ *   - world: constant radiance times the fraction of cosine-distributed stratified rays that
+ *     escape.
+ * Samples are a Hammersley set rotated (Cranley-Patterson) by a hash of the point's position and
+ * the light index: deterministic, independent of batching, noise-free looking.
+ *
+ * Options (-D): PBGI_LIGHT_* (addon/core/scene.py), BVH_STACK_SIZE, AREA_NGON.
+ */
+#include "bvh.h"
+
+#if !defined(PBGI_LIGHT_POINT) || !defined(PBGI_LIGHT_SPOT) || !defined(PBGI_LIGHT_SUN) || \
+    !defined(PBGI_LIGHT_AREA_RECT) || !defined(PBGI_LIGHT_AREA_DISK)
+#error "direct.cl needs -DPBGI_LIGHT_* from addon/core/scene.py"
+#endif
+
+#ifndef AREA_NGON
+#define AREA_NGON 32
+#endif
+
+#define PBGI_PI 3.14159265358979f
+#define PBGI_RAY_FAR 1e30f
+/* Lights smaller than this fraction of their distance use the point form of the irradiance:
+ * the polygon formula loses float32 precision there, and the point form is within ~1e-4. */
+#define AREA_SMALL 0.01f
+
+/* Mirrors addon/core/direct.py LIGHT_RECORD_DTYPE (checked by direct_light_layout). */
+typedef struct {
+    float position[3];
+    int kind;
+    float direction[3];
+    float radius;
+    float axis_u[3];
+    float spot_cos_half;
+    float axis_v[3];
+    float spot_smooth;
+    float power[3];
+    float sun_half_angle;
+} LightRecord;
+
+static inline float3 f3(const float *v)
+{
+    return (float3)(v[0], v[1], v[2]);
+}
+
+static inline float3 f3g(const __global float *v)
+{
+    return (float3)(v[0], v[1], v[2]);
+}
+
+/* lowbias32 integer hash (Chris Wellons): cheap and well mixed. */
+static inline uint hash_u32(uint x)
+{
+    x ^= x >> 16;
+    x *= 0x7feb352du;
+    x ^= x >> 15;
+    x *= 0x846ca68bu;
+    x ^= x >> 16;
+    return x;
+}
+
+static inline uint point_seed(float3 p)
+{
+    return hash_u32(as_uint(p.x) ^ hash_u32(as_uint(p.y) ^ hash_u32(as_uint(p.z))));
+}
+
+/* Per (point, light) toroidal shift of the sample set, in [0, 1)^2. */
+static inline float2 sample_rotation(uint seed, int light)
+{
+    const uint h1 = hash_u32(seed ^ (0x9e3779b9u * (uint)(light + 1)));
+    const uint h2 = hash_u32(h1 ^ 0x68bc21ebu);
+    return (float2)((float)(h1 >> 8), (float)(h2 >> 8)) * (1.0f / 16777216.0f);
+}
+
+static inline float radical_inverse2(uint i)
+{
+    /* Bit reversal; the top 24 bits are exact in float32. */
+    i = (i << 16) | (i >> 16);
+    i = ((i & 0x00ff00ffu) << 8) | ((i & 0xff00ff00u) >> 8);
+    i = ((i & 0x0f0f0f0fu) << 4) | ((i & 0xf0f0f0f0u) >> 4);
+    i = ((i & 0x33333333u) << 2) | ((i & 0xccccccccu) >> 2);
+    i = ((i & 0x55555555u) << 1) | ((i & 0xaaaaaaaau) >> 1);
+    return (float)(i >> 8) * (1.0f / 16777216.0f);
+}
+
+/* Sample k of n in [0, 1)^2: Hammersley, shifted by `rot` modulo 1. */
+static inline float2 sample2(int k, int n, float2 rot)
+{
+    float a = ((float)k + 0.5f) / (float)n + rot.x;
+    float b = radical_inverse2((uint)k) + rot.y;
+    a -= floor(a);
+    b -= floor(b);
+    return (float2)(a, b);
+}
+
+/* Shirley-Chiu concentric map of [0, 1)^2 onto the unit disk (keeps strata compact). */
+static inline float2 concentric_disk(float2 u)
+{
+    const float a = 2.0f * u.x - 1.0f;
+    const float b = 2.0f * u.y - 1.0f;
+    if (a == 0.0f && b == 0.0f)
+        return (float2)(0.0f, 0.0f);
+    float r, phi;
+    if (fabs(a) > fabs(b)) {
+        r = a;
+        phi = (PBGI_PI / 4.0f) * (b / a);
+    } else {
+        r = b;
+        phi = (PBGI_PI / 2.0f) - (PBGI_PI / 4.0f) * (a / b);
+    }
+    return (float2)(r * cos(phi), r * sin(phi));
+}
+
+/* Orthonormal basis (t, b) completing unit n (Duff et al. 2017). */
+static inline void onb(float3 n, float3 *t, float3 *b)
+{
+    const float s = copysign(1.0f, n.z);
+    const float a = -1.0f / (s + n.z);
+    const float c = n.x * n.y * a;
+    *t = (float3)(1.0f + s * n.x * n.x * a, s * c, -s * n.x);
+    *b = (float3)(c, s + n.y * n.y * a, -n.y);
+}
+
+/* Direction in the cone around unit `axis` with 1 - cos(half angle) = omc, uniform in solid
+ * angle, from a disk point (concentric map keeps the strata). */
+static inline float3 cone_direction(float3 axis, float omc, float2 d)
+{
+    float3 t, b;
+    onb(axis, &t, &b);
+    const float rr = d.x * d.x + d.y * d.y;
+    const float ct = 1.0f - rr * omc;
+    const float g = sqrt(fmax(omc * (2.0f - rr * omc), 0.0f));
+    return normalize(t * (d.x * g) + b * (d.y * g) + axis * ct);
+}
+
+/* Cycles' spot cone: smoothstep((cos - cos_half) / ((1 - cos_half) * blend)), a step when
+ * blend = 0 (intern/cycles/kernel/light/spot.h, spot_light_attenuation, Cycles 4.x-5.0). `dir` is
+ * the unit direction from the light towards the lit point. */
+static inline float spot_attenuation(const LightRecord *lt, float3 dir)
+{
+    const float c = dot(dir, f3(lt->direction));
+    if (lt->spot_smooth <= 0.0f)
+        return c > lt->spot_cos_half ? 1.0f : 0.0f;
+    const float f = (c - lt->spot_cos_half) / lt->spot_smooth;
+    if (f <= 0.0f)
+        return 0.0f;
+    if (f >= 1.0f)
+        return 1.0f;
+    return f * f * (3.0f - 2.0f * f);
+}
+
+/* One edge of Lambert's polygon formula: angle(a, b) * (n . unit(a x b)), a, b relative to the
+ * point. atan2 keeps precision for short edges where acos would not. */
+static inline float edge_term(float3 a, float3 b, float3 n)
+{
+    const float3 c = cross(a, b);
+    const float len = length(c);
+    if (len <= 0.0f)
+        return 0.0f;
+    return atan2(len, dot(a, b)) * dot(n, c) / len;
+}
+
+/* Vertex k of the area light's polygon, relative to the point p. */
+static inline float3 area_vertex(const LightRecord *lt, int k, float3 p)
+{
+    const float3 c = f3(lt->position) - p;
+    const float3 u = f3(lt->axis_u);
+    const float3 v = f3(lt->axis_v);
+    if (lt->kind == PBGI_LIGHT_AREA_RECT) {
+        k &= 3;
+        const float su = (k == 0 || k == 3) ? -1.0f : 1.0f;
+        const float sv = (k < 2) ? -1.0f : 1.0f;
+        return c + u * su + v * sv;
+    }
+    /* Equal-area regular polygon inscribed-and-scaled in the ellipse. */
+    const float step = 2.0f * PBGI_PI / (float)AREA_NGON;
+    const float scale = sqrt(step / sin(step));
+    const float phi = step * (float)(k % AREA_NGON);
+    return c + (u * cos(phi) + v * sin(phi)) * scale;
+}
+
+/* Solid-angle-like integral sum: 2 E / L of the polygon clipped to n . x >= 0 (Lambert). A
+ * convex polygon crosses the plane at most twice: the clipped edges end at the exit point X and
+ * start at the entry point Y, and the closing edge X -> Y lies in the tangent plane. */
+static inline float polygon_irradiance_factor(const LightRecord *lt, float3 p, float3 n)
+{
+    const int nv = lt->kind == PBGI_LIGHT_AREA_RECT ? 4 : AREA_NGON;
+    float sum = 0.0f;
+    float3 ex = (float3)(0.0f), en = (float3)(0.0f);
+    int has_ex = 0, has_en = 0;
+    float3 a = area_vertex(lt, 0, p);
+    float ha = dot(n, a);
+    for (int k = 0; k < nv; ++k) {
+        const float3 b = area_vertex(lt, k + 1, p);
+        const float hb = dot(n, b);
+        if (ha >= 0.0f && hb >= 0.0f) {
+            sum += edge_term(a, b, n);
+        } else if (ha >= 0.0f) {
+            ex = a + (b - a) * (ha / (ha - hb));
+            has_ex = 1;
+            sum += edge_term(a, ex, n);
+        } else if (hb >= 0.0f) {
+            en = a + (b - a) * (ha / (ha - hb));
+            has_en = 1;
+            sum += edge_term(en, b, n);
+        }
+        a = b;
+        ha = hb;
+    }
+    if (has_ex && has_en)
+        sum += edge_term(ex, en, n);
+    return fabs(sum);
+}
+
+static inline float area_of(const LightRecord *lt)
+{
+    const float a = length(cross(f3(lt->axis_u), f3(lt->axis_v)));
+    return lt->kind == PBGI_LIGHT_AREA_RECT ? 4.0f * a : PBGI_PI * a;
+}
+
+/* E / pi of one light at point p (normal n), shadow rays from org. Returns RGB. */
+static float3 light_contribution(const LightRecord *lt, int li, float3 p, float3 n, float3 org,
+                                 uint seed, int samples, const __global BvhNode *nodes,
+                                 int node_count, const __global float4 *tris,
+                                 __global int *error)
+{
+    const float3 power = f3(lt->power);
+    const float2 rot = sample_rotation(seed, li);
+
+    if (lt->kind == PBGI_LIGHT_SUN) {
+        const float3 to_sun = -f3(lt->direction);
+        const float cosb = dot(n, to_sun);
+        if (cosb <= 0.0f)
+            return (float3)(0.0f);
+        float frac;
+        if (lt->sun_half_angle <= 0.0f) {
+            frac = bvh_occluded(org, to_sun, PBGI_RAY_FAR, nodes, node_count, tris, error)
+                       ? 0.0f : 1.0f;
+        } else {
+            const float s = sin(0.5f * lt->sun_half_angle);
+            const float omc = 2.0f * s * s;
+            float num = 0.0f, den = 0.0f;
+            for (int k = 0; k < samples; ++k) {
+                const float3 w = cone_direction(to_sun, omc,
+                                                concentric_disk(sample2(k, samples, rot)));
+                const float c = fmax(dot(n, w), 0.0f);
+                den += c;
+                if (c > 0.0f && !bvh_occluded(org, w, PBGI_RAY_FAR, nodes, node_count, tris,
+                                              error))
+                    num += c;
+            }
+            frac = den > 0.0f ? num / den : 1.0f;
+        }
+        return power * (cosb * frac / PBGI_PI);
+    }
+
+    if (lt->kind == PBGI_LIGHT_POINT || lt->kind == PBGI_LIGHT_SPOT) {
+        const float3 c = f3(lt->position);
+        const float3 v = c - p;
+        const float d2 = dot(v, v);
+        if (d2 <= 0.0f)
+            return (float3)(0.0f);
+        const float cosb = dot(n, v) * rsqrt(d2);
+        if (cosb <= 0.0f)
+            return (float3)(0.0f);
+        const int spot = lt->kind == PBGI_LIGHT_SPOT;
+        const float3 vo = c - org;
+        const float do2 = dot(vo, vo);
+        const float dist_o = sqrt(do2);
+        const float r = lt->radius;
+        float frac;
+        if (r <= 0.0f || do2 <= r * r) {
+            /* Hard (or the point is inside the sphere): one ray to the center. */
+            const float3 w = vo / dist_o;
+            frac = spot ? spot_attenuation(lt, -w) : 1.0f;
+            if (frac > 0.0f && bvh_occluded(org, w, dist_o, nodes, node_count, tris, error))
+                frac = 0.0f;
+        } else {
+            const float3 axis = vo / dist_o;
+            const float sin2 = r * r / do2;
+            const float omc = sin2 / (1.0f + sqrt(1.0f - sin2));
+            float num = 0.0f, den = 0.0f;
+            for (int k = 0; k < samples; ++k) {
+                const float3 w = cone_direction(axis, omc,
+                                                concentric_disk(sample2(k, samples, rot)));
+                const float cw = fmax(dot(n, w), 0.0f);
+                den += cw;
+                const float att = spot ? spot_attenuation(lt, -w) : 1.0f;
+                if (cw * att <= 0.0f)
+                    continue;
+                /* Distance to the near side of the sphere along w. */
+                const float tc = dot(vo, w);
+                const float tmax = tc - sqrt(fmax(r * r - (do2 - tc * tc), 0.0f));
+                if (!bvh_occluded(org, w, tmax, nodes, node_count, tris, error))
+                    num += cw * att;
+            }
+            frac = den > 0.0f ? num / den : 1.0f;
+        }
+        /* E / pi = P / (4 pi) * cos / d^2 / pi. */
+        return power * (cosb * frac / (4.0f * PBGI_PI * PBGI_PI * d2));
+    }
+
+    /* Area lights: rectangle or ellipse, emitting towards `direction` only. */
+    const float3 c = f3(lt->position);
+    const float3 nl = f3(lt->direction);
+    const float3 pc = p - c;
+    if (dot(nl, pc) <= 0.0f)
+        return (float3)(0.0f);
+    const float area = area_of(lt);
+    if (area <= 0.0f)
+        return (float3)(0.0f);
+    const float3 u = f3(lt->axis_u);
+    const float3 v = f3(lt->axis_v);
+    const float d2 = dot(pc, pc);
+    const float extent = length(u) + length(v);
+    /* factor = (E / pi) / (P / (pi A)) ... E / pi = L * factor with L = P / (pi A). */
+    float factor;
+    if (extent * extent < AREA_SMALL * AREA_SMALL * d2) {
+        const float cr = fmax(-dot(n, pc), 0.0f) * rsqrt(d2);
+        const float cl = dot(nl, pc) * rsqrt(d2);
+        factor = area * cr * cl / (PBGI_PI * d2);
+    } else {
+        factor = polygon_irradiance_factor(lt, p, n) / (2.0f * PBGI_PI);
+    }
+    if (factor <= 0.0f)
+        return (float3)(0.0f);
+    const int rect = lt->kind == PBGI_LIGHT_AREA_RECT;
+    float num = 0.0f, den = 0.0f;
+    for (int k = 0; k < samples; ++k) {
+        const float2 s = sample2(k, samples, rot);
+        const float2 q2 = rect ? (float2)(2.0f * s.x - 1.0f, 2.0f * s.y - 1.0f)
+                               : concentric_disk(s);
+        const float3 q = c + u * q2.x + v * q2.y;
+        const float3 dq = q - org;
+        const float r2 = dot(dq, dq);
+        if (r2 <= 0.0f)
+            continue;
+        const float rinv = rsqrt(r2);
+        const float3 w = dq * rinv;
+        const float wgt = fmax(dot(n, w), 0.0f) * fmax(-dot(nl, w), 0.0f) / r2;
+        den += wgt;
+        if (wgt > 0.0f && !bvh_occluded(org, w, r2 * rinv, nodes, node_count, tris, error))
+            num += wgt;
+    }
+    const float frac = den > 0.0f ? num / den : 1.0f;
+    return power * (factor * frac / (PBGI_PI * area));
+}
+
+/* World: constant radiance times the escaping fraction of cosine-distributed rays. */
+static float world_visibility(float3 n, float3 org, uint seed, int salt, int samples,
+                              const __global BvhNode *nodes, int node_count,
+                              const __global float4 *tris, __global int *error)
+{
+    const float2 rot = sample_rotation(seed, salt);
+    float3 t, b;
+    onb(n, &t, &b);
+    int open = 0;
+    for (int k = 0; k < samples; ++k) {
+        const float2 d = concentric_disk(sample2(k, samples, rot));
+        const float z = sqrt(fmax(1.0f - d.x * d.x - d.y * d.y, 0.0f));
+        const float3 w = normalize(t * d.x + b * d.y + n * z);
+        if (!bvh_occluded(org, w, PBGI_RAY_FAR, nodes, node_count, tris, error))
+            ++open;
+    }
+    return (float)open / (float)samples;
+}
+
+/* One work-item per point i in [point_begin, point_end); arrays are packed float3 (N, 3). */
+__kernel void direct_light(const int point_begin, const int point_end,
+                           __global const float *position, __global const float *normal,
+                           __global const BvhNode *nodes, const int node_count,
+                           __global const float4 *tris,
+                           __global const LightRecord *lights, const int light_count,
+                           const float world_r, const float world_g, const float world_b,
+                           const float ray_eps, const int light_samples,
+                           const int world_samples, __global float *out,
+                           __global int *error)
+{
+    const int i = point_begin + (int)get_global_id(0);
+    if (i >= point_end)
+        return;
+    const float3 p = vload3(i, position);
+    const float3 n = normalize(vload3(i, normal));
+    const float3 org = p + n * ray_eps;
+    const uint seed = point_seed(p);
+    float3 sum = (float3)(0.0f);
+    for (int li = 0; li < light_count; ++li) {
+        const LightRecord lt = lights[li];
+        sum += light_contribution(&lt, li, p, n, org, seed, light_samples, nodes, node_count,
+                                  tris, error);
+    }
+    const float3 world = (float3)(world_r, world_g, world_b);
+    if (world_r > 0.0f || world_g > 0.0f || world_b > 0.0f)
+        sum += world * world_visibility(n, org, seed, light_count, world_samples, nodes,
+                                        node_count, tris, error);
+    vstore3(sum, i, out);
+}
+
+/* Record layout, for the host's check against LIGHT_RECORD_DTYPE: sizeof, then offsets. */
+__kernel void direct_light_layout(__global int *out)
+{
+    LightRecord r;
+    const __private char *base = (const __private char *)&r;
+    out[0] = (int)sizeof(LightRecord);
+    out[1] = (int)((const __private char *)&r.position - base);
+    out[2] = (int)((const __private char *)&r.kind - base);
+    out[3] = (int)((const __private char *)&r.direction - base);
+    out[4] = (int)((const __private char *)&r.radius - base);
+    out[5] = (int)((const __private char *)&r.axis_u - base);
+    out[6] = (int)((const __private char *)&r.spot_cos_half - base);
+    out[7] = (int)((const __private char *)&r.axis_v - base);
+    out[8] = (int)((const __private char *)&r.spot_smooth - base);
+    out[9] = (int)((const __private char *)&r.power - base);
+    out[10] = (int)((const __private char *)&r.sun_half_angle - base);
+}
