@@ -1,0 +1,56 @@
+"""The Blender edge of pbgi: settings, operators, panel, CLI command (everything that imports
+bpy). `register()` must succeed without pyopencl or any OpenCL platform: the panel then says
+why no bake can run."""
+
+from __future__ import annotations
+
+import bpy
+
+from . import operators, panel, properties
+
+_CLI_HANDLES: list = []
+_REGISTERED = False
+
+
+def _cli_command(argv: list[str]) -> int:
+    from .. import cli
+
+    return cli.main(argv)
+
+
+def register() -> None:
+    """Register classes and `Scene.pbgi`, and the `pbgi_bake` command (`blender -c`)."""
+    global _REGISTERED
+    if _REGISTERED:
+        return
+    properties.register()
+    for cls in operators.classes + panel.classes:
+        bpy.utils.register_class(cls)
+    register_cli = getattr(bpy.utils, "register_cli_command", None)
+    if register_cli is not None:
+        try:
+            _CLI_HANDLES.append(register_cli("pbgi_bake", _cli_command))
+        except Exception as exc:  # e.g. registered twice by another copy of the add-on
+            print(f"pbgi: could not register the 'pbgi_bake' command: {exc}")
+    _REGISTERED = True
+
+
+def unregister() -> None:
+    """Undo `register()` in reverse order."""
+    global _REGISTERED
+    if not _REGISTERED:
+        return
+    unregister_cli = getattr(bpy.utils, "unregister_cli_command", None)
+    while _CLI_HANDLES:
+        handle = _CLI_HANDLES.pop()
+        if unregister_cli is not None:
+            unregister_cli(handle)
+    for cls in reversed(operators.classes + panel.classes):
+        bpy.utils.unregister_class(cls)
+    properties.unregister()
+    _REGISTERED = False
+
+
+def is_registered() -> bool:
+    """True once `register()` ran (the CLI registers the add-on only when needed)."""
+    return _REGISTERED or hasattr(bpy.types.Scene, "pbgi")

@@ -1,0 +1,220 @@
+"""The glue between Blender and the engine: extract -> receivers -> bake -> write back.
+
+Three steps, so a later modal operator can run the middle one in a worker thread:
+
+- `prepare_bake()` (main thread, reads bpy only): settings snapshot, pre-flight checks, scene
+  extraction, one `vertex_receivers` set per target mesh, concatenated.
+- `run_bake()` (any thread, no bpy): `addon.core.bake.bake` on those arrays.
+- `finish_bake()` (main thread): split the result per object and write the color attributes.
+
+Nothing in the scene changes before `finish_bake()`, and that first checks every target again,
+so a failed or cancelled bake leaves the scene as it was. `bake_scene()` runs all three.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..core.errors import DeviceError, PbgiError
+from ..core.receivers import vertex_receivers
+from ..core.scene import Receivers
+from ..core.settings import BakeSettings
+from . import properties, writeback
+from .extract import BakeTarget, Extraction, extract_scene
+
+ProgressFn = Callable[[str, float], None]
+CancelFn = Callable[[], bool]
+
+
+@dataclass
+class BakeReport:
+    """What a finished bake did.
+
+    - `baked`: names of the objects whose mesh got the attribute.
+    - `messages`: warnings and notes for the user (skipped objects, fallbacks), in order.
+    - `stats`: the engine's stats ('surfels', 'receivers', 'nodes', 'device', 'seconds').
+    - `seconds`: wall time of the whole bake, extraction and write-back included.
+    """
+
+    baked: list[str] = field(default_factory=list)
+    messages: list[str] = field(default_factory=list)
+    stats: dict = field(default_factory=dict)
+    seconds: float = 0.0
+
+    def summary(self) -> str:
+        """One line for the status bar and the CLI."""
+        device = self.stats.get("device", "?")
+        return (f"pbgi: baked {len(self.baked)} object(s) in {self.seconds:.2f} s on {device} "
+                f"({self.stats.get('surfels', 0)} surfels, "
+                f"{self.stats.get('receivers', 0)} receivers)")
+
+
+@dataclass
+class _TargetSlice:
+    target: BakeTarget
+    start: int                  # first receiver of this target in the concatenated receivers
+    stop: int
+    corner_receiver: np.ndarray  # int32 (C,), receiver (relative to start) of each corner
+
+
+@dataclass
+class BakeJob:
+    """Everything one bake needs between its steps (see the module docstring)."""
+
+    values: dict[str, Any]
+    settings: BakeSettings
+    device: str | None
+    extraction: Extraction
+    receivers: Receivers
+    slices: list[_TargetSlice]
+    messages: list[str]
+    started: float
+    result: Any = None  # addon.core.bake.BakeResult once run_bake() is done
+
+
+def _shared_mesh_filter(targets: list[BakeTarget], messages: list[str]) -> list[BakeTarget]:
+    """One target per mesh datablock: a mesh shared by several objects holds one result."""
+    by_mesh: dict[int, list[BakeTarget]] = {}
+    for target in sorted(targets, key=lambda t: t.object_name):
+        by_mesh.setdefault(target.mesh.as_pointer(), []).append(target)
+    kept = []
+    for group in by_mesh.values():
+        kept.append(group[0])
+        if len(group) > 1:
+            others = ", ".join(f"'{t.object_name}'" for t in group[1:])
+            messages.append(f"Mesh '{group[0].mesh_name}' is shared by objects "
+                            f"'{group[0].object_name}', {others}; it holds one result, baked "
+                            f"where '{group[0].object_name}' is (make the mesh single-user to "
+                            f"bake each)")
+    return sorted(kept, key=lambda t: t.object_name)
+
+
+def prepare_bake(scene, depsgraph, settings_override: dict[str, Any] | None = None) -> BakeJob:
+    """Check settings and scene, extract it and build the receivers; changes nothing."""
+    started = time.perf_counter()
+    values = properties.snapshot(scene.pbgi, settings_override)
+    settings = properties.to_bake_settings(values)
+    if values["target"] == "IMAGE_TEXTURES":
+        raise PbgiError("The Image Textures target is not available in this version of pbgi; "
+                        "set Target to Color Attribute")
+    problem = properties.opencl_problem()
+    if problem:
+        raise DeviceError(problem)
+    name = str(values["attribute_name"])
+    want = None
+    if values["selected_only"]:
+        view_layer = depsgraph.view_layer
+
+        def want(obj) -> bool:
+            return obj.select_get(view_layer=view_layer)
+
+    extraction = extract_scene(scene, depsgraph, want_target=want)
+    messages = list(extraction.messages)
+    targets = _shared_mesh_filter(extraction.targets, messages)
+    if not targets:
+        what = "selected " if values["selected_only"] else ""
+        raise PbgiError(f"Nothing to bake: no {what}visible mesh objects with faces. "
+                        + ("Select the meshes to bake, or turn off Selected Only."
+                           if values["selected_only"] else
+                           "Add a mesh object with faces (objects hidden from render do not "
+                           "count)."))
+    for target in targets:
+        obj = scene.objects.get(target.object_name)
+        if obj is not None and obj.mode == "EDIT":
+            raise PbgiError(f"Object '{target.object_name}' is in Edit Mode; switch to Object "
+                            f"Mode before baking")
+        writeback.check_writable(target.mesh, name, overwrite=bool(values["overwrite"]),
+                                 object_name=target.object_name)
+        if target.projected:
+            messages.append(f"Object '{target.object_name}': its modifiers change the topology; "
+                            f"the original mesh's corners are baked at their nearest points on "
+                            f"the modified surface")
+
+    slices, parts, start = [], [], 0
+    for target in targets:
+        vr = vertex_receivers(target.position.astype(np.float32), target.corner_point,
+                              target.corner_normal, target.corner_albedo)
+        count = vr.receivers.count
+        slices.append(_TargetSlice(target, start, start + count, vr.corner_receiver))
+        parts.append(vr.receivers)
+        start += count
+    receivers = Receivers(
+        position=np.concatenate([r.position for r in parts]),
+        normal=np.concatenate([r.normal for r in parts]),
+        albedo=np.concatenate([r.albedo for r in parts]),
+    )
+    return BakeJob(values=values, settings=settings, device=properties.device_argument(values),
+                   extraction=extraction, receivers=receivers, slices=slices,
+                   messages=messages, started=started)
+
+
+def run_bake(job: BakeJob, progress: ProgressFn | None = None,
+             cancel: CancelFn | None = None) -> None:
+    """The engine's bake of `job` (numpy and OpenCL only: safe off the main thread)."""
+    from ..core import bake as core_bake  # the engine; imported late so the UI loads fast
+
+    result = core_bake.bake(job.extraction.scene, job.receivers, job.settings,
+                            device=job.device, progress=progress, cancel=cancel)
+    rgb = np.asarray(result.rgb)
+    if rgb.shape != (job.receivers.count, 3):
+        raise PbgiError(f"The engine returned {rgb.shape} values for {job.receivers.count} "
+                        f"receivers")
+    job.result = result
+
+
+def finish_bake(job: BakeJob) -> BakeReport:
+    """Write the result of `run_bake()` into every target mesh; returns the report."""
+    if job.result is None:
+        raise PbgiError("finish_bake() called before run_bake() finished")
+    name = str(job.values["attribute_name"])
+    domain = str(job.values["attribute_domain"])
+    for sl in job.slices:  # again: the scene may have changed while a modal bake ran
+        writeback.check_writable(sl.target.mesh, name, overwrite=bool(job.values["overwrite"]),
+                                 object_name=sl.target.object_name)
+        if len(sl.target.mesh.loops) != sl.corner_receiver.shape[0]:
+            raise PbgiError(f"Object '{sl.target.object_name}' changed during the bake; "
+                            f"bake again")
+    rgb = np.asarray(job.result.rgb, np.float32)
+    baked = []
+    for sl in job.slices:
+        corner_rgb = rgb[sl.start:sl.stop][sl.corner_receiver]
+        writeback.write_color_attribute(sl.target.mesh, name, domain, corner_rgb,
+                                        sl.target.corner_vertex)
+        baked.append(sl.target.object_name)
+    stats = dict(getattr(job.result, "stats", {}) or {})
+    return BakeReport(baked=baked, messages=list(job.messages), stats=stats,
+                      seconds=time.perf_counter() - job.started)
+
+
+def bake_scene(scene, depsgraph, settings_override: dict[str, Any] | None = None, *,
+               progress: ProgressFn | None = None,
+               cancel: CancelFn | None = None) -> BakeReport:
+    """Bake `scene` (evaluated in `depsgraph`) with its `scene.pbgi` settings, `settings_override`
+    (property name -> value) applied on top without changing the scene's settings.
+
+    Raises `PbgiError` (nothing written) on failure; returns a `BakeReport`.
+    """
+    job = prepare_bake(scene, depsgraph, settings_override)
+    run_bake(job, progress=progress, cancel=cancel)
+    return finish_bake(job)
+
+
+def console_progress(stream=None, min_interval: float = 0.5) -> ProgressFn:
+    """A progress callback that prints 'pbgi: <stage> <percent>' lines, at most one per
+    `min_interval` seconds except when the stage changes."""
+    state = {"stage": None, "t": 0.0}
+
+    def report(stage: str, fraction: float) -> None:
+        now = time.perf_counter()
+        if stage == state["stage"] and now - state["t"] < min_interval and fraction < 1.0:
+            return
+        state["stage"], state["t"] = stage, now
+        print(f"pbgi: {stage} {100.0 * fraction:5.1f}%", file=stream or sys.stdout, flush=True)
+
+    return report

@@ -1,0 +1,479 @@
+"""The evaluated depsgraph as the engine's `SceneArrays`, plus what write-back needs.
+
+How it works: we walk `depsgraph.object_instances`, so modifiers, geometry nodes, collection
+instances and curves/text (which appear as mesh instances of themselves) all arrive as
+evaluated meshes with their world matrix. Each mesh is read once with `foreach_get` (freed in
+`finally`), transformed in float64 (normals by the inverse transpose, winding swapped for a
+negative determinant), and only at the end shifted by the scene's center and rounded to float32,
+so an object 1e6 units from the origin keeps its precision.
+
+Mesh objects that may receive the bake become `BakeTarget`s: corners of the *original* mesh
+(the one a color attribute is written to) with world positions and normals. When modifiers keep
+the topology, the evaluated corners map one to one; when they change it (subdivision, array),
+each original corner is placed at its nearest point on the evaluated surface.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..core.scene import SceneArrays
+from . import lights as light_io
+from .materials import material_props
+
+GEOMETRY_TYPES = {"MESH", "CURVE", "SURFACE", "FONT", "META", "CURVES", "POINTCLOUD", "VOLUME"}
+_RELATIVE_AREA_EPS = 1e-12  # a triangle below this fraction of the object's diagonal^2 is empty
+
+
+@dataclass
+class BakeTarget:
+    """One mesh object whose original mesh data receives the bake.
+
+    - `object_name`, `mesh_name`: for messages; `mesh` is the original `bpy.types.Mesh`.
+    - `position`: float64 (K, 3), world position relative to `Extraction.origin`.
+    - `corner_point`: int64 (C,), row of `position` for each corner of the original mesh.
+    - `corner_normal`: float32 (C, 3), world unit normal of each corner.
+    - `corner_albedo`: float32 (C, 3), diffuse albedo of each corner's material.
+    - `corner_vertex`: int64 (C,), the original mesh's vertex of each corner (POINT domain).
+    - `vertex_count`: vertices of the original mesh.
+    - `projected`: True when modifiers change the topology and corners were projected.
+    """
+
+    object_name: str
+    mesh_name: str
+    mesh: object
+    position: np.ndarray
+    corner_point: np.ndarray
+    corner_normal: np.ndarray
+    corner_albedo: np.ndarray
+    corner_vertex: np.ndarray
+    vertex_count: int
+    projected: bool = False
+
+
+@dataclass
+class Extraction:
+    """What `extract_scene` found: the engine's input, the write-back targets and messages.
+
+    `origin` (float64 (3,)) was subtracted from every position in `scene` and `targets`.
+    `messages` are user-facing lines (skipped objects, fallbacks), each naming the object.
+    """
+
+    scene: SceneArrays
+    origin: np.ndarray
+    targets: list[BakeTarget] = field(default_factory=list)
+    messages: list[str] = field(default_factory=list)
+
+
+@dataclass
+class _MeshArrays:
+    """One evaluated mesh in its local space."""
+
+    co: np.ndarray              # float64 (V, 3)
+    corner_vertex: np.ndarray   # int64 (C,)
+    corner_normal: np.ndarray   # float64 (C, 3)
+    corner_slot: np.ndarray     # int64 (C,), material slot of the corner's face
+    tri_corners: np.ndarray     # int64 (T, 3)
+    tri_slot: np.ndarray        # int64 (T,)
+    polygon_count: int
+
+
+@dataclass
+class _Part:
+    name: str
+    world_co: np.ndarray        # float64 (V, 3)
+    corner_vertex: np.ndarray
+    corner_normal: np.ndarray   # float64 (C, 3) world unit
+    corner_material: np.ndarray  # int64 (C,), row of the scene's material table
+    tri_corners: np.ndarray     # int64 (T, 3), winding fixed, degenerate ones removed
+    tri_material: np.ndarray
+
+
+def _read_mesh(mesh) -> _MeshArrays:
+    nv, nc, npoly = len(mesh.vertices), len(mesh.loops), len(mesh.polygons)
+    co = np.empty(nv * 3, np.float32)
+    mesh.vertices.foreach_get("co", co)
+    corner_vertex = np.empty(nc, np.int32)
+    mesh.loops.foreach_get("vertex_index", corner_vertex)
+    normals = np.empty(nc * 3, np.float32)
+    if nc:
+        mesh.corner_normals.foreach_get("vector", normals)
+    loop_total = np.empty(npoly, np.int32)
+    mesh.polygons.foreach_get("loop_total", loop_total)
+    poly_slot = np.empty(npoly, np.int32)
+    mesh.polygons.foreach_get("material_index", poly_slot)
+    tris = mesh.loop_triangles
+    nt = len(tris)
+    tri_corners = np.empty(nt * 3, np.int32)
+    tris.foreach_get("loops", tri_corners)
+    tri_slot = np.empty(nt, np.int32)
+    tris.foreach_get("material_index", tri_slot)
+    return _MeshArrays(
+        co=co.reshape(-1, 3).astype(np.float64),
+        corner_vertex=corner_vertex.astype(np.int64),
+        corner_normal=normals.reshape(-1, 3).astype(np.float64),
+        corner_slot=np.repeat(poly_slot, loop_total).astype(np.int64),
+        tri_corners=tri_corners.reshape(-1, 3).astype(np.int64),
+        tri_slot=tri_slot.astype(np.int64),
+        polygon_count=npoly,
+    )
+
+
+def _unit(v: np.ndarray, fallback: np.ndarray | None = None) -> np.ndarray:
+    """Rows of `v` normalized; zero or non-finite rows become `fallback` (default +Z)."""
+    length = np.linalg.norm(v, axis=1, keepdims=True)
+    ok = np.isfinite(length) & (length > 1e-30)
+    out = np.where(ok, v / np.where(ok, length, 1.0), 0.0)
+    bad = ~ok[:, 0]
+    if np.any(bad):
+        out[bad] = (np.array([0.0, 0.0, 1.0]) if fallback is None else fallback[bad])
+    return out
+
+
+def _render_visible_collections(view_layer) -> set[str]:
+    """Names of the collections whose objects render in `view_layer` (not excluded, not
+    hidden from render, nor under such a collection)."""
+    visible: set[str] = set()
+
+    def walk(layer_collection, hidden: bool) -> None:
+        coll = layer_collection.collection
+        hidden = hidden or layer_collection.exclude or coll.hide_render
+        if not hidden:
+            visible.add(coll.name_full)
+        for child in layer_collection.children:
+            walk(child, hidden)
+
+    walk(view_layer.layer_collection, False)
+    return visible
+
+
+def _renders(obj, visible_collections: set[str] | None) -> bool:
+    """False when `obj` (original) is hidden from render, itself or through its collections."""
+    if obj.hide_render:
+        return False
+    if visible_collections is None:
+        return True
+    users = [c.name_full for c in obj.users_collection]
+    # Objects inside an instanced collection need not be in the view layer at all.
+    in_layer = [c for c in users if c in visible_collections or c.startswith("\0")]
+    return bool(in_layer) or not any(_linked_to_layer(c) for c in obj.users_collection)
+
+
+def _linked_to_layer(collection) -> bool:
+    # A collection that is not in the scene tree (only instanced) has no layer state.
+    return bool(collection.users_scene) or collection.name_full == "Scene Collection"
+
+
+class _MaterialTable:
+    """Rows of material albedo/emission, one per distinct material (row 0: no material)."""
+
+    def __init__(self, messages: list[str]):
+        self.keys: dict[str, int] = {}
+        self.names: list[str] = ["(no material)"]
+        self.albedo: list[tuple[float, float, float]] = [material_props(None).albedo]
+        self.emission: list[tuple[float, float, float]] = [(0.0, 0.0, 0.0)]
+        self.messages = messages
+
+    def row(self, material) -> int:
+        if material is None:
+            return 0
+        original = getattr(material, "original", None) or material
+        key = original.name_full
+        row = self.keys.get(key)
+        if row is None:
+            props = material_props(material)
+            self.messages.extend(props.warnings)
+            row = len(self.names)
+            self.keys[key] = row
+            self.names.append(original.name)
+            self.albedo.append(props.albedo)
+            self.emission.append(props.emission)
+        return row
+
+    def rows_for(self, obj, mesh) -> np.ndarray:
+        slots = [s.material for s in obj.material_slots]
+        if not slots:
+            slots = list(mesh.materials)
+        return np.array([self.row(m) for m in slots] or [0], np.int64)
+
+
+def _slot_rows(slot: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    # Blender clamps material indices to the last slot.
+    return rows[np.clip(slot, 0, rows.shape[0] - 1)]
+
+
+def _transform(arrays: _MeshArrays, matrix: np.ndarray, name: str, rows: np.ndarray,
+               messages: list[str]) -> _Part | None:
+    """World-space part of one instance, or None (with a message) when nothing is left."""
+    lin, offset = matrix[:3, :3], matrix[:3, 3]
+    det = float(np.linalg.det(lin))
+    if not np.isfinite(det) or abs(det) < 1e-30:
+        messages.append(f"Object '{name}' has a zero or invalid scale; skipped")
+        return None
+    world_co = arrays.co @ lin.T + offset
+    normal = _unit(arrays.corner_normal @ np.linalg.inv(lin))
+    tri = arrays.tri_corners
+    if det < 0:  # mirrored: keep (v1 - v0) x (v2 - v0) pointing outward
+        tri = tri[:, [0, 2, 1]]
+    p = world_co[arrays.corner_vertex[tri]]  # (T, 3, 3)
+    finite = np.all(np.isfinite(p), axis=(1, 2))
+    area = 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
+    good_co = world_co[np.all(np.isfinite(world_co), axis=1)]
+    diag = float(np.linalg.norm(good_co.max(0) - good_co.min(0))) if good_co.size else 0.0
+    empty = finite & ~(area > _RELATIVE_AREA_EPS * diag * diag)
+    keep = finite & ~empty
+    if np.any(~finite):
+        messages.append(f"Object '{name}': skipped {int(np.sum(~finite))} triangles with NaN "
+                        f"or infinite coordinates")
+    if np.any(empty):
+        messages.append(f"Object '{name}': skipped {int(np.sum(empty))} zero-area triangles")
+    if not np.any(keep):
+        messages.append(f"Object '{name}' has no faces with area; skipped")
+        return None
+    return _Part(name=name, world_co=world_co, corner_vertex=arrays.corner_vertex,
+                 corner_normal=normal, corner_material=_slot_rows(arrays.corner_slot, rows),
+                 tri_corners=tri[keep], tri_material=_slot_rows(arrays.tri_slot[keep], rows))
+
+
+def _fill_bad_normals(normal: np.ndarray, corner_vertex: np.ndarray) -> np.ndarray:
+    """Corners with no usable normal take the mean normal of their vertex's other corners."""
+    length = np.linalg.norm(normal, axis=1)
+    bad = ~(np.isfinite(length) & (length > 0.5))
+    if not np.any(bad):
+        return normal
+    good = ~bad
+    nv = int(corner_vertex.max()) + 1
+    mean = np.zeros((nv, 3))
+    np.add.at(mean, corner_vertex[good], normal[good])
+    return _unit(np.where(bad[:, None], mean[corner_vertex], normal))
+
+
+def _original_topology(mesh) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(vertex co, corner vertex, corner polygon, polygon center) of an original mesh."""
+    nv, nc, npoly = len(mesh.vertices), len(mesh.loops), len(mesh.polygons)
+    co = np.empty(nv * 3, np.float32)
+    mesh.vertices.foreach_get("co", co)
+    co = co.reshape(-1, 3).astype(np.float64)
+    corner_vertex = np.empty(nc, np.int32)
+    mesh.loops.foreach_get("vertex_index", corner_vertex)
+    loop_total = np.empty(npoly, np.int32)
+    mesh.polygons.foreach_get("loop_total", loop_total)
+    corner_polygon = np.repeat(np.arange(npoly), loop_total)
+    center = np.zeros((npoly, 3))
+    cv = corner_vertex.astype(np.int64)
+    np.add.at(center, corner_polygon, co[cv])
+    center /= np.maximum(loop_total, 1)[:, None]
+    return co, cv, corner_polygon, center
+
+
+def _project_corners(original, arrays: _MeshArrays) -> tuple[np.ndarray, np.ndarray,
+                                                            np.ndarray]:
+    """Original corners placed on the evaluated surface (all in local space).
+
+    Each corner is queried slightly inside its own face (toward the face center), so at a hard
+    edge every face's corners land on that face's side. Returns (position (C, 3), normal
+    (C, 3), evaluated triangle (C,)).
+    """
+    from mathutils import Vector
+    from mathutils.bvhtree import BVHTree
+
+    co, cv, corner_polygon, center = _original_topology(original)
+    tri_vertex = arrays.corner_vertex[arrays.tri_corners]
+    tree = BVHTree.FromPolygons([tuple(v) for v in arrays.co], tri_vertex.tolist(),
+                                all_triangles=True, epsilon=0.0)
+    query = co[cv] + 1e-3 * (center[corner_polygon] - co[cv])
+    position = np.empty_like(query)
+    tri_index = np.zeros(query.shape[0], np.int64)
+    for i, q in enumerate(query):
+        loc, _normal, index, _dist = tree.find_nearest(Vector(q))
+        if loc is None:
+            position[i], tri_index[i] = q, 0
+        else:
+            position[i], tri_index[i] = tuple(loc), index
+    # Interpolate the evaluated corner normals at the nearest points (barycentric).
+    p = arrays.co[tri_vertex[tri_index]]  # (C, 3, 3)
+    e1, e2, d = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0], position - p[:, 0]
+    d11, d12, d22 = (e1 * e1).sum(1), (e1 * e2).sum(1), (e2 * e2).sum(1)
+    d1, d2 = (d * e1).sum(1), (d * e2).sum(1)
+    den = d11 * d22 - d12 * d12
+    den = np.where(np.abs(den) > 1e-300, den, 1.0)
+    b1 = np.clip((d22 * d1 - d12 * d2) / den, 0.0, 1.0)
+    b2 = np.clip((d11 * d2 - d12 * d1) / den, 0.0, 1.0)
+    b0 = np.clip(1.0 - b1 - b2, 0.0, 1.0)
+    n = arrays.corner_normal[arrays.tri_corners[tri_index]]  # (C, 3, 3)
+    normal = b0[:, None] * n[:, 0] + b1[:, None] * n[:, 1] + b2[:, None] * n[:, 2]
+    return position, normal, tri_index
+
+
+def _same_topology(original, arrays: _MeshArrays) -> bool:
+    if (len(original.vertices) != arrays.co.shape[0]
+            or len(original.loops) != arrays.corner_vertex.shape[0]
+            or len(original.polygons) != arrays.polygon_count):
+        return False
+    cv = np.empty(len(original.loops), np.int32)
+    original.loops.foreach_get("vertex_index", cv)
+    return bool(np.array_equal(cv, arrays.corner_vertex))
+
+
+def _make_target(obj, arrays: _MeshArrays, matrix: np.ndarray, part: _Part,
+                 material_albedo: Callable[[np.ndarray], np.ndarray]) -> BakeTarget:
+    """The write-back target of mesh object `obj` (original), positions in world float64."""
+    mesh = obj.data
+    lin, offset = matrix[:3, :3], matrix[:3, 3]
+    if _same_topology(mesh, arrays):
+        normal = _fill_bad_normals(part.corner_normal, part.corner_vertex)
+        return BakeTarget(
+            object_name=obj.name, mesh_name=mesh.name, mesh=mesh, position=part.world_co,
+            corner_point=part.corner_vertex, corner_normal=normal.astype(np.float32),
+            corner_albedo=material_albedo(part.corner_material),
+            corner_vertex=part.corner_vertex, vertex_count=len(mesh.vertices))
+    local_pos, local_normal, tri_index = _project_corners(mesh, arrays)
+    normal = _unit(local_normal @ np.linalg.inv(lin))
+    cv = np.empty(len(mesh.loops), np.int32)
+    mesh.loops.foreach_get("vertex_index", cv)
+    corner_material = part.corner_material[arrays.tri_corners[tri_index, 0]]
+    return BakeTarget(
+        object_name=obj.name, mesh_name=mesh.name, mesh=mesh,
+        position=local_pos @ lin.T + offset, corner_point=np.arange(cv.shape[0]),
+        corner_normal=normal.astype(np.float32), corner_albedo=material_albedo(corner_material),
+        corner_vertex=cv.astype(np.int64), vertex_count=len(mesh.vertices), projected=True)
+
+
+def _instance_name(instance, obj) -> str:
+    parent = instance.parent
+    if instance.is_instance and parent is not None and parent.original != obj.original:
+        return f"{parent.original.name}/{obj.original.name}"
+    return obj.original.name
+
+
+def extract_scene(scene, depsgraph, *,
+                  want_target: Callable[[object], bool] | None = None) -> Extraction:
+    """Read `depsgraph` (evaluated for `scene`) into `SceneArrays` and bake targets.
+
+    `want_target(obj)` (original object) says which mesh objects receive the bake (default:
+    all); every visible object casts and bounces light either way.
+    """
+    messages: list[str] = []
+    view_layer = depsgraph.view_layer
+    visible = _render_visible_collections(view_layer) if view_layer is not None else None
+    materials = _MaterialTable(messages)
+    parts: list[_Part] = []
+    light_parts: list[dict] = []
+    target_specs: list[tuple[object, _MeshArrays, np.ndarray, _Part]] = []
+    cache: dict[tuple[int, int], tuple[_MeshArrays, np.ndarray] | None] = {}
+    mesh_owners: set[str] = set()
+    other_geometry: dict[str, str] = {}
+    hidden: set[str] = set()
+
+    for instance in depsgraph.object_instances:
+        obj = instance.object
+        original = obj.original
+        parent = instance.parent.original if instance.is_instance and instance.parent else None
+        if not _renders(original, visible) or (parent is not None and parent.hide_render):
+            hidden.add(original.name)
+            continue
+        matrix = np.array(instance.matrix_world, np.float64)
+        if obj.type == "LIGHT":
+            light = light_io.light_params(obj, matrix, messages)
+            if light is not None:
+                light_parts.append(light)
+            continue
+        if obj.type not in GEOMETRY_TYPES:
+            continue
+        if obj.type != "MESH":
+            # Curves, text, surfaces and metaballs come back as mesh instances of themselves.
+            other_geometry.setdefault(original.name, obj.type)
+            continue
+        mesh_owners.add(original.name)
+        name = _instance_name(instance, obj)
+        key = (obj.as_pointer(), obj.data.as_pointer() if obj.data else 0)
+        if key not in cache:
+            mesh = obj.to_mesh()
+            try:
+                if mesh is None or len(mesh.polygons) == 0:
+                    cache[key] = None
+                else:
+                    cache[key] = (_read_mesh(mesh), materials.rows_for(obj, mesh))
+            finally:
+                obj.to_mesh_clear()
+        entry = cache[key]
+        if entry is None:
+            messages.append(f"Object '{name}' has no faces; skipped")
+            continue
+        arrays, rows = entry
+        part = _transform(arrays, matrix, name, rows, messages)
+        if part is None:
+            continue
+        parts.append(part)
+        is_target = (not instance.is_instance and original.type == "MESH"
+                     and (want_target is None or want_target(original)))
+        if is_target:
+            target_specs.append((original, arrays, matrix, part))
+
+    for name, kind in sorted(other_geometry.items()):
+        if name not in mesh_owners:
+            messages.append(f"Object '{name}' ({kind.lower()}) has no faces; skipped")
+    if view_layer is not None:
+        for obj in view_layer.objects:
+            if (obj.type in GEOMETRY_TYPES and obj.name not in hidden
+                    and obj.name not in mesh_owners and obj.name not in other_geometry
+                    and not obj.hide_render and not obj.visible_get(view_layer=view_layer)):
+                messages.append(f"Object '{obj.name}' is hidden in the viewport, so it is left "
+                                f"out of the bake; unhide it to include it")
+
+    albedo_table = np.asarray(materials.albedo, np.float32)
+    targets = [_make_target(obj, arrays, matrix, part, lambda rows: albedo_table[rows])
+               for obj, arrays, matrix, part in target_specs]
+    origin = _scene_origin(parts)
+    scene_arrays = _scene_arrays(parts, materials, light_parts, origin, scene, messages)
+    for target in targets:
+        target.position = target.position - origin
+    if (scene_arrays.lights.count == 0 and not np.any(scene_arrays.material_emission > 0)
+            and not np.any(scene_arrays.world_color > 0)):
+        messages.append("The scene has no lights, no emissive materials and a black world: "
+                        "the baked light will be black")
+    return Extraction(scene=scene_arrays, origin=origin, targets=targets, messages=messages)
+
+
+def _scene_origin(parts: list[_Part]) -> np.ndarray:
+    """Center of all finite triangle vertices (float64); positions are stored relative to it."""
+    if not parts:
+        return np.zeros(3)
+    lo = np.full(3, np.inf)
+    hi = np.full(3, -np.inf)
+    for part in parts:
+        used = part.world_co[np.unique(part.corner_vertex[part.tri_corners])]
+        lo = np.minimum(lo, used.min(0))
+        hi = np.maximum(hi, used.max(0))
+    return 0.5 * (lo + hi)
+
+
+def _scene_arrays(parts: list[_Part], materials: _MaterialTable, light_parts: list[dict],
+                  origin: np.ndarray, scene, messages: list[str]) -> SceneArrays:
+    lights = light_io.lights_table(light_parts, origin)
+    if parts:
+        vertices = np.concatenate([(p.world_co - origin)[p.corner_vertex[p.tri_corners]]
+                                   for p in parts])
+        normals = np.concatenate([p.corner_normal[p.tri_corners] for p in parts])
+        material = np.concatenate([p.tri_material for p in parts])
+        owner = np.concatenate([np.full(p.tri_corners.shape[0], i) for i, p in enumerate(parts)])
+    else:
+        vertices = np.zeros((0, 3, 3))
+        normals = np.zeros((0, 3, 3))
+        material = owner = np.zeros(0, np.int64)
+    return SceneArrays(
+        triangle_vertices=vertices.astype(np.float32),
+        triangle_normals=normals.astype(np.float32),
+        triangle_material=material.astype(np.int32),
+        material_albedo=np.asarray(materials.albedo, np.float32),
+        material_emission=np.asarray(materials.emission, np.float32),
+        lights=lights,
+        world_color=light_io.world_color(scene, messages),
+        triangle_object=owner.astype(np.int32),
+        object_names=tuple(p.name for p in parts),
+        material_names=tuple(materials.names),
+    )
+

@@ -1,0 +1,254 @@
+"""The scene settings `bpy.types.Scene.pbgi` (names and defaults: shared/INTERFACE.md).
+
+`snapshot()` copies them into a plain dict so a bake (and a CLI override) never writes to the
+user's settings; `to_bake_settings()` maps a snapshot onto the engine's `BakeSettings`.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import bpy
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
+
+from ..core.errors import PbgiError
+from ..core.settings import BakeSettings
+
+# OpenCL devices -------------------------------------------------------------------------------
+# Blender keeps only pointers to the strings an enum callback returns, so the item list must
+# outlive the call: it lives here and is rebuilt only by `refresh_devices()`.
+_DEVICE_ITEMS: list[tuple[str, str, str]] = []
+_DEVICE_PROBLEM: str | None = None
+
+
+def refresh_devices() -> list[tuple[str, str, str]]:
+    """Query OpenCL again and rebuild the `device` enum items; never raises."""
+    global _DEVICE_PROBLEM
+    items = [("AUTO", "Automatic", "Prefer a GPU, fall back to the CPU (PoCL) last")]
+    problem = None
+    try:
+        from ..core import cl_runtime
+
+        devices = cl_runtime.list_devices()
+        for info in devices:
+            items.append((info.id, info.name, info.label))
+        if not devices:
+            why = getattr(cl_runtime, "_IMPORT_ERROR", None)
+            problem = ("No OpenCL device found" + (f" (pyopencl: {why})" if why else "")
+                       + ". Install a GPU driver with OpenCL support, or PoCL for the CPU.")
+    except Exception as exc:  # a broken ICD must not stop the add-on from registering
+        problem = f"OpenCL is unavailable: {exc}"
+    _DEVICE_ITEMS[:] = items
+    _DEVICE_PROBLEM = problem
+    return _DEVICE_ITEMS
+
+
+def opencl_problem() -> str | None:
+    """Why no bake can run on this machine (no OpenCL device), or None when one exists."""
+    if not _DEVICE_ITEMS:
+        refresh_devices()
+    return _DEVICE_PROBLEM
+
+
+def _device_items(_self, _context):
+    return _DEVICE_ITEMS if _DEVICE_ITEMS else refresh_devices()
+
+
+def _keep_even(self, _context) -> None:
+    # The raster cube needs an even face edge; round up instead of refusing (the UI steps by 2).
+    if self.raster_resolution % 2:
+        self.raster_resolution += 1
+
+
+# The settings ---------------------------------------------------------------------------------
+class PBGI_SceneSettings(bpy.types.PropertyGroup):
+    """pbgi bake settings of one scene."""
+
+    target: EnumProperty(
+        name="Target",
+        description="Where the baked light goes",
+        items=[
+            ("VERTEX_COLORS", "Color Attribute",
+             "A color attribute on each baked mesh (per vertex or per face corner)"),
+            ("IMAGE_TEXTURES", "Image Textures",
+             "One float image per baked object, in its UV map"),
+        ],
+        default="VERTEX_COLORS",
+    )
+    use_pass_direct: BoolProperty(
+        name="Direct",
+        description="Include light arriving straight from lamps, emissive surfaces and the "
+                    "world (as in Cycles' Diffuse bake)",
+        default=False,
+    )
+    use_pass_indirect: BoolProperty(
+        name="Indirect",
+        description="Include light that arrives after at least one diffuse bounce "
+                    "(color bleeding)",
+        default=True,
+    )
+    use_pass_color: BoolProperty(
+        name="Color",
+        description="Multiply by the surface's diffuse albedo (alone: bake the albedo)",
+        default=False,
+    )
+    bounces: IntProperty(
+        name="Bounces",
+        description="Number of indirect diffuse bounces",
+        default=1, min=1, max=8,
+    )
+    attribute_name: StringProperty(
+        name="Attribute",
+        description="Name of the color attribute written on each baked mesh",
+        default="PBGI",
+    )
+    attribute_domain: EnumProperty(
+        name="Domain",
+        description="Domain of the color attribute",
+        items=[
+            ("CORNER", "Face Corner", "One value per face corner: hard edges stay hard"),
+            ("POINT", "Vertex", "One value per vertex: the mean of its corners"),
+        ],
+        default="CORNER",
+    )
+    image_size: IntProperty(
+        name="Image Size",
+        description="Width and height in pixels of each baked image",
+        default=1024, min=8, max=16384, soft_min=64, soft_max=8192,
+    )
+    margin: IntProperty(
+        name="Margin",
+        description="How many pixels baked texels are extended past UV island borders",
+        default=16, min=0, max=256, soft_max=64, subtype="PIXEL",
+    )
+    uv_layer: StringProperty(
+        name="UV Map",
+        description="UV map to bake into; empty means each object's active UV map",
+        default="",
+    )
+    selected_only: BoolProperty(
+        name="Selected Only",
+        description="Bake only the selected mesh objects; all visible objects still cast and "
+                    "bounce light",
+        default=False,
+    )
+    max_solid_angle: FloatProperty(
+        name="Max Solid Angle",
+        description="Cluster acceptance threshold in steradians: a cluster that looks smaller "
+                    "than this is drawn as one; smaller is slower and more accurate",
+        default=0.03, min=1e-4, max=1.0, soft_min=0.003, soft_max=0.3, precision=4, step=0.1,
+    )
+    device: EnumProperty(
+        name="Device",
+        description="OpenCL device that runs the bake; Automatic prefers a GPU",
+        items=_device_items,
+        default=0,
+    )
+    # Advanced ---------------------------------------------------------------------------------
+    surfel_budget: IntProperty(
+        name="Surfel Budget",
+        description="Target number of surface disks (surfels) when Surfel Size is 0; more is "
+                    "slower and resolves finer detail",
+        default=100_000, min=16, max=50_000_000, soft_min=1000, soft_max=2_000_000,
+    )
+    surfel_size: FloatProperty(
+        name="Surfel Size",
+        description="Surfel diameter in scene units; 0 derives it from the Surfel Budget",
+        default=0.0, min=0.0, max=1e9, soft_max=1.0, subtype="DISTANCE", unit="LENGTH",
+    )
+    raster_resolution: IntProperty(
+        name="Raster Resolution",
+        description="Pixels along each face edge of the raster cube every receiver gathers "
+                    "into (even); higher is slower and resolves finer occlusion",
+        default=8, min=4, max=32, step=2, update=_keep_even,
+    )
+    light_samples: IntProperty(
+        name="Light Samples",
+        description="Shadow rays per lamp with an extent (area lights, soft point and spot "
+                    "lights, sun with an angle)",
+        default=16, min=1, max=1024, soft_max=256,
+    )
+    world_samples: IntProperty(
+        name="World Samples",
+        description="Occlusion rays per surfel for the world color",
+        default=64, min=1, max=4096, soft_max=1024,
+    )
+    overwrite: BoolProperty(
+        name="Overwrite",
+        description="Replace an existing color attribute of the same name that pbgi did not "
+                    "make (off: such a name is an error and nothing is written)",
+        default=False,
+    )
+
+    def snapshot(self) -> dict[str, Any]:
+        """Every setting as a plain value (see `snapshot`)."""
+        return snapshot(self)
+
+    def to_bake_settings(self) -> BakeSettings:
+        """The engine's view of these settings."""
+        return to_bake_settings(snapshot(self))
+
+
+SETTING_NAMES: tuple[str, ...] = (
+    "target", "use_pass_direct", "use_pass_indirect", "use_pass_color", "bounces",
+    "attribute_name", "attribute_domain", "image_size", "margin", "uv_layer", "selected_only",
+    "max_solid_angle", "device", "surfel_budget", "surfel_size", "raster_resolution",
+    "light_samples", "world_samples", "overwrite",
+)
+
+
+def snapshot(settings: PBGI_SceneSettings, override: dict[str, Any] | None = None
+             ) -> dict[str, Any]:
+    """A dict of every setting, with `override` applied; unknown override names are an error.
+
+    The bake reads this copy, so a CLI override (`--bounces 4`) never changes the saved scene.
+    """
+    values = {name: getattr(settings, name) for name in SETTING_NAMES}
+    for key, value in (override or {}).items():
+        if key not in values:
+            raise PbgiError(f"Unknown pbgi setting {key!r}; known: {', '.join(SETTING_NAMES)}")
+        values[key] = value
+    return values
+
+
+def to_bake_settings(values: dict[str, Any]) -> BakeSettings:
+    """Map a settings snapshot onto `BakeSettings`; invalid values become a `PbgiError`."""
+    try:
+        return BakeSettings(
+            use_direct=bool(values["use_pass_direct"]),
+            use_indirect=bool(values["use_pass_indirect"]),
+            use_color=bool(values["use_pass_color"]),
+            bounces=int(values["bounces"]),
+            max_solid_angle=float(values["max_solid_angle"]),
+            surfel_budget=int(values["surfel_budget"]),
+            surfel_size=float(values["surfel_size"]),
+            raster_resolution=int(values["raster_resolution"]),
+            light_samples=int(values["light_samples"]),
+            world_samples=int(values["world_samples"]),
+        )
+    except ValueError as exc:
+        raise PbgiError(f"Invalid pbgi setting: {exc}") from exc
+
+
+def device_argument(values: dict[str, Any]) -> str | None:
+    """The engine's `device` argument: None for AUTO."""
+    device = values.get("device") or "AUTO"
+    return None if device == "AUTO" else str(device)
+
+
+classes = (PBGI_SceneSettings,)
+
+
+def register() -> None:
+    refresh_devices()
+    for cls in classes:
+        bpy.utils.register_class(cls)
+    bpy.types.Scene.pbgi = bpy.props.PointerProperty(
+        type=PBGI_SceneSettings, name="pbgi", description="pbgi bake settings")
+
+
+def unregister() -> None:
+    if hasattr(bpy.types.Scene, "pbgi"):
+        del bpy.types.Scene.pbgi
+    for cls in reversed(classes):
+        bpy.utils.unregister_class(cls)
