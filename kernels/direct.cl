@@ -5,9 +5,11 @@
  * holds the numpy twin `direct_light_reference`, which follows this file step by step.
  *
  * Every light is "exact unshadowed irradiance x weighted visible fraction":
- *   - point/spot: E = I cos / d^2 with I = P / (4 pi); a sphere of `radius` lit from outside
- *     gives the same value, and its shadow is the visible fraction of stratified directions in
- *     the cone it subtends (weights: receiver cosine x spot attenuation).
+ *   - point/spot: E = I cos / d^2 with I = P / (4 pi). With a `radius`, by default (Blender's
+ *     "Soft Falloff") the light is a disk of that radius facing the point, E = I cos /
+ *     (d^2 + r^2), shadowed by stratified points on the disk; as a sphere (flag) lit from
+ *     outside it gives I cos / d^2, shadowed by stratified directions in the cone it subtends.
+ *     Weights are receiver cosines (x light cosine / t^2 on the disk) x spot attenuation.
  *   - sun: E = S cos; soft shadows from stratified directions in the cone of `sun_half_angle`.
  *   - area (rectangle, ellipse): radiance L = P / (pi A) from the emitting side only; E from
  *     Lambert's polygon formula clipped to the receiver's upper hemisphere (an ellipse is an
@@ -49,7 +51,12 @@ typedef struct {
     float spot_smooth;
     float power[3];
     float sun_half_angle;
+    int flags;   /* PBGI_LIGHT_FLAG_* */
 } LightRecord;
+
+/* Point/spot with radius: a sphere (Blender's "Soft Falloff" off) instead of the default
+ * facing disk (Cycles kernel/light/spot.h: `is_sphere`). */
+#define PBGI_LIGHT_FLAG_SPHERE 1
 
 static inline float3 f3(const float *v)
 {
@@ -277,19 +284,19 @@ static float3 light_contribution(const LightRecord *lt, int li, float3 p, float3
         if (cosb <= 0.0f)
             return (float3)(0.0f);
         const int spot = lt->kind == PBGI_LIGHT_SPOT;
+        const int sphere = (lt->flags & PBGI_LIGHT_FLAG_SPHERE) != 0;
         const float3 vo = c - org;
         const float do2 = dot(vo, vo);
         const float dist_o = sqrt(do2);
+        const float3 axis = vo / dist_o;
         const float r = lt->radius;
         float frac;
-        if (r <= 0.0f || do2 <= r * r) {
+        if (r <= 0.0f || (sphere && do2 <= r * r)) {
             /* Hard (or the point is inside the sphere): one ray to the center. */
-            const float3 w = vo / dist_o;
-            frac = spot ? spot_attenuation(lt, -w) : 1.0f;
-            if (frac > 0.0f && bvh_occluded(org, w, dist_o, nodes, node_count, tris, error))
+            frac = spot ? spot_attenuation(lt, -axis) : 1.0f;
+            if (frac > 0.0f && bvh_occluded(org, axis, dist_o, nodes, node_count, tris, error))
                 frac = 0.0f;
-        } else {
-            const float3 axis = vo / dist_o;
+        } else if (sphere) {
             const float sin2 = r * r / do2;
             const float omc = sin2 / (1.0f + sqrt(1.0f - sin2));
             float num = 0.0f, den = 0.0f;
@@ -308,9 +315,32 @@ static float3 light_contribution(const LightRecord *lt, int li, float3 p, float3
                     num += cw * att;
             }
             frac = den > 0.0f ? num / den : 1.0f;
+        } else {
+            /* Soft falloff (Blender's default): a disk of `radius` through the center, facing
+             * the point. Samples on it, weighted by cos_r cos_l / t^2 (area measure). */
+            float3 t, b;
+            onb(axis, &t, &b);
+            float num = 0.0f, den = 0.0f;
+            for (int k = 0; k < samples; ++k) {
+                const float2 dk = concentric_disk(sample2(k, samples, rot)) * r;
+                const float3 dq = vo + t * dk.x + b * dk.y;
+                const float t2 = dot(dq, dq);
+                const float tinv = rsqrt(t2);
+                const float3 w = dq * tinv;
+                const float wgt = fmax(dot(n, w), 0.0f) * fmax(dot(axis, w), 0.0f) / t2;
+                den += wgt;
+                const float att = spot ? spot_attenuation(lt, -w) : 1.0f;
+                if (wgt * att > 0.0f
+                    && !bvh_occluded(org, w, t2 * tinv, nodes, node_count, tris, error))
+                    num += wgt * att;
+            }
+            frac = den > 0.0f ? num / den : 1.0f;
         }
-        /* E / pi = P / (4 pi) * cos / d^2 / pi. */
-        return power * (cosb * frac / (4.0f * PBGI_PI * PBGI_PI * d2));
+        /* E / pi = I cos / d^2 / pi with I = P / (4 pi); the soft-falloff disk of radius r
+         * (radiance I / (pi r^2)) gives I cos / (d^2 + r^2) while the disk is above the
+         * tangent plane (its irradiance vector points along the axis). */
+        const float dd = sphere ? d2 : d2 + r * r;
+        return power * (cosb * frac / (4.0f * PBGI_PI * PBGI_PI * dd));
     }
 
     /* Area lights: rectangle or ellipse, emitting towards `direction` only. */
@@ -425,4 +455,5 @@ __kernel void direct_light_layout(__global int *out)
     out[8] = (int)((const __private char *)&r.spot_smooth - base);
     out[9] = (int)((const __private char *)&r.power - base);
     out[10] = (int)((const __private char *)&r.sun_half_angle - base);
+    out[11] = (int)((const __private char *)&r.flags - base);
 }

@@ -60,17 +60,38 @@ LIGHT_RECORD_DTYPE = np.dtype(
         ("spot_smooth", np.float32),
         ("power", np.float32, (3,)),
         ("sun_half_angle", np.float32),
+        ("flags", np.int32),        # LIGHT_FLAG_* bits
     ],
     align=False,
 )
-assert LIGHT_RECORD_DTYPE.itemsize == 80
+assert LIGHT_RECORD_DTYPE.itemsize == 84
+LIGHT_FLAG_SPHERE = 1  # point/spot with radius is a sphere (Blender's "Soft Falloff" off)
 
 
-def light_records(lights: Lights) -> np.ndarray:
+def soft_falloff_of(lights: Lights, soft_falloff=None) -> np.ndarray:
+    """bool (L,): which point/spot lights use Blender's "Soft Falloff" (a disk of `radius`
+    facing the point; Blender's default) rather than a sphere.
+
+    Taken from `soft_falloff` if given, else from a `Lights.soft_falloff` field if the table has
+    one, else True for all (the default of Blender 4.2+ lights).
+    """
+    if soft_falloff is None:
+        soft_falloff = getattr(lights, "soft_falloff", None)
+    if soft_falloff is None:
+        return np.ones(lights.count, bool)
+    arr = np.asarray(soft_falloff, bool).reshape(-1)
+    if arr.shape[0] != lights.count:
+        raise ValueError(f"soft_falloff: expected {lights.count} values, got {arr.shape[0]}")
+    return arr
+
+
+def light_records(lights: Lights, soft_falloff=None) -> np.ndarray:
     """`lights` as LIGHT_RECORD_DTYPE (L,) rows, in table order."""
     rec = np.zeros(lights.count, LIGHT_RECORD_DTYPE)
     for key in LIGHT_RECORD_DTYPE.names:
-        rec[key] = getattr(lights, key)
+        if key != "flags":
+            rec[key] = getattr(lights, key)
+    rec["flags"] = np.where(soft_falloff_of(lights, soft_falloff), 0, LIGHT_FLAG_SPHERE)
     return rec
 
 
@@ -130,12 +151,13 @@ def rays_per_point(scene: SceneArrays, settings: BakeSettings) -> int:
 def direct_light(rt, scene: SceneArrays, position, normal, settings: BakeSettings, *,
                  bvh: TriangleBVH | None = None,
                  cancel: Callable[[], bool] | None = None,
-                 batch_points: int | None = None) -> np.ndarray:
+                 soft_falloff=None, batch_points: int | None = None) -> np.ndarray:
     """E / pi from every lamp and the world at each point, with shadows. float32 (N, 3), RGB.
 
     `position`, `normal`: float (N, 3), world space, unit normals (normalized again on the
     device). `bvh` may be passed to reuse one built for `scene`. `cancel()` is called before
-    each batch; True raises `BakeCancelled`. `batch_points` overrides the batch size (tests).
+    each batch; True raises `BakeCancelled`. `soft_falloff`: bool (L,), see `soft_falloff_of`.
+    `batch_points` overrides the batch size (tests).
     """
     p, n = _check_points(position, normal)
     count = p.shape[0]
@@ -146,7 +168,7 @@ def direct_light(rt, scene: SceneArrays, position, normal, settings: BakeSetting
         raise PbgiError(f"The shadow-ray BVH is {bvh.depth} levels deep, more than the "
                         f"traversal stack of {BVH_STACK_SIZE}; split the scene.")
     kernel = rt.kernel("direct.cl", "direct_light", kernel_defines())
-    lights = light_records(scene.lights)
+    lights = light_records(scene.lights, soft_falloff)
     world = scene.world_color
     d_pos, d_nrm = rt.to_device(p), rt.to_device(n)
     d_nodes, d_tris = rt.to_device(bvh.nodes), rt.to_device(bvh.triangles)
@@ -371,8 +393,8 @@ def _ratio(num: np.ndarray, den: np.ndarray) -> np.ndarray:
         return np.where(den > 0, num / den, 1.0)
 
 
-def direct_light_reference(scene: SceneArrays, position, normal,
-                           settings: BakeSettings) -> np.ndarray:
+def direct_light_reference(scene: SceneArrays, position, normal, settings: BakeSettings, *,
+                           soft_falloff=None) -> np.ndarray:
     """Slow numpy twin of `direct_light` (no BVH): float32 (N, 3). For tests on small inputs."""
     p32, n32 = _check_points(position, normal)
     count = p32.shape[0]
@@ -381,6 +403,7 @@ def direct_light_reference(scene: SceneArrays, position, normal,
         return out.astype(np.float32)
     tris = TriangleBVH.build(scene).triangles[:, :, :3].astype(np.float64)
     lights = scene.lights
+    sphere = ~soft_falloff_of(lights, soft_falloff)
     p = p32.astype(np.float64)
     n = _unit(n32.astype(np.float64))
     org = p + n * float(np.float32(shadow_epsilon(scene, p32)))
@@ -417,27 +440,37 @@ def direct_light_reference(scene: SceneArrays, position, normal,
             axis = vo / dist_o[:, None]
             r = float(lights.radius[li])
             spot = kind == LIGHT_SPOT
-            hard = (r <= 0) | (do2 <= r * r)
+            hard = (r <= 0) | (sphere[li] & (do2 <= r * r))
             frac = np.zeros(count)
             if np.any(hard):
                 h = np.flatnonzero(hard)
                 att = _spot_attenuation(lights, li, -axis[h]) if spot else np.ones(h.size)
                 frac[h] = _visible_weight(org[h], axis[h][:, None], dist_o[h][:, None],
                                           att[:, None], tris)
-            if not np.all(hard):
-                s = np.flatnonzero(~hard)
+            s = np.flatnonzero(~hard)
+            if s.size and sphere[li]:
                 sin2 = r * r / do2[s]
                 omc = sin2 / (1.0 + np.sqrt(1.0 - sin2))
                 w = _cone_directions(axis[s], omc, _concentric_disk(_samples2(ks, rot[s])))
-                cw = np.maximum(_dot(n[s, None], w), 0.0)
-                att = _spot_attenuation(lights, li, -w) if spot else np.ones_like(cw)
+                wgt = np.maximum(_dot(n[s, None], w), 0.0)
                 tc = _dot(vo[s, None], w)
                 tmax = tc - np.sqrt(np.maximum(r * r - (do2[s, None] - tc * tc), 0.0))
-                # Attenuated visible weight over the unattenuated one: the spot cone scales the
+            elif s.size:
+                t, b = _onb(axis[s])
+                dk = _concentric_disk(_samples2(ks, rot[s])) * r
+                dq = vo[s, None] + t[:, None] * dk[..., :1] + b[:, None] * dk[..., 1:]
+                tmax = np.linalg.norm(dq, axis=-1)
+                w = dq / tmax[..., None]
+                wgt = (np.maximum(_dot(n[s, None], w), 0.0)
+                       * np.maximum(_dot(axis[s, None], w), 0.0) / tmax**2)
+            if s.size:
+                # The spot cone scales the visible weight, not the total: it multiplies the
                 # analytic (cone-free) irradiance.
-                num = _visible_weight(org[s], w, tmax, cw * att, tris)
-                frac[s] = _ratio(num, cw.sum(axis=1))
-            e = np.where((cosb > 0) & (d2 > 0), cosb * frac / (4 * np.pi**2 * d2), 0.0)
+                att = _spot_attenuation(lights, li, -w) if spot else np.ones_like(wgt)
+                num = _visible_weight(org[s], w, tmax, wgt * att, tris)
+                frac[s] = _ratio(num, wgt.sum(axis=1))
+            dd = d2 if sphere[li] else d2 + r * r
+            e = np.where((cosb > 0) & (d2 > 0), cosb * frac / (4 * np.pi**2 * dd), 0.0)
             out += e[:, None] * power
         else:
             c = lights.position[li].astype(np.float64)
