@@ -15,7 +15,7 @@ _REGISTERED = False
 def _cli_command(argv: list[str]) -> int:
     from .. import cli
 
-    return cli.main(argv)
+    return cli.main(argv, prog="blender -b -c pbgi_bake")
 
 
 def register() -> None:

@@ -150,21 +150,17 @@ def _render_visible_collections(view_layer) -> set[str]:
     return visible
 
 
-def _renders(obj, visible_collections: set[str] | None) -> bool:
-    """False when `obj` (original) is hidden from render, itself or through its collections."""
+def _renders(obj, visible_collections: set[str] | None, is_instance: bool) -> bool:
+    """False when `obj` (original) is hidden from render, itself or through its collections.
+
+    An instance's object may sit in a collection that is not in the view layer at all (only
+    instanced), so for instances only the object's own flag counts.
+    """
     if obj.hide_render:
         return False
-    if visible_collections is None:
+    if is_instance or visible_collections is None:
         return True
-    users = [c.name_full for c in obj.users_collection]
-    # Objects inside an instanced collection need not be in the view layer at all.
-    in_layer = [c for c in users if c in visible_collections or c.startswith("\0")]
-    return bool(in_layer) or not any(_linked_to_layer(c) for c in obj.users_collection)
-
-
-def _linked_to_layer(collection) -> bool:
-    # A collection that is not in the scene tree (only instanced) has no layer state.
-    return bool(collection.users_scene) or collection.name_full == "Scene Collection"
+    return any(c.name_full in visible_collections for c in obj.users_collection)
 
 
 class _MaterialTable:
@@ -372,7 +368,8 @@ def extract_scene(scene, depsgraph, *,
         obj = instance.object
         original = obj.original
         parent = instance.parent.original if instance.is_instance and instance.parent else None
-        if not _renders(original, visible) or (parent is not None and parent.hide_render):
+        if (not _renders(original, visible, instance.is_instance)
+                or (parent is not None and parent.hide_render)):
             hidden.add(original.name)
             continue
         matrix = np.array(instance.matrix_world, np.float64)
@@ -420,7 +417,8 @@ def extract_scene(scene, depsgraph, *,
         for obj in view_layer.objects:
             if (obj.type in GEOMETRY_TYPES and obj.name not in hidden
                     and obj.name not in mesh_owners and obj.name not in other_geometry
-                    and not obj.hide_render and not obj.visible_get(view_layer=view_layer)):
+                    and _renders(obj, visible, False)
+                    and not obj.visible_get(view_layer=view_layer)):
                 messages.append(f"Object '{obj.name}' is hidden in the viewport, so it is left "
                                 f"out of the bake; unhide it to include it")
 
