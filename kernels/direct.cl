@@ -20,7 +20,8 @@
  * Samples are a Hammersley set rotated (Cranley-Patterson) by a hash of the point's position and
  * the light index: deterministic, independent of batching, noise-free looking.
  *
- * Options (-D): PBGI_LIGHT_* (addon/core/scene.py), BVH_STACK_SIZE, AREA_NGON.
+ * Options (-D): PBGI_LIGHT_* (addon/core/scene.py), BVH_STACK_SIZE, AREA_NGON,
+ *   SPOT_RINGS, SPOT_SECTORS.
  */
 #include "bvh.h"
 
@@ -31,6 +32,13 @@
 
 #ifndef AREA_NGON
 #define AREA_NGON 32
+#endif
+
+#ifndef SPOT_RINGS
+#define SPOT_RINGS 16
+#endif
+#ifndef SPOT_SECTORS
+#define SPOT_SECTORS 16
 #endif
 
 #define PBGI_PI 3.14159265358979f
@@ -238,6 +246,66 @@ static inline float area_of(const LightRecord *lt)
     return lt->kind == PBGI_LIGHT_AREA_RECT ? 4.0f * a : PBGI_PI * a;
 }
 
+/* Sample at unit-disk point d of a point/spot light with radius r seen from the ray origin (vo = center - org,
+ * axis = unit vo, (t, b) completing it, omc = 1 - cos of the sphere's half angle). Sphere:
+ * a direction uniform in the cone it subtends, weight = receiver cosine. Soft-falloff disk
+ * (facing the point): a point uniform on it, weight = cos_r cos_l / t^2. Sets the unit
+ * direction *w and the shadow-ray length *tmax. */
+static inline float point_light_sample(int sphere, float r, float3 n, float3 vo, float3 axis,
+                                       float3 t, float3 b, float omc, float2 d, float3 *w,
+                                       float *tmax)
+{
+    if (sphere) {
+        *w = cone_direction(axis, omc, d);
+        /* Distance to the near side of the sphere along w. */
+        const float tc = dot(vo, *w);
+        *tmax = tc - sqrt(fmax(r * r - (dot(vo, vo) - tc * tc), 0.0f));
+        return fmax(dot(n, *w), 0.0f);
+    }
+    const float3 dq = vo + (t * d.x + b * d.y) * r;
+    const float t2 = dot(dq, dq);
+    const float tinv = rsqrt(t2);
+    *w = dq * tinv;
+    *tmax = t2 * tinv;
+    return fmax(dot(n, *w), 0.0f) * fmax(dot(axis, *w), 0.0f) / t2;
+}
+
+/* Fraction of a soft spot's weight (point_light_sample) that its cone lets through:
+ * sum(weight x attenuation) / sum(weight) over a fixed polar grid of SPOT_RINGS x SPOT_SECTORS
+ * equal-area cells. Exact 1 or 0 when every direction from the light to the point lies inside
+ * the full cone or outside the cone (the directions are within asin(r / d) of the center's). The
+ * grid is the same for every point, so its small error (< 0.2% on a 0.3 blend) varies smoothly
+ * over the surface; a rotated Hammersley set of the same size errs by up to 4% and looks noisy. */
+static inline float spot_cone_fraction(const LightRecord *lt, int sphere, float r, float3 n,
+                                       float3 vo, float3 axis, float3 t, float3 b, float omc)
+{
+    const float c0 = clamp(dot(-axis, f3(lt->direction)), -1.0f, 1.0f);
+    const float theta = acos(c0);
+    const float delta = asin(fmin(r * rsqrt(dot(vo, vo)), 1.0f));
+    const float cos_lo = cos(fmin(theta + delta, PBGI_PI));
+    const float cos_hi = cos(fmax(theta - delta, 0.0f));
+    if (cos_lo > lt->spot_cos_half + lt->spot_smooth)
+        return 1.0f;
+    if (cos_hi <= lt->spot_cos_half)
+        return 0.0f;
+    float aw = 0.0f, ww = 0.0f;
+    float3 w;
+    float tmax;
+    for (int i = 0; i < SPOT_RINGS; ++i) {
+        const float rho = sqrt(((float)i + 0.5f) / (float)SPOT_RINGS);
+        for (int j = 0; j < SPOT_SECTORS; ++j) {
+            const float phi = (2.0f * PBGI_PI / (float)SPOT_SECTORS)
+                              * ((float)j + 0.5f * (float)(i & 1));
+            const float2 d = (float2)(rho * cos(phi), rho * sin(phi));
+            const float wgt = point_light_sample(sphere, r, n, vo, axis, t, b, omc, d, &w,
+                                                 &tmax);
+            ww += wgt;
+            aw += wgt * spot_attenuation(lt, -w);
+        }
+    }
+    return ww > 0.0f ? aw / ww : spot_attenuation(lt, -axis);
+}
+
 /* E / pi of one light at point p (normal n), shadow rays from org. Returns RGB. */
 static float3 light_contribution(const LightRecord *lt, int li, float3 p, float3 n, float3 org,
                                  uint seed, int samples, const __global BvhNode *nodes,
@@ -296,45 +364,33 @@ static float3 light_contribution(const LightRecord *lt, int li, float3 p, float3
             frac = spot ? spot_attenuation(lt, -axis) : 1.0f;
             if (frac > 0.0f && bvh_occluded(org, axis, dist_o, nodes, node_count, tris, error))
                 frac = 0.0f;
-        } else if (sphere) {
+        } else {
             const float sin2 = r * r / do2;
             const float omc = sin2 / (1.0f + sqrt(1.0f - sin2));
-            float num = 0.0f, den = 0.0f;
-            for (int k = 0; k < samples; ++k) {
-                const float3 w = cone_direction(axis, omc,
-                                                concentric_disk(sample2(k, samples, rot)));
-                const float cw = fmax(dot(n, w), 0.0f);
-                den += cw;
-                const float att = spot ? spot_attenuation(lt, -w) : 1.0f;
-                if (cw * att <= 0.0f)
-                    continue;
-                /* Distance to the near side of the sphere along w. */
-                const float tc = dot(vo, w);
-                const float tmax = tc - sqrt(fmax(r * r - (do2 - tc * tc), 0.0f));
-                if (!bvh_occluded(org, w, tmax, nodes, node_count, tris, error))
-                    num += cw * att;
-            }
-            frac = den > 0.0f ? num / den : 1.0f;
-        } else {
-            /* Soft falloff (Blender's default): a disk of `radius` through the center, facing
-             * the point. Samples on it, weighted by cos_r cos_l / t^2 (area measure). */
             float3 t, b;
             onb(axis, &t, &b);
+            float3 w;
+            float tmax;
+            /* The spot cone, a smooth factor, is integrated on its own without rays (see
+             * spot_cone_fraction); the shadow rays then give the visible part of the
+             * attenuated weight. 16 shadow samples alone leave ~7% noise across a soft edge. */
+            const float cone = spot ? spot_cone_fraction(lt, sphere, r, n, vo, axis, t, b, omc)
+                                    : 1.0f;
             float num = 0.0f, den = 0.0f;
-            for (int k = 0; k < samples; ++k) {
-                const float2 dk = concentric_disk(sample2(k, samples, rot)) * r;
-                const float3 dq = vo + t * dk.x + b * dk.y;
-                const float t2 = dot(dq, dq);
-                const float tinv = rsqrt(t2);
-                const float3 w = dq * tinv;
-                const float wgt = fmax(dot(n, w), 0.0f) * fmax(dot(axis, w), 0.0f) / t2;
-                den += wgt;
-                const float att = spot ? spot_attenuation(lt, -w) : 1.0f;
-                if (wgt * att > 0.0f
-                    && !bvh_occluded(org, w, t2 * tinv, nodes, node_count, tris, error))
-                    num += wgt * att;
+            if (cone > 0.0f) {
+                for (int k = 0; k < samples; ++k) {
+                    float wgt = point_light_sample(
+                        sphere, r, n, vo, axis, t, b, omc,
+                        concentric_disk(sample2(k, samples, rot)), &w, &tmax);
+                    if (spot)
+                        wgt *= spot_attenuation(lt, -w);
+                    den += wgt;
+                    if (wgt > 0.0f
+                        && !bvh_occluded(org, w, tmax, nodes, node_count, tris, error))
+                        num += wgt;
+                }
             }
-            frac = den > 0.0f ? num / den : 1.0f;
+            frac = cone * (den > 0.0f ? num / den : 1.0f);
         }
         /* E / pi = I cos / d^2 / pi with I = P / (4 pi); the soft-falloff disk of radius r
          * (radiance I / (pi r^2)) gives I cos / (d^2 + r^2) while the disk is above the

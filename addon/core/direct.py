@@ -42,6 +42,8 @@ from .settings import BakeSettings
 
 BVH_STACK_SIZE = 64
 AREA_NGON = 32          # polygon standing in for an ellipse in the closed-form irradiance
+SPOT_RINGS = 16         # polar grid (rings x sectors) integrating a soft spot's cone, no rays
+SPOT_SECTORS = 16
 AREA_SMALL = 0.01       # lights smaller than this fraction of their distance: point form
 RAY_FAR = 1e30
 RAYS_PER_LAUNCH = 1 << 20  # batch size target: short launches keep cancel responsive
@@ -105,6 +107,8 @@ def kernel_defines() -> dict[str, object]:
         "PBGI_LIGHT_AREA_DISK": LIGHT_AREA_DISK,
         "BVH_STACK_SIZE": BVH_STACK_SIZE,
         "AREA_NGON": AREA_NGON,
+        "SPOT_RINGS": SPOT_RINGS,
+        "SPOT_SECTORS": SPOT_SECTORS,
     }
 
 
@@ -393,6 +397,46 @@ def _ratio(num: np.ndarray, den: np.ndarray) -> np.ndarray:
         return np.where(den > 0, num / den, 1.0)
 
 
+def _point_light_samples(sphere: bool, r: float, n, vo, axis, d):
+    """(w, tmax, weight) at unit-disk points d (N, K, 2) of a point/spot light with radius:
+    the kernel's point_light_sample."""
+    if sphere:
+        do2 = _dot(vo, vo)
+        omc = (r * r / do2) / (1.0 + np.sqrt(1.0 - r * r / do2))
+        w = _cone_directions(axis, omc, d)
+        tc = _dot(vo[:, None], w)
+        tmax = tc - np.sqrt(np.maximum(r * r - (do2[:, None] - tc * tc), 0.0))
+        return w, tmax, np.maximum(_dot(n[:, None], w), 0.0)
+    t, b = _onb(axis)
+    dq = vo[:, None] + (t[:, None] * d[..., :1] + b[:, None] * d[..., 1:]) * r
+    tmax = np.linalg.norm(dq, axis=-1)
+    w = dq / tmax[..., None]
+    wgt = (np.maximum(_dot(n[:, None], w), 0.0) * np.maximum(_dot(axis[:, None], w), 0.0)
+           / tmax**2)
+    return w, tmax, wgt
+
+
+def _spot_cone_fraction(lights: Lights, li: int, sphere: bool, r: float, n, vo, axis):
+    """(N,) the kernel's spot_cone_fraction: the cone's share of a soft spot's weight."""
+    spot_dir = lights.direction[li].astype(np.float64)
+    cos_half, smooth = float(lights.spot_cos_half[li]), float(lights.spot_smooth[li])
+    theta = np.arccos(np.clip(_dot(-axis, spot_dir), -1.0, 1.0))
+    delta = np.arcsin(np.minimum(r / np.sqrt(_dot(vo, vo)), 1.0))
+    cos_lo = np.cos(np.minimum(theta + delta, np.pi))
+    cos_hi = np.cos(np.maximum(theta - delta, 0.0))
+    i = np.arange(SPOT_RINGS)[:, None]
+    j = np.arange(SPOT_SECTORS)[None, :]
+    rho = np.sqrt((i + 0.5) / SPOT_RINGS)
+    phi = (2 * np.pi / SPOT_SECTORS) * (j + 0.5 * (i % 2))
+    d = np.stack([(rho * np.cos(phi)).ravel(), (rho * np.sin(phi)).ravel()], axis=-1)
+    w, _, wgt = _point_light_samples(sphere, r, n, vo, axis,
+                                     np.broadcast_to(d, (n.shape[0],) + d.shape))
+    aw = np.sum(wgt * _spot_attenuation(lights, li, -w), axis=1)
+    ww = wgt.sum(axis=1)
+    grid = np.where(ww > 0, _ratio(aw, ww), _spot_attenuation(lights, li, -axis))
+    return np.where(cos_lo > cos_half + smooth, 1.0, np.where(cos_hi <= cos_half, 0.0, grid))
+
+
 def direct_light_reference(scene: SceneArrays, position, normal, settings: BakeSettings, *,
                            soft_falloff=None) -> np.ndarray:
     """Slow numpy twin of `direct_light` (no BVH): float32 (N, 3). For tests on small inputs."""
@@ -448,27 +492,17 @@ def direct_light_reference(scene: SceneArrays, position, normal, settings: BakeS
                 frac[h] = _visible_weight(org[h], axis[h][:, None], dist_o[h][:, None],
                                           att[:, None], tris)
             s = np.flatnonzero(~hard)
-            if s.size and sphere[li]:
-                sin2 = r * r / do2[s]
-                omc = sin2 / (1.0 + np.sqrt(1.0 - sin2))
-                w = _cone_directions(axis[s], omc, _concentric_disk(_samples2(ks, rot[s])))
-                wgt = np.maximum(_dot(n[s, None], w), 0.0)
-                tc = _dot(vo[s, None], w)
-                tmax = tc - np.sqrt(np.maximum(r * r - (do2[s, None] - tc * tc), 0.0))
-            elif s.size:
-                t, b = _onb(axis[s])
-                dk = _concentric_disk(_samples2(ks, rot[s])) * r
-                dq = vo[s, None] + t[:, None] * dk[..., :1] + b[:, None] * dk[..., 1:]
-                tmax = np.linalg.norm(dq, axis=-1)
-                w = dq / tmax[..., None]
-                wgt = (np.maximum(_dot(n[s, None], w), 0.0)
-                       * np.maximum(_dot(axis[s, None], w), 0.0) / tmax**2)
             if s.size:
-                # The spot cone scales the visible weight, not the total: it multiplies the
-                # analytic (cone-free) irradiance.
-                att = _spot_attenuation(lights, li, -w) if spot else np.ones_like(wgt)
-                num = _visible_weight(org[s], w, tmax, wgt * att, tris)
-                frac[s] = _ratio(num, wgt.sum(axis=1))
+                sph = bool(sphere[li])
+                cone = np.ones(s.size)
+                if spot:
+                    cone = _spot_cone_fraction(lights, li, sph, r, n[s], vo[s], axis[s])
+                w, tmax, wgt = _point_light_samples(sph, r, n[s], vo[s], axis[s],
+                                                    _concentric_disk(_samples2(ks, rot[s])))
+                if spot:
+                    wgt = wgt * _spot_attenuation(lights, li, -w)
+                num = _visible_weight(org[s], w, tmax, wgt * (cone > 0)[:, None], tris)
+                frac[s] = cone * _ratio(num, wgt.sum(axis=1))
             dd = d2 if sphere[li] else d2 + r * r
             e = np.where((cosb > 0) & (d2 > 0), cosb * frac / (4 * np.pi**2 * dd), 0.0)
             out += e[:, None] * power
