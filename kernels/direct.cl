@@ -360,8 +360,9 @@ static float3 light_contribution(const LightRecord *lt, int li, float3 p, float3
         const float r = lt->radius;
         float frac;
         if (r <= 0.0f || (sphere && do2 <= r * r)) {
-            /* Hard (or the point is inside the sphere): one ray to the center. */
-            frac = spot ? spot_attenuation(lt, -axis) : 1.0f;
+            /* Hard (or the point is inside the sphere): one ray to the center. The cone is
+             * evaluated from the point, not the offset ray origin: a narrow blend is steep. */
+            frac = spot ? spot_attenuation(lt, -v * rsqrt(d2)) : 1.0f;
             if (frac > 0.0f && bvh_occluded(org, axis, dist_o, nodes, node_count, tris, error))
                 frac = 0.0f;
         } else {
@@ -372,10 +373,18 @@ static float3 light_contribution(const LightRecord *lt, int li, float3 p, float3
             float3 w;
             float tmax;
             /* The spot cone, a smooth factor, is integrated on its own without rays (see
-             * spot_cone_fraction); the shadow rays then give the visible part of the
-             * attenuated weight. 16 shadow samples alone leave ~7% noise across a soft edge. */
-            const float cone = spot ? spot_cone_fraction(lt, sphere, r, n, vo, axis, t, b, omc)
-                                    : 1.0f;
+             * spot_cone_fraction), seen from the point itself (not the offset ray origin); the
+             * shadow rays then give the visible part of the attenuated weight. 16 shadow
+             * samples alone leave ~7% noise across a soft edge. */
+            float cone = 1.0f;
+            if (spot) {
+                const float3 axis_p = v * rsqrt(d2);
+                const float sin2_p = fmin(r * r / d2, 1.0f);
+                float3 tp, bp;
+                onb(axis_p, &tp, &bp);
+                cone = spot_cone_fraction(lt, sphere, r, n, v, axis_p, tp, bp,
+                                          sin2_p / (1.0f + sqrt(1.0f - sin2_p)));
+            }
             float num = 0.0f, den = 0.0f;
             if (cone > 0.0f) {
                 for (int k = 0; k < samples; ++k) {

@@ -402,7 +402,8 @@ def _point_light_samples(sphere: bool, r: float, n, vo, axis, d):
     the kernel's point_light_sample."""
     if sphere:
         do2 = _dot(vo, vo)
-        omc = (r * r / do2) / (1.0 + np.sqrt(1.0 - r * r / do2))
+        sin2 = np.minimum(r * r / do2, 1.0)
+        omc = sin2 / (1.0 + np.sqrt(1.0 - sin2))
         w = _cone_directions(axis, omc, d)
         tc = _dot(vo[:, None], w)
         tmax = tc - np.sqrt(np.maximum(r * r - (do2[:, None] - tc * tc), 0.0))
@@ -488,7 +489,9 @@ def direct_light_reference(scene: SceneArrays, position, normal, settings: BakeS
             frac = np.zeros(count)
             if np.any(hard):
                 h = np.flatnonzero(hard)
-                att = _spot_attenuation(lights, li, -axis[h]) if spot else np.ones(h.size)
+                # The cone from the point itself, not the offset ray origin (as the kernel).
+                axis_p = v[h] / np.sqrt(d2[h])[:, None]
+                att = _spot_attenuation(lights, li, -axis_p) if spot else np.ones(h.size)
                 frac[h] = _visible_weight(org[h], axis[h][:, None], dist_o[h][:, None],
                                           att[:, None], tris)
             s = np.flatnonzero(~hard)
@@ -496,7 +499,8 @@ def direct_light_reference(scene: SceneArrays, position, normal, settings: BakeS
                 sph = bool(sphere[li])
                 cone = np.ones(s.size)
                 if spot:
-                    cone = _spot_cone_fraction(lights, li, sph, r, n[s], vo[s], axis[s])
+                    axis_p = v[s] / np.sqrt(d2[s])[:, None]
+                    cone = _spot_cone_fraction(lights, li, sph, r, n[s], v[s], axis_p)
                 w, tmax, wgt = _point_light_samples(sph, r, n[s], vo[s], axis[s],
                                                     _concentric_disk(_samples2(ks, rot[s])))
                 if spot:
