@@ -23,6 +23,10 @@
 #define NEAR_OMEGA (2.0f * PIX_D * PIX_D)
 #endif
 
+#ifndef SPHERE_FACTOR
+#define SPHERE_FACTOR 4.0f
+#endif
+
 #define ERROR_STACK_OVERFLOW 1
 
 /* Tangent frame of a unit normal (Duff et al. 2017); the numpy twin uses the same formula. */
@@ -36,7 +40,8 @@ inline void tangent_frame(float3 n, float3 *t, float3 *b)
 }
 
 inline void draw_surfel(raster_cube *rc, __global const pbgi_surfel *s, float3 radiance,
-                        float3 x, float3 T, float3 B, float3 N)
+                        float3 x, float3 T, float3 B, float3 N,
+                        __constant const float *pixel_solid_angle)
 {
     float3 p = vload3(0, s->position);
     float3 n = vload3(0, s->normal);
@@ -58,7 +63,7 @@ inline void draw_surfel(raster_cube *rc, __global const pbgi_surfel *s, float3 r
         float3 nl = (float3)(dot(n, T), dot(n, B), dot(n, N));
         splat_disk(rc, cl, nl, r, radiance);
     } else if (cl.z > 0.0f) {
-        splat_square(rc, cl / d, omega, radiance, d);
+        splat_square(rc, cl / d, omega, radiance, d, r, pixel_solid_angle);
     }
 }
 
@@ -66,10 +71,10 @@ __kernel void gather(const int first, const int count,
                      __global const float *receiver_position, /* 3 * R */
                      __global const float *receiver_normal,   /* 3 * R */
                      __global const pbgi_node *nodes,
-                     __global const float *node_power,        /* 27 * K: [node][rgb][sh] */
+                     __global const float *node_power,        /* K * 3 * PBGI_POWER_TERMS */
                      __global const pbgi_surfel *surfels,     /* tree order */
                      __global const float *surfel_radiance,   /* 3 * S, tree order */
-                     __constant const float *pixel_weight,    /* NPIX */
+                     __constant const float *pixel_weight,    /* 2 * NPIX: cos-weighted, then plain sr */
                      const float max_solid_angle, const float offset,
                      __global float *out,                     /* 3 * count: E / pi */
                      __global int *error)
@@ -104,23 +109,24 @@ __kernel void gather(const int first, const int count,
             float3 w = -dv / dist;
             float y[PBGI_SH_COEFFS];
             sh_basis(w, y);
-            float area = 0.0f;
-            for (int k = 0; k < PBGI_SH_COEFFS; ++k)
-                area += nd->sh_area[k] * y[k];
+            float area = sh_eval_lobe(y, nd->sh_area, vload3(0, nd->area_vector), w);
             if (area <= 0.0f)
                 continue; /* faces away (or edge-on): nothing comes this way */
             float omega = area / dist2;
-            if (omega < max_solid_angle) {
-                __global const float *pw = node_power + 27 * ni;
-                float3 pc = (float3)(0.0f);
-                for (int k = 0; k < PBGI_SH_COEFFS; ++k) {
-                    pc.x += pw[k] * y[k];
-                    pc.y += pw[9 + k] * y[k];
-                    pc.z += pw[18 + k] * y[k];
-                }
+            /* The bounding sphere must be small too: a thin node that mixes surfaces at
+             * different depths has a small projected area but must not become one splat. */
+            float sphere = M_PI_F * dot(he, he) / dist2;
+            if (omega < max_solid_angle && sphere < SPHERE_FACTOR * max_solid_angle) {
+                __global const float *pw = node_power + 3 * PBGI_POWER_TERMS * ni;
+                float3 pc = (float3)(
+                    sh_eval_lobe(y, pw, vload3(0, pw + 9), w),
+                    sh_eval_lobe(y, pw + PBGI_POWER_TERMS, vload3(0, pw + PBGI_POWER_TERMS + 9), w),
+                    sh_eval_lobe(y, pw + 2 * PBGI_POWER_TERMS,
+                                 vload3(0, pw + 2 * PBGI_POWER_TERMS + 9), w));
                 float3 u = (float3)(-dot(w, T), -dot(w, B), -dot(w, N));
                 if (u.z > 0.0f)
-                    splat_square(&rc, u, omega, fmax(pc, 0.0f) / area, dist);
+                    splat_square(&rc, u, omega, fmax(pc, 0.0f) / area, dist, length(he),
+                                 pixel_weight + NPIX);
                 continue;
             }
         }
@@ -135,7 +141,8 @@ __kernel void gather(const int first, const int count,
         }
         int end = nd->surfel_begin + nd->surfel_count;
         for (int s = nd->surfel_begin; s < end; ++s)
-            draw_surfel(&rc, surfels + s, vload3(s, surfel_radiance), x, T, B, N);
+            draw_surfel(&rc, surfels + s, vload3(s, surfel_radiance), x, T, B, N,
+                        pixel_weight + NPIX);
     }
     float3 e = raster_integrate(&rc, pixel_weight) * M_1_PI_F;
     vstore3(e, gid, out);

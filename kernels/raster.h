@@ -11,7 +11,9 @@
  * layer (coverage, RGB) that sums everything behind it. A fragment within DEPTH_TOL (relative)
  * of the front depth adds to the front layer (pieces of one surface add up), a farther one adds
  * to the back layer, a nearer one pushes the front layer back and becomes the new front. A pixel
- * shows front (coverage clamped to 1) over back (clamped). addon/core/gather_reference.py is
+ * shows the front layer plus as much of the back layer as fits in the coverage the front leaves
+ * free (coverages add; they are not multiplied, so pieces of one surface that land in both
+ * layers still fill the pixel). addon/core/gather_reference.py is
  * the numpy twin.
  */
 #ifndef PBGI_RASTER_H
@@ -24,7 +26,7 @@
 #define NPIX (3 * RES * RES)
 #define PIX_D (2.0f / RES)
 #ifndef DEPTH_TOL
-#define DEPTH_TOL 0.5f
+#define DEPTH_TOL 0.15f
 #endif
 #ifndef CLAMP_FRONT
 #define CLAMP_FRONT 0
@@ -32,7 +34,8 @@
 #define SUBS 2 /* subsamples per pixel edge for exactly drawn disks */
 
 typedef struct {
-    float front_z[NPIX];
+    float front_z[NPIX];    /* depth range of the front layer */
+    float front_zmax[NPIX];
     float front_cov[NPIX];
     float front_rgb[3 * NPIX];
     float back_cov[NPIX];
@@ -43,6 +46,7 @@ inline void raster_clear(raster_cube *rc)
 {
     for (int p = 0; p < NPIX; ++p) {
         rc->front_z[p] = INFINITY;
+        rc->front_zmax[p] = INFINITY;
         rc->front_cov[p] = 0.0f;
         rc->back_cov[p] = 0.0f;
     }
@@ -52,17 +56,19 @@ inline void raster_clear(raster_cube *rc)
     }
 }
 
-inline void raster_add(raster_cube *rc, int p, float cov, float3 col, float z)
+inline void raster_add(raster_cube *rc, int p, float cov, float3 col, float z, float extent)
 {
     if (!(cov > 0.0f))
         return;
-    float zf = rc->front_z[p];
-    if (z > zf * (1.0f + DEPTH_TOL)) {
+    float zlo = z - extent, zhi = z + extent;
+    if (zlo > rc->front_zmax[p] * (1.0f + DEPTH_TOL)) {
         rc->back_cov[p] += cov;
         rc->back_rgb[3 * p + 0] += cov * col.x;
         rc->back_rgb[3 * p + 1] += cov * col.y;
         rc->back_rgb[3 * p + 2] += cov * col.z;
-    } else if (z >= zf * (1.0f - DEPTH_TOL)) {
+    } else if (zhi >= rc->front_z[p] * (1.0f - DEPTH_TOL)) {
+        rc->front_z[p] = fmin(rc->front_z[p], zlo);
+        rc->front_zmax[p] = fmax(rc->front_zmax[p], zhi);
         rc->front_cov[p] += cov;
         rc->front_rgb[3 * p + 0] += cov * col.x;
         rc->front_rgb[3 * p + 1] += cov * col.y;
@@ -72,7 +78,8 @@ inline void raster_add(raster_cube *rc, int p, float cov, float3 col, float z)
         rc->back_rgb[3 * p + 0] += rc->front_rgb[3 * p + 0];
         rc->back_rgb[3 * p + 1] += rc->front_rgb[3 * p + 1];
         rc->back_rgb[3 * p + 2] += rc->front_rgb[3 * p + 2];
-        rc->front_z[p] = z;
+        rc->front_z[p] = zlo;
+        rc->front_zmax[p] = zhi;
         rc->front_cov[p] = cov;
         rc->front_rgb[3 * p + 0] = cov * col.x;
         rc->front_rgb[3 * p + 1] = cov * col.y;
@@ -97,9 +104,12 @@ inline float3 raster_integrate(const raster_cube *rc, __constant const float *pi
             fc = 1.0f;
         }
 #endif
-        if (bc > 1.0f)
-            b /= bc;
-        e += (f + fmax(0.0f, 1.0f - fc) * b) * pixel_weight[p];
+        /* The back layer fills what the front leaves uncovered, additively: pieces of one
+         * surface that fell into different depth layers still add up to full coverage. */
+        float back_visible = fmin(bc, fmax(0.0f, 1.0f - fc));
+        if (bc > 0.0f)
+            f += b * (back_visible / bc);
+        e += f * pixel_weight[p];
     }
     return e;
 }
@@ -141,17 +151,37 @@ inline float overlap1(float lo0, float hi0, float lo1, float hi1)
 }
 
 /* A primitive of solid angle omega seen in local direction u (unit), drawn as a square of that
- * solid angle on each face it reaches, with exact square/pixel overlaps as coverage. */
-inline void splat_square(raster_cube *rc, float3 u, float omega, float3 col, float z)
+ * solid angle on each face it reaches. Coverage of a pixel = the solid angle the square puts in it
+ * over the pixel's solid angle, where the square's solid angle is shared among faces in proportion
+ * to its area on each (whole faces, so the part below the horizon is dropped, not moved): the
+ * coverages of one splat integrate to omega exactly, at face edges and corners too. */
+inline void splat_square(raster_cube *rc, float3 u, float omega, float3 col, float z,
+                         float extent, __constant const float *pixel_solid_angle)
 {
+    float fa[5], fb[5], fh[5], share = 0.0f;
     for (int face = 0; face < 5; ++face) {
         float a, b;
         float m = face_coords(face, u, &a, &b);
+        fh[face] = 0.0f;
         /* Beyond twice the face extent the square's share belongs to the other faces. */
         if (m <= 0.0f || fabs(a) > 2.0f || fabs(b) > 2.0f)
             continue;
         float j = 1.0f + a * a + b * b;
         float h = 0.5f * sqrt(omega * j * sqrt(j));
+        fa[face] = a;
+        fb[face] = b;
+        fh[face] = h;
+        share += overlap1(a - h, a + h, -1.0f, 1.0f) * overlap1(b - h, b + h, -1.0f, 1.0f) /
+                 (4.0f * h * h);
+    }
+    if (!(share > 0.0f))
+        return;
+    for (int face = 0; face < 5; ++face) {
+        float h = fh[face];
+        if (h <= 0.0f)
+            continue;
+        float a = fa[face], b = fb[face];
+        float scale = omega / (4.0f * h * h * share);
         float bmin = face == 0 ? -1.0f : 0.0f;
         int rows = face == 0 ? RES : HALF_RES;
         int i0 = max(0, (int)floor((a - h + 1.0f) / PIX_D));
@@ -162,7 +192,8 @@ inline void splat_square(raster_cube *rc, float3 u, float omega, float3 col, flo
             float ob = overlap1(b - h, b + h, bmin + jj * PIX_D, bmin + (jj + 1) * PIX_D);
             for (int ii = i0; ii <= i1; ++ii) {
                 float oa = overlap1(a - h, a + h, -1.0f + ii * PIX_D, -1.0f + (ii + 1) * PIX_D);
-                raster_add(rc, face_pixel(face, ii, jj), oa * ob / (PIX_D * PIX_D), col, z);
+                int p = face_pixel(face, ii, jj);
+                raster_add(rc, p, oa * ob * scale / pixel_solid_angle[p], col, z, extent);
             }
         }
     }
@@ -205,7 +236,7 @@ inline void splat_disk(raster_cube *rc, float3 c, float3 n, float r, float3 col)
                 }
                 if (hits)
                     raster_add(rc, face_pixel(face, ii, jj), (float)hits / (SUBS * SUBS), col,
-                               zsum / hits);
+                               zsum / hits, 0.0f);
             }
         }
     }

@@ -19,6 +19,10 @@ typedef struct {
     int surfel_begin;  /* first surfel in tree order */
     int surfel_count;
     float sh_area[PBGI_SH_COEFFS];
+    float area_vector[3]; /* sum of A_i n_i: the dominant lobe, evaluated exactly */
 } pbgi_node;
+
+/* node power: per node, per RGB channel, 9 SH coefficients then the power vector. */
+#define PBGI_POWER_TERMS (PBGI_SH_COEFFS + 3)
 
 #endif

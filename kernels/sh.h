@@ -17,4 +17,21 @@ inline void sh_basis(float3 d, float *y)
     y[8] = 0.5462742152960396f * (d.x * d.x - d.y * d.y);
 }
 
+/* A lobe-corrected SH evaluation: sum(c * y) + max(0, v . w) - band2(v, w), where band2 is the
+ * band-0..2 projection of the clamped cosine lobe |v| max(0, v^ . w). For a flat cluster the SH
+ * terms equal band2 and the result is the exact max(0, v . w), without the +6% ringing of a
+ * band-2 clamped cosine at its peak; for a closed cluster (v = 0) it is plain SH. */
+inline float sh_eval_lobe(const float *y, __global const float *c, float3 v, float3 w)
+{
+    float e = 0.0f;
+    for (int k = 0; k < 9; ++k)
+        e += c[k] * y[k];
+    float m = length(v);
+    if (m > 0.0f) {
+        float u = dot(v, w);
+        e += fmax(u, 0.0f) - (0.25f * m + 0.5f * u + 0.15625f * (3.0f * u * u / m - m));
+    }
+    return e;
+}
+
 #endif

@@ -7,11 +7,15 @@ How it works
    Surfels are permuted into tree order so each node owns a contiguous range.
 2. Geometry per node: the bounding box of its disks (center +- radius), its area-weighted
    center, and the SH of its projected area A(w) = sum_i A_i max(0, n_i . w), where w points
-   from the node toward the viewer. These never change.
+   from the node toward the viewer, plus the area vector sum_i A_i n_i. A band-2 clamped
+   cosine overshoots by 6% at its peak and undershoots at grazing angles; evaluating the node's
+   dominant lobe (the area vector) exactly and SH only for the rest (`sh.eval_lobe_corrected`)
+   makes flat clusters exact. These never change.
 3. Power per node: the SH of P(w) = sum_i B_i A_i max(0, n_i . w) per RGB channel, with B_i the
-   surfel's outgoing radiance. SH projection is linear, so a parent is the sum of its children
-   and `node_power()` recomputes all of them from new radiances in one prefix-sum pass; the
-   bounce loop calls it once per bounce with the topology unchanged.
+   surfel's outgoing radiance, and its power vector, evaluated the same way. Both are linear in
+   the surfels, so a parent is the sum of its children and `node_power()` recomputes all of
+   them from new radiances in one prefix-sum pass; the bounce loop calls it once per bounce
+   with the topology unchanged.
 
 Seen from a viewer at distance r in direction w, a node covers the solid angle A(w) / r^2 and
 has radiance P(w) / A(w).
@@ -57,12 +61,15 @@ class ClusterTree:
         return int(self.topology.node_level.max()) + 1 if self.node_count else 0
 
     def node_power(self, surfel_radiance: np.ndarray) -> np.ndarray:
-        """SH of emitted power per node, float32 (K, 3, 9) [node, rgb, coefficient].
+        """Power terms per node, float32 (K, 3, POWER_TERMS) [node, rgb, term]: the SH of
+        emitted power (9), then the power vector sum_i B_i A_i n_i (3).
 
         `surfel_radiance`: float (S, 3) outgoing radiance in *surfel order*.
         """
         rad = np.asarray(surfel_radiance, np.float64)[self.surfel_order]
-        per_surfel = rad[:, :, None] * self.surfel_sh[:, None, :].astype(np.float64)
+        terms = np.concatenate([self.surfel_sh, self.surfels["normal"] *
+                                self.surfels["area"][:, None]], axis=1).astype(np.float64)
+        per_surfel = rad[:, :, None] * terms[:, None, :]
         return reduce_to_nodes(self.topology, per_surfel).astype(np.float32)
 
 
@@ -96,5 +103,6 @@ def build_cluster_tree(surfels: Surfels, leaf_size: int = LEAF_SIZE) -> ClusterT
     nodes["surfel_begin"] = topo.node_begin
     nodes["surfel_count"] = topo.node_count
     nodes["sh_area"] = reduce_to_nodes(topo, sh)
+    nodes["area_vector"] = reduce_to_nodes(topo, nrm * area[:, None])
     return ClusterTree(nodes=nodes, surfels=rec, surfel_order=order,
                        surfel_sh=sh.astype(np.float32), topology=topo)

@@ -88,20 +88,23 @@ class Gatherer:
 
     def __init__(self, rt: Runtime, tree: ClusterTree, *, res: int = 8,
                  max_solid_angle: float = 0.03, offset: float = 1e-4,
-                 batch_size: int = 8192, stack_size: int | None = None):
+                 batch_size: int = 8192, local_size: int = 8,
+                 stack_size: int | None = None):
         self.rt = rt
         self.tree = tree
         self.res = int(res)
         self.max_solid_angle = float(max_solid_angle)
         self.offset = float(offset)
         self.batch_size = int(batch_size)
+        self.local_size = int(local_size)
         # Two entries per level suffice for the depth-first stack of a binary tree.
         self.stack_size = int(stack_size or max(16, 2 * tree.depth + 4))
         defines = {"RES": self.res, "STACK_SIZE": self.stack_size}
         self.kernel = rt.kernel("gather.cl", "gather", defines)
         self.nodes_buf = rt.to_device(tree.nodes)
         self.surfels_buf = rt.to_device(tree.surfels)
-        self.weights_buf = rt.to_device(pixel_weights(self.res).astype(np.float32))
+        self.weights_buf = rt.to_device(np.concatenate(
+            [pixel_weights(self.res), pixel_solid_angles(self.res)]).astype(np.float32))
 
     def gather(self, position: np.ndarray, normal: np.ndarray, surfel_radiance: np.ndarray, *,
                cancel: Callable[[], bool] | None = None,
@@ -131,9 +134,11 @@ class Gatherer:
             if cancel is not None and cancel():
                 raise BakeCancelled("Bake cancelled")
             count = min(self.batch_size, n - done)
+            global_size = -(-count // self.local_size) * self.local_size
             try:
-                self.kernel(rt.queue, (count,), None, np.int32(done), np.int32(count), pos_buf,
-                            nrm_buf, self.nodes_buf, power_buf, self.surfels_buf, radiance_buf,
+                self.kernel(rt.queue, (global_size,), (self.local_size,), np.int32(done),
+                            np.int32(count), pos_buf, nrm_buf, self.nodes_buf, power_buf,
+                            self.surfels_buf, radiance_buf,
                             self.weights_buf, np.float32(self.max_solid_angle),
                             np.float32(self.offset), out_buf, error_buf)
                 batch = np.empty((count, 3), np.float32)

@@ -26,10 +26,15 @@ NODE_DTYPE = np.dtype([
     ("surfel_begin", np.int32),
     ("surfel_count", np.int32),
     ("sh_area", np.float32, SH_COEFFS),
+    ("area_vector", np.float32, 3),
 ])
 """One cluster-tree node: bounds of its disks, area-weighted center, left child (the right one
-follows; -1 for a leaf), its surfel range in tree order, and the SH of its projected area.
-The SH of emitted power (27 floats per node) lives in a separate array because it changes every
+follows; -1 for a leaf), its surfel range in tree order, the SH of its projected area and its
+area vector sum_i A_i n_i (the dominant lobe, drawn exactly: see sh.py). The power terms
+(POWER_TERMS floats per RGB channel per node) live in a separate array because they change every
 bounce while these records do not."""
+
+POWER_TERMS = SH_COEFFS + 3
+"""Per RGB channel: 9 SH coefficients of emitted power, then its power vector sum B A n."""
 
 C_STRUCTS = {"pbgi_surfel": SURFEL_DTYPE, "pbgi_node": NODE_DTYPE}

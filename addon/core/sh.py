@@ -34,3 +34,19 @@ def sh_basis(d: np.ndarray) -> np.ndarray:
 def clamped_cosine_sh(normal: np.ndarray, area: np.ndarray) -> np.ndarray:
     """SH (..., 9) of area * max(0, normal . w) as a function of w."""
     return np.asarray(area, np.float64)[..., None] * CLAMPED_COSINE_BAND * sh_basis(normal)
+
+
+def band2_lobe(v: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Band 0..2 SH projection of |v| max(0, v^ . w), evaluated at w. float64 (...)."""
+    v, w = np.asarray(v, np.float64), np.asarray(w, np.float64)
+    m = np.linalg.norm(v, axis=-1)
+    u = np.sum(v * w, axis=-1)
+    safe = np.where(m > 0, m, 1.0)
+    return np.where(m > 0, 0.25 * m + 0.5 * u + 0.15625 * (3 * u * u / safe - m), 0.0)
+
+
+def eval_lobe_corrected(coeffs: np.ndarray, vector: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """sum(coeffs * Y(w)) + max(0, vector . w) - band2_lobe(vector, w) (see kernels/sh.h)."""
+    y = sh_basis(w)
+    u = np.sum(np.asarray(vector, np.float64) * w, axis=-1)
+    return np.sum(coeffs * y, axis=-1) + np.maximum(u, 0) - band2_lobe(vector, w)

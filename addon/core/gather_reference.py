@@ -1,0 +1,225 @@
+"""Slow, obvious numpy twin of `kernels/gather.cl` and `kernels/raster.h`.
+
+Same traversal order, same splatting, same compositing, one receiver at a time in Python:
+tests compare it with the kernel on small random scenes. Constants mirror the kernel's
+defaults (DEPTH_TOL, NEAR_RADII, NEAR_OMEGA, SUBS).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .cluster_tree import ClusterTree
+from .gather import pixel_solid_angles, pixel_weights
+from .sh import eval_lobe_corrected
+
+DEPTH_TOL = 0.15
+NEAR_RADII = 4.0
+SUBS = 2
+SPHERE_FACTOR = 4.0
+
+
+def _overlap(lo0: float, hi0: float, lo1: float, hi1: float) -> float:
+    return max(0.0, min(hi0, hi1) - max(lo0, lo1))
+
+
+def tangent_frame(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    s = 1.0 if n[2] >= 0 else -1.0
+    a = -1.0 / (s + n[2])
+    c = n[0] * n[1] * a
+    t = np.array([1 + s * n[0] * n[0] * a, s * c, -s * n[0]])
+    b = np.array([c, s + n[1] * n[1] * a, -n[1]])
+    return t, b
+
+
+class RasterCube:
+    """One receiver's raster cube (see kernels/raster.h for the layout and the rules)."""
+
+    def __init__(self, res: int):
+        self.res = res
+        self.npix = 3 * res * res
+        self.d = 2.0 / res
+        self.front_z = np.full(self.npix, np.inf)
+        self.front_zmax = np.full(self.npix, np.inf)
+        self.front_cov = np.zeros(self.npix)
+        self.front_rgb = np.zeros((self.npix, 3))
+        self.back_cov = np.zeros(self.npix)
+        self.back_rgb = np.zeros((self.npix, 3))
+        self.solid_angle = pixel_solid_angles(res)
+
+    def pixel(self, face: int, i: int, j: int) -> int:
+        r = self.res
+        return i + r * j if face == 0 else r * r + (face - 1) * r * (r // 2) + i + r * j
+
+    def add(self, p: int, cov: float, col: np.ndarray, z: float, extent: float) -> None:
+        if not cov > 0:
+            return
+        zlo, zhi = z - extent, z + extent
+        if zlo > self.front_zmax[p] * (1 + DEPTH_TOL):
+            self.back_cov[p] += cov
+            self.back_rgb[p] += cov * col
+        elif zhi >= self.front_z[p] * (1 - DEPTH_TOL):
+            self.front_z[p] = min(self.front_z[p], zlo)
+            self.front_zmax[p] = max(self.front_zmax[p], zhi)
+            self.front_cov[p] += cov
+            self.front_rgb[p] += cov * col
+        else:
+            self.back_cov[p] += self.front_cov[p]
+            self.back_rgb[p] += self.front_rgb[p]
+            self.front_z[p], self.front_zmax[p] = zlo, zhi
+            self.front_cov[p] = cov
+            self.front_rgb[p] = cov * col
+
+    def integrate(self, weights: np.ndarray) -> np.ndarray:
+        fc, bc = self.front_cov, self.back_cov
+        back_visible = np.minimum(bc, np.maximum(0.0, 1.0 - fc))
+        scale = np.where(bc > 0, back_visible / np.where(bc > 0, bc, 1), 0.0)
+        pix = self.front_rgb + self.back_rgb * scale[:, None]
+        return (pix * weights[:, None]).sum(axis=0)
+
+    @staticmethod
+    def face_coords(face: int, u: np.ndarray) -> tuple[float, float, float]:
+        x, y, z = u
+        m, a, b = [(z, x, y), (x, y, z), (-x, y, z), (y, x, z), (-y, x, z)][face]
+        if m > 0:
+            a, b = a / m, b / m
+        return m, a, b
+
+    @staticmethod
+    def face_direction(face: int, a: float, b: float) -> np.ndarray:
+        return np.array([(a, b, 1.0), (1.0, a, b), (-1.0, a, b), (a, 1.0, b), (a, -1.0, b)][face])
+
+    def splat_square(self, u, omega, col, z, extent) -> None:
+        d = self.d
+        pieces, share = [], 0.0
+        for face in range(5):
+            m, a, b = self.face_coords(face, u)
+            if m <= 0 or abs(a) > 2 or abs(b) > 2:
+                continue
+            j = 1 + a * a + b * b
+            h = 0.5 * np.sqrt(omega * j * np.sqrt(j))
+            pieces.append((face, a, b, h))
+            share += _overlap(a - h, a + h, -1, 1) * _overlap(b - h, b + h, -1, 1) / (4 * h * h)
+        if not share > 0:
+            return
+        for face, a, b, h in pieces:
+            scale = omega / (4 * h * h * share)
+            bmin = -1.0 if face == 0 else 0.0
+            rows = self.res if face == 0 else self.res // 2
+            i0 = max(0, int(np.floor((a - h + 1) / d)))
+            i1 = min(self.res - 1, int(np.floor((a + h + 1) / d)))
+            j0 = max(0, int(np.floor((b - h - bmin) / d)))
+            j1 = min(rows - 1, int(np.floor((b + h - bmin) / d)))
+            for jj in range(j0, j1 + 1):
+                ob = _overlap(b - h, b + h, bmin + jj * d, bmin + (jj + 1) * d)
+                for ii in range(i0, i1 + 1):
+                    oa = _overlap(a - h, a + h, -1 + ii * d, -1 + (ii + 1) * d)
+                    p = self.pixel(face, ii, jj)
+                    self.add(p, oa * ob * scale / self.solid_angle[p], col, z, extent)
+
+    def splat_disk(self, c, n, r, col) -> None:
+        d = self.d
+        dist = np.linalg.norm(c)
+        chat = c / dist
+        alpha = np.arcsin(r / dist) if dist > r else np.pi
+        cos_limit = np.cos(min(alpha + 1.5 / self.res, np.pi))
+        cn = float(c @ n)
+        for face in range(5):
+            rows = self.res if face == 0 else self.res // 2
+            bmin = -1.0 if face == 0 else 0.0
+            for jj in range(rows):
+                for ii in range(self.res):
+                    a0, b0 = -1 + ii * d, bmin + jj * d
+                    w = self.face_direction(face, a0 + 0.5 * d, b0 + 0.5 * d)
+                    if (w / np.linalg.norm(w)) @ chat < cos_limit:
+                        continue
+                    hits, zsum = 0, 0.0
+                    for sj in range(SUBS):
+                        for si in range(SUBS):
+                            ws = self.face_direction(face, a0 + (si + 0.5) * d / SUBS,
+                                                     b0 + (sj + 0.5) * d / SUBS)
+                            ws = ws / np.linalg.norm(ws)
+                            wn = float(ws @ n)
+                            if wn == 0:
+                                continue
+                            t = cn / wn
+                            q = ws * t - c
+                            if t > 0 and q @ q <= r * r:
+                                hits += 1
+                                zsum += t
+                    if hits:
+                        self.add(self.pixel(face, ii, jj), hits / SUBS**2, col, zsum / hits, 0.0)
+
+
+def gather_reference(tree: ClusterTree, position: np.ndarray, normal: np.ndarray,
+                     surfel_radiance: np.ndarray, *, res: int = 8, max_solid_angle: float = 0.03,
+                     offset: float = 1e-4) -> np.ndarray:
+    """E / pi at each point, float64 (N, 3); arguments as `Gatherer.gather`."""
+    nodes, surfels = tree.nodes, tree.surfels
+    power = tree.node_power(surfel_radiance).astype(np.float64)
+    radiance = np.asarray(surfel_radiance, np.float64)[tree.surfel_order]
+    weights = pixel_weights(res)
+    near_omega = 2 * (2.0 / res) ** 2
+    out = np.zeros((len(position), 3))
+    for r_i, (x0, n0) in enumerate(zip(np.asarray(position, np.float64),
+                                       np.asarray(normal, np.float64))):
+        nn = n0 / np.linalg.norm(n0)
+        x = x0 + offset * nn
+        t, b = tangent_frame(nn)
+        frame = np.stack([t, b, nn])
+        rc = RasterCube(res)
+        stack = [0]
+        while stack:
+            ni = stack.pop()
+            nd = nodes[ni]
+            lo, hi = nd["lo"].astype(np.float64), nd["hi"].astype(np.float64)
+            bc, he = 0.5 * (lo + hi), 0.5 * (hi - lo)
+            if nn @ (bc - x) + np.abs(nn) @ he <= 0:
+                continue
+            inside = bool(np.all(x >= lo) and np.all(x <= hi))
+            dv = nd["center"] - x
+            dist2 = dv @ dv
+            if not inside and dist2 > he @ he:
+                dist = np.sqrt(dist2)
+                w = -dv / dist
+                area = float(eval_lobe_corrected(nd["sh_area"], nd["area_vector"], w))
+                if area <= 0:
+                    continue
+                omega = area / dist2
+                sphere = np.pi * (he @ he) / dist2
+                if omega < max_solid_angle and sphere < SPHERE_FACTOR * max_solid_angle:
+                    u = frame @ (-w)
+                    if u[2] > 0:
+                        col = np.maximum(eval_lobe_corrected(power[ni, :, :9], power[ni, :, 9:], w),
+                                         0) / area
+                        rc.splat_square(u, omega, col, dist, float(np.linalg.norm(he)))
+                    continue
+            if nd["first_child"] >= 0:
+                stack.append(int(nd["first_child"]) + 1)
+                stack.append(int(nd["first_child"]))
+                continue
+            for s in range(int(nd["surfel_begin"]), int(nd["surfel_begin"] + nd["surfel_count"])):
+                _draw_surfel(rc, surfels[s], radiance[s], x, frame, nn, near_omega)
+        out[r_i] = rc.integrate(weights) / np.pi
+    return out
+
+
+def _draw_surfel(rc: RasterCube, s, radiance, x, frame, nn, near_omega) -> None:
+    p, n, r = s["position"].astype(np.float64), s["normal"].astype(np.float64), float(s["radius"])
+    c = p - x
+    d2 = c @ c
+    if d2 <= 0:
+        return
+    d = np.sqrt(d2)
+    cos_emit = -(n @ c) / d
+    if cos_emit <= 0:
+        return
+    ndot = n @ nn
+    if nn @ c + r * np.sqrt(max(0.0, 1 - ndot * ndot)) <= 0:
+        return
+    omega = float(s["area"]) * cos_emit / d2
+    cl = frame @ c
+    if d < NEAR_RADII * r or omega > near_omega:
+        rc.splat_disk(cl, frame @ n, r, radiance)
+    elif cl[2] > 0:
+        rc.splat_square(cl / d, omega, radiance, d, r)
