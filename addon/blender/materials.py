@@ -20,17 +20,35 @@ DEFAULT_ALBEDO = (0.8, 0.8, 0.8)  # Cycles' surface without a material is a grey
 # diffuse weight by 1 - E_spec, the specular layer's directional albedo seen along the normal
 # (a bake "looks" along the normal), so the COLOR pass of base color c is c * factor.
 # Measured: base color 0.6 at the defaults (roughness 0.5, IOR 1.5, Specular IOR Level 0.5)
-# gives 0.5776, i.e. factor 0.9627.
+# gives 0.5776, i.e. factor 0.9627 (the table's entry at roughness 0.5, IOR 1.5).
 SPECULAR_FACTOR_DEFAULT = 0.9627
-F0_DEFAULT_IOR = 0.04  # ((1.5 - 1) / (1.5 + 1))^2
 
-# Factor table over roughness x IOR, measured with Cycles' COLOR pass
-# (tests/reference/data/principled_color.npz, `table/ratio_a` and `table/ratio_b` averaged over
-# the color channels). None while that reference has not been rendered; then
-# `specular_factor()` scales the default's specular albedo by F0 (first order, ignores roughness).
-PRINCIPLED_TABLE_ROUGHNESS: tuple[float, ...] | None = None
-PRINCIPLED_TABLE_IOR: tuple[float, ...] | None = None
-PRINCIPLED_TABLE_FACTOR: tuple[tuple[float, ...], ...] | None = None
+# The factor over roughness x IOR (Specular IOR Level 0.5, base color 0.6, all else default),
+# measured with Cycles' COLOR pass: `table/ratio_a` and `table/ratio_b` of
+# tests/reference/data/principled_color.npz (tests/reference/render_cycles.py), averaged over the
+# two halves and the color channels (they agree to 1e-7). At roughness 0 it is exactly 1 - F0.
+PRINCIPLED_TABLE_ROUGHNESS = (0, 0.125, 0.25, 0.375, 0.5, 0.625, 0.75, 0.875, 1)
+PRINCIPLED_TABLE_IOR = (1, 1.1, 1.2, 1.33, 1.45, 1.5, 1.6, 1.8, 2, 2.5, 3)
+PRINCIPLED_TABLE_FACTOR = (  # [roughness][ior]
+    (1.00000, 0.99773, 0.99174, 0.97994, 0.96626, 0.96000,
+     0.94675, 0.91837, 0.88889, 0.81633, 0.75000),
+    (1.00000, 0.99773, 0.99174, 0.97994, 0.96627, 0.96001,
+     0.94675, 0.91838, 0.88891, 0.81636, 0.75005),
+    (1.00000, 0.99774, 0.99175, 0.97999, 0.96635, 0.96011,
+     0.94690, 0.91862, 0.88924, 0.81691, 0.75077),
+    (1.00000, 0.99776, 0.99185, 0.98026, 0.96683, 0.96069,
+     0.94769, 0.91986, 0.89095, 0.81968, 0.75439),
+    (1.00000, 0.99785, 0.99221, 0.98119, 0.96845, 0.96262,
+     0.95028, 0.92383, 0.89632, 0.82823, 0.76548),
+    (1.00000, 0.99808, 0.99307, 0.98331, 0.97202, 0.96684,
+     0.95589, 0.93233, 0.90772, 0.84622, 0.78881),
+    (1.00000, 0.99845, 0.99442, 0.98654, 0.97740, 0.97320,
+     0.96428, 0.94497, 0.92463, 0.87300, 0.82374),
+    (1.00000, 0.99887, 0.99591, 0.99010, 0.98331, 0.98017,
+     0.97347, 0.95884, 0.94323, 0.90278, 0.86308),
+    (1.00000, 0.99923, 0.99720, 0.99318, 0.98842, 0.98621,
+     0.98147, 0.97098, 0.95963, 0.92950, 0.89903),
+)
 
 
 @dataclass(frozen=True)
@@ -59,24 +77,21 @@ def specular_factor(roughness: float, ior: float, specular_ior_level: float = 0.
     """Fraction of the base color that reaches the COLOR pass under the specular layer.
 
     Specular IOR Level l rescales F0 by 2*l (0.5 = the IOR's own F0); we turn that into an
-    effective IOR and look it up in the measured table, or use the first-order model.
+    effective IOR and interpolate the measured table (bilinear in roughness and IOR).
     """
     f0 = min(max(_f0(ior) * 2.0 * max(specular_ior_level, 0.0), 0.0), 0.999)
     if f0 <= 0.0:
         return 1.0
-    if PRINCIPLED_TABLE_FACTOR is None:
-        return float(min(1.0, max(0.0, 1.0 - (1.0 - SPECULAR_FACTOR_DEFAULT) * f0
-                                  / F0_DEFAULT_IOR)))
-    s = np.sqrt(f0)
-    eff_ior = (1.0 + s) / (1.0 - s)
     rough = np.asarray(PRINCIPLED_TABLE_ROUGHNESS, np.float64)
     iors = np.asarray(PRINCIPLED_TABLE_IOR, np.float64)
     table = np.asarray(PRINCIPLED_TABLE_FACTOR, np.float64)  # (roughness, ior)
     r = float(np.clip(roughness, rough[0], rough[-1]))
     per_ior = np.array([np.interp(r, rough, table[:, j]) for j in range(iors.size)])
-    if eff_ior < iors[0]:
-        # Below the table, go linearly in F0 to factor 1 at F0 = 0 (no specular layer).
-        return float(1.0 - (1.0 - per_ior[0]) * f0 / _f0(iors[0]))
+    s = np.sqrt(f0)
+    eff_ior = (1.0 + s) / (1.0 - s)
+    if eff_ior > iors[-1]:
+        # Past the table the specular albedo grows about as F0 does (exact at roughness 0).
+        return float(max(0.0, 1.0 - (1.0 - per_ior[-1]) * f0 / _f0(iors[-1])))
     return float(np.interp(eff_ior, iors, per_ior))
 
 

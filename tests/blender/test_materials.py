@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import bpy  # noqa: I001
 import numpy as np
 import pytest
@@ -69,6 +71,43 @@ def test_specular_factor_shape():
     assert materials.specular_factor(0.5, 1.0, 0.5) == pytest.approx(1.0)
     # A denser dielectric reflects more, so less reaches the diffuse layer.
     assert materials.specular_factor(0.5, 2.0, 0.5) < materials.specular_factor(0.5, 1.33, 0.5)
+
+
+REFERENCE = Path(__file__).resolve().parents[1] / "reference" / "data" / "principled_color.npz"
+
+
+def test_principled_table_matches_cycles(fresh_scene):
+    """Base color 0.6 over Cycles' measured roughness x IOR grid, and the three reference
+    planes (default, metallic 0.5, transmission 0.5)."""
+    if not REFERENCE.is_file():
+        pytest.skip(f"{REFERENCE} not rendered yet")
+    with np.load(REFERENCE) as ref:
+        ratio = 0.5 * (ref["table/ratio_a"] + ref["table/ratio_b"])
+        assert ratio.shape[:2] == (ref["table/roughness"].size, ref["table/ior"].size)
+        for i, rough in enumerate(ref["table/roughness"].tolist()):
+            for j, ior in enumerate(ref["table/ior"].tolist()):
+                mat = _principled(**{"Base Color": 0.6, "Roughness": rough, "IOR": ior})
+                assert material_props(mat).albedo == pytest.approx(0.6 * ratio[i, j], abs=2e-4)
+        cases = {"Default": {}, "Metallic": {"Metallic": 0.5},
+                 "Transmission": {"Transmission Weight": 0.5}}
+        for name, inputs in cases.items():
+            baked = 0.5 * (ref[f"{name}/a"] + ref[f"{name}/b"])
+            weight = ref[f"{name}/A"]
+            expected = (baked * weight[:, None]).sum(0) / weight.sum()
+            mat = _principled(name, **{"Base Color": 0.6, **inputs})
+            assert material_props(mat).albedo == pytest.approx(expected, abs=2e-4)
+
+
+def test_principled_between_table_points(fresh_scene):
+    low = materials.specular_factor(0.25, 1.5)
+    high = materials.specular_factor(0.375, 1.5)
+    assert min(low, high) < materials.specular_factor(0.3, 1.5) < max(low, high)
+    # Specular IOR Level 1 doubles F0 = 0.04 -> 0.08: like IOR 1.79.
+    assert materials.specular_factor(0.5, 1.5, 1.0) == pytest.approx(
+        materials.specular_factor(0.5, 1.789, 0.5), abs=1e-3)
+    # Past the table (IOR 3 with level 1: F0 0.5) it keeps falling, but stays >= 0.
+    assert 0.0 <= materials.specular_factor(0.0, 3.0, 1.0) < materials.specular_factor(0.0, 3.0)
+    assert materials.specular_factor(0.0, 3.0, 1.0) == pytest.approx(0.5, abs=1e-3)
 
 
 def test_principled_emission(fresh_scene):

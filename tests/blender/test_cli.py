@@ -1,0 +1,103 @@
+"""The headless batch command: several files, one broken, exit status, --save and --preview."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import bpy  # noqa: I001
+import numpy as np
+import pytest
+
+from addon import blender as addon_blender
+from addon import cli
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def _save_scene(path: Path, *, user_attribute: bool = False) -> None:
+    """A floor, a cube and a light, fast settings, saved to `path`."""
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scene = bpy.context.scene
+    scene.pbgi.surfel_budget, scene.pbgi.light_samples, scene.pbgi.world_samples = 2000, 4, 4
+    bpy.ops.mesh.primitive_plane_add(size=4.0)
+    bpy.ops.mesh.primitive_cube_add(size=1.0, location=(0.0, 0.0, 0.5))
+    if user_attribute:  # the bake must refuse to overwrite it, so this file fails
+        bpy.context.object.data.color_attributes.new("PBGI", "BYTE_COLOR", "CORNER")
+    bpy.ops.object.light_add(type="POINT", location=(1.0, 1.0, 3.0))
+    bpy.context.object.data.energy = 200.0
+    bpy.ops.wm.save_as_mainfile(filepath=str(path), copy=True)
+
+
+@pytest.fixture(scope="module")
+def batch(tmp_path_factory, pbgi_registered):
+    """Run the CLI once, as users do, on a good, a garbage and a refusing file."""
+    folder = tmp_path_factory.mktemp("cli")
+    good, conflict = folder / "good.blend", folder / "conflict.blend"
+    _save_scene(good)
+    _save_scene(conflict, user_attribute=True)
+    garbage = folder / "garbage.blend"
+    garbage.write_bytes(b"this is not a blend file")
+    out = folder / "out"
+    proc = subprocess.run(
+        [sys.executable, "-m", "addon.cli", str(good), str(garbage), str(conflict),
+         "--bounces", "2", "--save", "--preview", "--output-dir", str(out)],
+        cwd=REPO, capture_output=True, text=True, timeout=300)
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    return proc, folder, out
+
+
+def test_failing_files_give_nonzero_exit_and_a_summary(batch):
+    proc, _, _ = batch
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    assert "garbage.blend" in proc.stderr and "could not open" in proc.stderr
+    assert "conflict.blend" in proc.stderr and "pbgi did not make" in proc.stderr
+    summary = proc.stdout[proc.stdout.index("pbgi summary"):]
+    assert "1 baked, 2 failed" in summary
+    assert "good.blend" in summary and "FAILED" in summary
+
+
+def test_good_file_is_baked_and_saved(batch):
+    _, folder, out = batch
+    assert sorted(p.name for p in out.iterdir()) == ["good_baked.blend", "good_preview.png"]
+    bpy.ops.wm.open_mainfile(filepath=str(out / "good_baked.blend"))
+    for name in ("Plane", "Cube"):
+        mesh = bpy.data.objects[name].data
+        attr = mesh.color_attributes["PBGI"]
+        values = np.empty(len(attr.data) * 4, np.float32)
+        attr.data.foreach_get("color", values)
+        assert np.all(np.isfinite(values)) and values.reshape(-1, 4)[:, :3].max() > 0
+    assert bpy.context.scene.pbgi.bounces == 1  # --bounces applied to the bake, not saved
+    # The inputs themselves were not touched.
+    bpy.ops.wm.open_mainfile(filepath=str(folder / "good.blend"))
+    assert "PBGI" not in bpy.data.objects["Plane"].data.color_attributes
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+
+
+def test_preview_shows_the_bake(batch):
+    _, _, out = batch
+    image = bpy.data.images.load(str(out / "good_preview.png"))
+    try:
+        w, h = image.size
+        pixels = np.array(image.pixels[:], np.float32).reshape(h, w, 4)
+    finally:
+        bpy.data.images.remove(image)
+    covered = pixels[..., 3] > 0.5
+    assert covered.mean() > 0.05  # the objects fill part of the frame
+    assert pixels[covered, :3].max() > 0.2  # auto-exposed: the bake is visible
+
+
+def test_arguments(fresh_scene, tmp_path):
+    assert cli.main(["--no-such-option", "x.blend"]) == 2
+    assert cli.main([str(tmp_path / "missing.blend")]) == 1
+    assert addon_blender._cli_command(["--help"]) == 0  # what `blender -c pbgi_bake` calls
+
+
+def test_default_outputs_go_next_to_the_input(fresh_scene, tmp_path):
+    path = tmp_path / "scene.blend"
+    _save_scene(path)
+    before = path.read_bytes()
+    assert cli.main([str(path), "--save"]) == 0
+    assert (tmp_path / "scene_baked.blend").is_file()
+    assert path.read_bytes() == before  # the input is never overwritten

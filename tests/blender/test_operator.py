@@ -1,0 +1,231 @@
+"""`bpy.ops.pbgi.bake()` end to end on small scenes with the real engine, and its failures."""
+
+from __future__ import annotations
+
+import bpy  # noqa: I001
+import numpy as np
+import pytest
+
+from addon.blender import writeback
+from addon.blender.bake_scene import bake_scene
+from addon.core import bake as core_bake
+from addon.core.errors import BakeCancelled, DeviceError, PbgiError
+
+
+def _material(name, color):
+    mat = bpy.data.materials.new(name)
+    nodes, links = mat.node_tree.nodes, mat.node_tree.links
+    nodes.clear()
+    diffuse = nodes.new("ShaderNodeBsdfDiffuse")
+    diffuse.inputs["Color"].default_value = (*color, 1.0)
+    out = nodes.new("ShaderNodeOutputMaterial")
+    links.new(diffuse.outputs[0], out.inputs["Surface"])
+    return mat
+
+
+@pytest.fixture
+def red_box_scene(fresh_scene):
+    """A white floor (8x8 quads), a red cube standing on it, a point light above."""
+    bpy.ops.mesh.primitive_grid_add(x_subdivisions=8, y_subdivisions=8, size=4.0)
+    floor = bpy.context.object
+    floor.name = "Floor"
+    floor.data.materials.append(_material("White", (0.8, 0.8, 0.8)))
+    bpy.ops.mesh.primitive_cube_add(size=1.0, location=(0.0, 0.0, 0.5))
+    cube = bpy.context.object
+    cube.name = "RedCube"
+    cube.data.materials.append(_material("Red", (0.9, 0.05, 0.05)))
+    bpy.ops.object.light_add(type="POINT", location=(1.5, -1.0, 3.0))
+    bpy.context.object.data.energy = 500.0
+    return fresh_scene
+
+
+def _values(obj, name="PBGI"):
+    attr = obj.data.color_attributes[name]
+    buf = np.empty(len(attr.data) * 4, np.float32)
+    attr.data.foreach_get("color", buf)
+    return buf.reshape(-1, 4)
+
+
+def _attribute_names():
+    return {o.name: sorted(a.name for a in o.data.attributes)
+            for o in bpy.data.objects if o.type == "MESH"}
+
+
+def test_bake_end_to_end(red_box_scene, capsys):
+    assert bpy.ops.pbgi.bake() == {"FINISHED"}
+    floor, cube = bpy.data.objects["Floor"], bpy.data.objects["RedCube"]
+    for obj in (floor, cube):
+        values = _values(obj)
+        assert values.shape == (len(obj.data.loops), 4)
+        assert np.all(np.isfinite(values)) and np.all(values >= 0)
+        assert np.all(values[:, 3] == 1.0)
+        assert obj.data.color_attributes.active_color.name == "PBGI"
+        assert values[:, :3].max() > 0
+    # Color bleeding: the floor right around the red cube is lit by red light.
+    cv = np.empty(len(floor.data.loops), np.int32)
+    floor.data.loops.foreach_get("vertex_index", cv)
+    co = np.array([v.co[:] for v in floor.data.vertices])[cv]
+    near = np.linalg.norm(co[:, :2], axis=1) < 1.2
+    rgb = _values(floor)[near, :3].mean(0)
+    assert rgb[0] > 1.5 * rgb[1]
+    assert "pbgi:" in capsys.readouterr().out  # progress lines in background mode
+
+
+def test_point_domain(red_box_scene):
+    red_box_scene.pbgi.attribute_domain = "POINT"
+    assert bpy.ops.pbgi.bake() == {"FINISHED"}
+    floor = bpy.data.objects["Floor"]
+    assert _values(floor).shape == (len(floor.data.vertices), 4)
+    assert floor.data.color_attributes["PBGI"].domain == "POINT"
+
+
+def test_failure_leaves_every_mesh_unchanged(red_box_scene):
+    cube = bpy.data.objects["RedCube"]
+    cube.data.color_attributes.new("PBGI", "FLOAT_COLOR", "CORNER")  # the user's
+    before = _attribute_names()
+    with pytest.raises(RuntimeError, match="RedCube"):
+        bpy.ops.pbgi.bake()
+    assert _attribute_names() == before  # the floor did not get its attribute either
+
+
+def test_engine_error_leaves_scene_unchanged(red_box_scene, monkeypatch):
+    def broken(*args, **kwargs):
+        raise DeviceError("simulated device failure")
+
+    monkeypatch.setattr(core_bake, "bake", broken)
+    before = _attribute_names()
+    with pytest.raises(RuntimeError, match="simulated device failure"):
+        bpy.ops.pbgi.bake()
+    assert _attribute_names() == before
+
+
+def test_cancel_leaves_scene_unchanged(red_box_scene):
+    before = _attribute_names()
+    with pytest.raises(BakeCancelled):
+        bake_scene(red_box_scene, bpy.context.evaluated_depsgraph_get(), cancel=lambda: True)
+    assert _attribute_names() == before
+
+
+@pytest.mark.parametrize("settings, message", [
+    ({"target": "IMAGE_TEXTURES"}, "Image Textures"),
+    ({"use_pass_indirect": False}, "enable at least one pass"),
+    ({"attribute_name": ""}, "attribute name is empty"),
+])
+def test_bad_settings_are_errors(red_box_scene, settings, message):
+    for key, value in settings.items():
+        setattr(red_box_scene.pbgi, key, value)
+    before = _attribute_names()
+    with pytest.raises(RuntimeError, match=message):
+        bpy.ops.pbgi.bake()
+    assert _attribute_names() == before
+
+
+def test_nothing_to_bake(fresh_scene):
+    with pytest.raises(RuntimeError, match="Nothing to bake"):
+        bpy.ops.pbgi.bake()
+
+
+def test_selected_only_still_bounces_light_off_the_rest(red_box_scene):
+    floor, cube = bpy.data.objects["Floor"], bpy.data.objects["RedCube"]
+    assert bpy.ops.pbgi.bake() == {"FINISHED"}
+    all_floor = _values(floor).copy()
+    bpy.ops.pbgi.clear()
+    red_box_scene.pbgi.selected_only = True
+    cube.select_set(False)
+    floor.select_set(True)
+    assert bpy.ops.pbgi.bake() == {"FINISHED"}
+    assert "PBGI" not in cube.data.color_attributes
+    assert np.allclose(_values(floor), all_floor, rtol=1e-4, atol=1e-6)
+    # Control: without the cube in the scene, the floor's light is different.
+    cube.hide_render = True
+    assert bpy.ops.pbgi.bake() == {"FINISHED"}
+    assert not np.allclose(_values(floor), all_floor, rtol=1e-2, atol=1e-4)
+
+
+def test_override_does_not_change_scene_settings(red_box_scene):
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    report = bake_scene(red_box_scene, depsgraph, {"bounces": 2, "attribute_name": "Two"})
+    assert sorted(report.baked) == ["Floor", "RedCube"]
+    assert red_box_scene.pbgi.bounces == 1 and red_box_scene.pbgi.attribute_name == "PBGI"
+    assert "Two" in bpy.data.objects["Floor"].data.color_attributes
+    with pytest.raises(PbgiError, match="Unknown pbgi setting 'bounce'"):
+        bake_scene(red_box_scene, depsgraph, {"bounce": 2})
+
+
+def test_shared_mesh_gets_one_result(red_box_scene):
+    cube = bpy.data.objects["RedCube"]
+    twin = bpy.data.objects.new("RedCubeTwin", cube.data)
+    twin.location = (1.5, 1.5, 0.5)
+    red_box_scene.collection.objects.link(twin)
+    report = bake_scene(red_box_scene, bpy.context.evaluated_depsgraph_get())
+    assert "RedCubeTwin" not in report.baked and "RedCube" in report.baked
+    assert any("shared by objects 'RedCube', 'RedCubeTwin'" in m for m in report.messages)
+
+
+def test_topology_changing_modifier_bakes_original_mesh(red_box_scene):
+    cube = bpy.data.objects["RedCube"]
+    cube.modifiers.new("Subsurf", "SUBSURF").levels = 2
+    report = bake_scene(red_box_scene, bpy.context.evaluated_depsgraph_get())
+    assert "RedCube" in report.baked
+    assert any("'RedCube'" in m and "topology" in m for m in report.messages)
+    values = _values(cube)
+    assert values.shape == (24, 4) and np.all(np.isfinite(values))
+
+
+def test_owned_attribute_marked(red_box_scene):
+    assert bpy.ops.pbgi.bake() == {"FINISHED"}
+    assert writeback.owned_attributes(bpy.data.objects["Floor"].data) == ["PBGI"]
+
+
+NO_OPENCL_SCRIPT = """
+import sys
+sys.modules["pyopencl"] = None  # pyopencl missing altogether
+import bpy
+import addon
+addon.register()
+from addon.blender import properties
+bpy.ops.wm.read_factory_settings(use_empty=True)
+bpy.ops.mesh.primitive_cube_add()
+print("PROBLEM", properties.opencl_problem())
+print("ITEMS", [i[0] for i in properties._DEVICE_ITEMS])
+try:
+    bpy.ops.pbgi.bake()
+except RuntimeError as exc:
+    print("BAKE", exc)
+addon.unregister()
+print("UNREGISTERED", hasattr(bpy.types.Scene, "pbgi"))
+"""
+
+
+def test_registers_without_pyopencl():
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    proc = subprocess.run([sys.executable, "-c", NO_OPENCL_SCRIPT, "no-pyopencl"],
+                          cwd=Path(__file__).resolve().parents[2], capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    lines = {line.split(" ", 1)[0]: line for line in proc.stdout.splitlines()}
+    assert "No OpenCL device found" in lines["PROBLEM"]
+    assert lines["ITEMS"] == "ITEMS ['AUTO']"
+    assert "No OpenCL device found" in lines["BAKE"]
+    assert lines["UNREGISTERED"] == "UNREGISTERED False"
+
+
+def test_no_opencl_platform_is_reported(red_box_scene, monkeypatch):
+    from addon.blender import properties
+    from addon.core import cl_runtime
+
+    monkeypatch.setattr(cl_runtime, "_all_devices", lambda: [])
+    try:
+        properties.refresh_devices()
+        assert "No OpenCL device found" in properties.opencl_problem()
+        before = _attribute_names()
+        with pytest.raises(RuntimeError, match="No OpenCL device found"):
+            bpy.ops.pbgi.bake()
+        assert _attribute_names() == before
+    finally:
+        monkeypatch.undo()
+        properties.refresh_devices()
+    assert properties.opencl_problem() is None
