@@ -138,7 +138,7 @@ def test_kernel_matches_numpy_reference(runtime, seed):
     # edge: a few points may differ by a sample's weight, the rest must agree closely.
     err = np.abs(got - want).max(axis=1)
     close = err <= 1e-4 * want.max() + 1e-5 * want.max(axis=1)
-    assert np.mean(close) >= 0.97, err[~close]
+    assert np.mean(close) >= 0.99, err[~close]
     assert np.all(err <= 0.1 * want.max())
 
 
