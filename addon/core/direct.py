@@ -14,8 +14,10 @@ rotation of the sample set, so results are deterministic and do not depend on ba
 every triangle, float64 after the (float32) sample generation. Tests compare the two.
 
 Conventions (Cycles, measured; see tests/core/test_direct_vs_cycles.py):
-- point/spot of P watts: intensity P / (4 pi) W/sr, so E / pi = P cos / (4 pi^2 d^2); a sphere
-  of `radius` gives the same value seen from outside. Spot cone: Cycles' smoothstep blend.
+- point/spot of P watts: intensity P / (4 pi) W/sr, so E / pi = P cos / (4 pi^2 d^2). With a
+  `radius`: Blender's "Soft Falloff" (default) makes it a disk facing the point, E / pi =
+  P cos / (4 pi^2 (d^2 + r^2)); without it a sphere, which gives the hard light's value from
+  outside. Spot cone: Cycles' smoothstep blend on the cosine (kernel/light/spot.h).
 - sun of strength S: E / pi = S cos / pi.
 - area light of P watts and area A: radiance P / (pi A) towards `direction` only.
 """
@@ -116,12 +118,14 @@ def shadow_epsilon(scene: SceneArrays, position: np.ndarray) -> float:
     """Offset of shadow-ray origins along the normal: 1e-4 of the scene's diagonal (points
     included), plus a few float32 ulps of the largest coordinate for scenes far from the origin.
     """
-    lo, hi = scene.bounds()
-    if position.shape[0]:
-        lo = np.minimum(lo, position.min(axis=0)) if scene.triangle_count else position.min(0)
-        hi = np.maximum(hi, position.max(axis=0)) if scene.triangle_count else position.max(0)
-    diag = float(np.linalg.norm(np.asarray(hi, np.float64) - lo))
-    far = float(max(np.abs(lo).max(initial=0.0), np.abs(hi).max(initial=0.0)))
+    corners = [np.asarray(position, np.float64).reshape(-1, 3)]
+    if scene.triangle_count:
+        corners.append(np.array(scene.bounds(), np.float64))
+    pts = np.concatenate(corners)
+    if pts.shape[0] == 0:
+        return 1e-7
+    diag = float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0)))
+    far = float(np.abs(pts).max())
     return max(1e-4 * diag + 8.0 * far * 2.0**-23, 1e-7)
 
 
