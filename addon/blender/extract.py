@@ -363,6 +363,7 @@ def extract_scene(scene, depsgraph, *,
     mesh_owners: set[str] = set()
     other_geometry: dict[str, str] = {}
     hidden: set[str] = set()
+    faceless: dict[str, None] = {}  # ordered set of parts without faces
 
     for instance in depsgraph.object_instances:
         obj = instance.object
@@ -398,7 +399,7 @@ def extract_scene(scene, depsgraph, *,
                 obj.to_mesh_clear()
         entry = cache[key]
         if entry is None:
-            messages.append(f"Object '{name}' has no faces; skipped")
+            faceless.setdefault(name, None)
             continue
         arrays, rows = entry
         part = _transform(arrays, matrix, name, rows, messages)
@@ -410,6 +411,10 @@ def extract_scene(scene, depsgraph, *,
         if is_target:
             target_specs.append((original, arrays, matrix, part))
 
+    with_faces = {p.name for p in parts}
+    for name in faceless:
+        if name not in with_faces:  # a geometry-nodes object may have only instances
+            messages.append(f"Object '{name}' has no faces; skipped")
     for name, kind in sorted(other_geometry.items()):
         if name not in mesh_owners:
             messages.append(f"Object '{name}' ({kind.lower()}) has no faces; skipped")

@@ -16,8 +16,10 @@ from ..core.settings import BakeSettings
 
 # OpenCL devices -------------------------------------------------------------------------------
 # Blender keeps only pointers to the strings an enum callback returns, so the item list must
-# outlive the call: it lives here and is rebuilt only by `refresh_devices()`.
+# outlive the call: it lives here and is rebuilt only by `refresh_devices()`, and the items it
+# replaces are kept alive too (Blender may still hold pointers into them; freeing them crashes).
 _DEVICE_ITEMS: list[tuple[str, str, str]] = []
+_RETIRED_ITEMS: list[tuple[str, str, str]] = []
 _DEVICE_PROBLEM: str | None = None
 
 
@@ -38,6 +40,7 @@ def refresh_devices() -> list[tuple[str, str, str]]:
                        + ". Install a GPU driver with OpenCL support, or PoCL for the CPU.")
     except Exception as exc:  # a broken ICD must not stop the add-on from registering
         problem = f"OpenCL is unavailable: {exc}"
+    _RETIRED_ITEMS.extend(_DEVICE_ITEMS)
     _DEVICE_ITEMS[:] = items
     _DEVICE_PROBLEM = problem
     return _DEVICE_ITEMS

@@ -239,3 +239,32 @@ def test_selected_only_targets(fresh_scene):
     ex = _extract(fresh_scene, want_target=lambda obj: obj.select_get())
     assert sorted(ex.scene.object_names) == ["A", "B"]  # both cast light
     assert [t.object_name for t in ex.targets] == ["B"]
+
+
+def test_hidden_in_viewport_is_reported(fresh_scene):
+    _cube("Shown")
+    _cube("EyeClosed", location=(4.0, 0.0, 0.0)).hide_set(True)
+    ex = _extract(fresh_scene)
+    assert ex.scene.object_names == ("Shown",)
+    assert any("'EyeClosed'" in m and "hidden in the viewport" in m for m in ex.messages)
+
+
+def test_geometry_nodes_instances(fresh_scene):
+    bpy.ops.mesh.primitive_plane_add(size=2.0)
+    plane = bpy.context.object
+    tree = bpy.data.node_groups.new("Scatter", "GeometryNodeTree")
+    tree.interface.new_socket("Geometry", in_out="INPUT", socket_type="NodeSocketGeometry")
+    tree.interface.new_socket("Geometry", in_out="OUTPUT", socket_type="NodeSocketGeometry")
+    group_in, group_out = tree.nodes.new("NodeGroupInput"), tree.nodes.new("NodeGroupOutput")
+    on_points = tree.nodes.new("GeometryNodeInstanceOnPoints")
+    box = tree.nodes.new("GeometryNodeMeshCube")
+    box.inputs["Size"].default_value = (0.2, 0.2, 0.2)
+    tree.links.new(group_in.outputs[0], on_points.inputs["Points"])
+    tree.links.new(box.outputs["Mesh"], on_points.inputs["Instance"])
+    tree.links.new(on_points.outputs["Instances"], group_out.inputs[0])
+    plane.modifiers.new("Scatter", "NODES").node_group = tree
+    ex = _extract(fresh_scene)
+    assert ex.scene.triangle_count == 4 * 12  # a box on each of the plane's 4 vertices
+    assert ex.scene.triangle_area().sum() == pytest.approx(4 * 6 * 0.04, rel=1e-5)
+    assert not any("no faces" in m for m in ex.messages)
+    assert ex.targets == []  # the evaluated plane has no mesh of its own to write to

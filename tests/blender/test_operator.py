@@ -229,3 +229,74 @@ def test_no_opencl_platform_is_reported(red_box_scene, monkeypatch):
         monkeypatch.undo()
         properties.refresh_devices()
     assert properties.opencl_problem() is None
+
+
+INTERFACE_DEFAULTS = {
+    "target": "VERTEX_COLORS", "use_pass_direct": False, "use_pass_indirect": True,
+    "use_pass_color": False, "bounces": 1, "attribute_name": "PBGI",
+    "attribute_domain": "CORNER", "image_size": 1024, "margin": 16, "uv_layer": "",
+    "selected_only": False, "max_solid_angle": pytest.approx(0.03), "device": "AUTO",
+    "surfel_budget": 100_000, "surfel_size": 0.0, "raster_resolution": 8, "overwrite": False,
+}
+
+
+def test_settings_names_defaults_and_descriptions(pbgi_registered):
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    settings = bpy.context.scene.pbgi
+    for name, default in INTERFACE_DEFAULTS.items():
+        assert getattr(settings, name) == default, name
+    for prop in settings.bl_rna.properties:
+        if prop.identifier not in ("rna_type", "name"):
+            assert prop.description.strip(), f"{prop.identifier} has no description"
+    from addon.blender import properties
+
+    items = [item[0] for item in properties._device_items(settings, bpy.context)]
+    assert items[0] == "AUTO" and len(items) >= 2  # PoCL at least, on this machine
+    settings.device = items[1]
+    assert properties.device_argument(properties.snapshot(settings)) == items[1]
+    baked = settings.to_bake_settings()
+    assert (baked.use_indirect, baked.bounces, baked.surfel_budget) == (True, 1, 100_000)
+    settings.raster_resolution = 9
+    assert settings.raster_resolution == 10  # kept even
+
+
+class _RecordingLayout:
+    """A stand-in for `UILayout` in background mode: records the properties drawn."""
+
+    def __init__(self, log):
+        self.log = log
+        self.use_property_split = self.use_property_decorate = False
+        self.enabled = self.active = True
+        self.scale_y = 1.0
+
+    def prop(self, data, name, **_kwargs):
+        assert hasattr(data, name), name
+        self.log.append(name)
+
+    def operator(self, idname, **_kwargs):
+        self.log.append(idname)
+
+    def label(self, **_kwargs):
+        pass
+
+    def separator(self, **_kwargs):
+        pass
+
+    def row(self, **_kwargs):
+        return self
+
+    column = box = row
+
+
+@pytest.mark.parametrize("target", ["VERTEX_COLORS", "IMAGE_TEXTURES"])
+def test_panel_draws(pbgi_registered, target):
+    from addon.blender.panel import PBGI_PT_bake
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.context.scene.pbgi.target = target
+    log = []
+    panel = type("PanelStandIn", (), {"layout": _RecordingLayout(log)})()
+    PBGI_PT_bake.draw(panel, bpy.context)
+    assert "pbgi.bake" in log and "pbgi.clear" in log
+    assert ("attribute_name" in log) == (target == "VERTEX_COLORS")
+    assert ("image_size" in log) == (target == "IMAGE_TEXTURES")
