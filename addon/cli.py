@@ -41,6 +41,13 @@ class FileResult:
     outputs: tuple[str, ...] = ()
 
 
+def _bounces(text: str) -> int:
+    value = int(text)
+    if not 1 <= value <= 8:
+        raise argparse.ArgumentTypeError(f"expected 1..8, got {value}")
+    return value
+
+
 def build_parser(prog: str = "python -m addon.cli") -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog=prog, description="Bake indirect light with pbgi into each .blend file's meshes.",
@@ -48,7 +55,7 @@ def build_parser(prog: str = "python -m addon.cli") -> argparse.ArgumentParser:
     parser.add_argument("files", nargs="+", metavar="SCENE.blend", help=".blend files to bake")
     parser.add_argument("--target", choices=["VERTEX_COLORS", "IMAGE_TEXTURES"],
                         help="override the scene's pbgi target")
-    parser.add_argument("--bounces", type=int, metavar="N",
+    parser.add_argument("--bounces", type=_bounces, metavar="N",
                         help="override the number of indirect bounces (1..8)")
     parser.add_argument("--output-dir", metavar="DIR", type=Path,
                         help="folder for --save and --preview outputs (created if missing)")

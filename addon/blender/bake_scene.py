@@ -116,7 +116,13 @@ def prepare_bake(scene, depsgraph, settings_override: dict[str, Any] | None = No
 
     extraction = extract_scene(scene, depsgraph, want_target=want)
     messages = list(extraction.messages)
-    targets = _shared_mesh_filter(extraction.targets, messages)
+    targets = []
+    for target in _shared_mesh_filter(extraction.targets, messages):
+        if np.all(np.isfinite(target.position[target.corner_point])):
+            targets.append(target)
+        else:
+            messages.append(f"Object '{target.object_name}' has NaN or infinite vertex "
+                            f"coordinates; it is not baked (fix or delete those vertices)")
     if not targets:
         what = "selected " if values["selected_only"] else ""
         raise PbgiError(f"Nothing to bake: no {what}visible mesh objects with faces. "

@@ -103,7 +103,7 @@ class PBGI_SceneSettings(bpy.types.PropertyGroup):
     attribute_name: StringProperty(
         name="Attribute",
         description="Name of the color attribute written on each baked mesh",
-        default="PBGI",
+        default="PBGI", maxlen=64,  # Blender's attribute names hold at most 63 bytes
     )
     attribute_domain: EnumProperty(
         name="Domain",

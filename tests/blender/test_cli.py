@@ -90,6 +90,7 @@ def test_preview_shows_the_bake(batch):
 
 def test_arguments(fresh_scene, tmp_path):
     assert cli.main(["--no-such-option", "x.blend"]) == 2
+    assert cli.main(["x.blend", "--bounces", "9"]) == 2
     assert cli.main([str(tmp_path / "missing.blend")]) == 1
     assert addon_blender._cli_command(["--help"]) == 0  # what `blender -c pbgi_bake` calls
 

@@ -300,3 +300,12 @@ def test_panel_draws(pbgi_registered, target):
     assert "pbgi.bake" in log and "pbgi.clear" in log
     assert ("attribute_name" in log) == (target == "VERTEX_COLORS")
     assert ("image_size" in log) == (target == "IMAGE_TEXTURES")
+
+
+def test_nan_vertices_are_not_baked(red_box_scene):
+    cube = bpy.data.objects["RedCube"]
+    cube.data.vertices[0].co = (float("nan"), 0.0, 0.0)
+    report = bake_scene(red_box_scene, bpy.context.evaluated_depsgraph_get())
+    assert report.baked == ["Floor"]
+    assert any("'RedCube'" in m and "NaN" in m for m in report.messages)
+    assert "PBGI" not in cube.data.color_attributes
