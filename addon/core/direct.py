@@ -450,7 +450,10 @@ def direct_light_reference(scene: SceneArrays, position, normal, settings: BakeS
     out = np.zeros((count, 3))
     if count == 0:
         return out.astype(np.float32)
-    tris = TriangleBVH.build(scene).triangles[:, :, :3].astype(np.float64)
+    # v0, e1, e2 rounded to float32 as TriangleBVH stores them, so both test the same triangles.
+    tv = scene.triangle_vertices.astype(np.float64)
+    tris = np.stack([tv[:, 0], tv[:, 1] - tv[:, 0], tv[:, 2] - tv[:, 0]], axis=1)
+    tris = tris.astype(np.float32).astype(np.float64)
     lights = scene.lights
     sphere = ~soft_falloff_of(lights, soft_falloff)
     p = p32.astype(np.float64)
