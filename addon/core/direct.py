@@ -187,14 +187,17 @@ def direct_light(rt, scene: SceneArrays, position, normal, settings: BakeSetting
     if batch_points is None:
         batch_points = max(256, RAYS_PER_LAUNCH // max(rays_per_point(scene, settings), 1))
     batch_points = int(max(1, batch_points))
-    local = 64
+    # 64 work-items a group: a multiple of a GPU warp, and measured faster on PoCL than letting
+    # the runtime choose; less where the device cannot run that many of this kernel.
+    local = min(64, int(kernel.get_work_group_info(cl.kernel_work_group_info.WORK_GROUP_SIZE,
+                                                   rt.device)))
     eps = np.float32(shadow_epsilon(scene, p))
     for begin in range(0, count, batch_points):
         if cancel is not None and cancel():
             raise BakeCancelled("Direct lighting was cancelled.")
         end = min(begin + batch_points, count)
         size = -(-(end - begin) // local) * local
-        kernel(rt.queue, (size,), None, np.int32(begin), np.int32(end), d_pos, d_nrm,
+        kernel(rt.queue, (size,), (local,), np.int32(begin), np.int32(end), d_pos, d_nrm,
                d_nodes, np.int32(bvh.node_count), d_tris, d_lights, np.int32(lights.shape[0]),
                np.float32(world[0]), np.float32(world[1]), np.float32(world[2]), eps,
                np.int32(settings.light_samples), np.int32(settings.world_samples), d_out, d_err)
