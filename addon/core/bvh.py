@@ -21,6 +21,7 @@ from .kdtree import build_kd_topology, node_bounds
 from .scene import SceneArrays
 
 LEAF_SIZE = 4
+PBGI_ERROR_BVH_STACK = 1  # error-flag bit set by bvh_occluded on stack overflow (bvh.h)
 
 # One source of truth for the node record; `kernels/bvh.h` (BvhNode) mirrors it and
 # tests/cl/test_bvh.py checks sizeof/offsetof on the device.

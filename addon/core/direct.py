@@ -28,7 +28,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from .bvh import TriangleBVH
+from .bvh import PBGI_ERROR_BVH_STACK, TriangleBVH
 from .cl_runtime import cl
 from .errors import BakeCancelled, PbgiError
 from .scene import (
@@ -49,7 +49,6 @@ SPOT_SECTORS = 16
 AREA_SMALL = 0.01       # lights smaller than this fraction of their distance: point form
 RAY_FAR = 1e30
 RAYS_PER_LAUNCH = 1 << 20  # batch size target: short launches keep cancel responsive
-PBGI_ERROR_BVH_STACK = 1
 
 # Mirrors `LightRecord` in kernels/direct.cl (checked by tests/cl/test_direct.py).
 LIGHT_RECORD_DTYPE = np.dtype(

@@ -7,7 +7,7 @@ import numpy as np
 import pyopencl as cl
 import pytest
 
-from addon.core.bvh import BVH_NODE_DTYPE, LEAF_SIZE, TriangleBVH
+from addon.core.bvh import BVH_NODE_DTYPE, LEAF_SIZE, PBGI_ERROR_BVH_STACK, TriangleBVH
 from addon.core.scene import SceneArrays
 
 TEST_SOURCE = r"""
@@ -173,6 +173,6 @@ def test_stack_overflow_sets_the_error_flag(runtime):
     org = np.tile([0.5, 0.5, -1.0], (64, 1)) + rng.normal(0, 0.01, (64, 3))
     direction = np.tile([0.0, 0.0, 1.0], (64, 1))
     _, err = gpu_occluded(runtime, bvh, org, direction, np.full(64, 1e30), stack_size=1)
-    assert err == 1
+    assert err == PBGI_ERROR_BVH_STACK
     _, err = gpu_occluded(runtime, bvh, org, direction, np.full(64, 1e30))
     assert err == 0
