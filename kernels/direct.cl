@@ -421,7 +421,8 @@ static float3 light_contribution(const LightRecord *lt, int li, float3 p, float3
     const float3 v = f3(lt->axis_v);
     const float d2 = dot(pc, pc);
     const float extent = length(u) + length(v);
-    /* factor = (E / pi) / (P / (pi A)) ... E / pi = L * factor with L = P / (pi A). */
+    /* E / pi = L * factor, radiance L = P / (pi A); the point form for lights small against
+     * their distance, Lambert's clipped polygon otherwise. */
     float factor;
     if (extent * extent < AREA_SMALL * AREA_SMALL * d2) {
         const float cr = fmax(-dot(n, pc), 0.0f) * rsqrt(d2);
