@@ -38,6 +38,8 @@ class BakeTarget:
     - `corner_normal`: float32 (C, 3), world unit normal of each corner.
     - `corner_albedo`: float32 (C, 3), diffuse albedo of each corner's material.
     - `corner_vertex`: int64 (C,), the original mesh's vertex of each corner (POINT domain).
+    - `corner_face_center`: float64 (C, 3), center of each corner's face, relative to
+      `Extraction.origin` (receivers move a little toward it: see `vertex_receivers`).
     - `vertex_count`: vertices of the original mesh.
     - `projected`: True when modifiers change the topology and corners were projected.
     """
@@ -50,6 +52,7 @@ class BakeTarget:
     corner_normal: np.ndarray
     corner_albedo: np.ndarray
     corner_vertex: np.ndarray
+    corner_face_center: np.ndarray
     vertex_count: int
     projected: bool = False
 
@@ -76,6 +79,7 @@ class _MeshArrays:
     corner_vertex: np.ndarray   # int64 (C,)
     corner_normal: np.ndarray   # float64 (C, 3)
     corner_slot: np.ndarray     # int64 (C,), material slot of the corner's face
+    corner_polygon: np.ndarray  # int64 (C,), the corner's face
     tri_corners: np.ndarray     # int64 (T, 3)
     tri_slot: np.ndarray        # int64 (T,)
     polygon_count: int
@@ -116,6 +120,7 @@ def _read_mesh(mesh) -> _MeshArrays:
         corner_vertex=corner_vertex.astype(np.int64),
         corner_normal=normals.reshape(-1, 3).astype(np.float64),
         corner_slot=np.repeat(poly_slot, loop_total).astype(np.int64),
+        corner_polygon=np.repeat(np.arange(npoly), loop_total).astype(np.int64),
         tri_corners=tri_corners.reshape(-1, 3).astype(np.int64),
         tri_slot=tri_slot.astype(np.int64),
         polygon_count=npoly,
@@ -271,7 +276,7 @@ def _project_corners(original, arrays: _MeshArrays) -> tuple[np.ndarray, np.ndar
 
     Each corner is queried slightly inside its own face (toward the face center), so at a hard
     edge every face's corners land on that face's side. Returns (position (C, 3), normal
-    (C, 3), evaluated triangle (C,)).
+    (C, 3), evaluated triangle (C,), the original face's center (C, 3)).
     """
     from mathutils import Vector
     from mathutils.bvhtree import BVHTree
@@ -301,7 +306,7 @@ def _project_corners(original, arrays: _MeshArrays) -> tuple[np.ndarray, np.ndar
     b0 = np.clip(1.0 - b1 - b2, 0.0, 1.0)
     n = arrays.corner_normal[arrays.tri_corners[tri_index]]  # (C, 3, 3)
     normal = b0[:, None] * n[:, 0] + b1[:, None] * n[:, 1] + b2[:, None] * n[:, 2]
-    return position, normal, tri_index
+    return position, normal, tri_index, center[corner_polygon]
 
 
 def _same_topology(original, arrays: _MeshArrays) -> bool:
@@ -312,6 +317,14 @@ def _same_topology(original, arrays: _MeshArrays) -> bool:
     cv = np.empty(len(original.loops), np.int32)
     original.loops.foreach_get("vertex_index", cv)
     return bool(np.array_equal(cv, arrays.corner_vertex))
+
+
+def _face_centers(points: np.ndarray, corner_polygon: np.ndarray) -> np.ndarray:
+    """float64 (C, 3): mean of the corner `points` (C, 3) of each corner's face."""
+    count = np.bincount(corner_polygon).astype(np.float64)
+    total = np.zeros((count.shape[0], 3))
+    np.add.at(total, corner_polygon, points)
+    return (total / np.maximum(count, 1.0)[:, None])[corner_polygon]
 
 
 def _make_target(obj, arrays: _MeshArrays, matrix: np.ndarray, part: _Part,
@@ -325,8 +338,11 @@ def _make_target(obj, arrays: _MeshArrays, matrix: np.ndarray, part: _Part,
             object_name=obj.name, mesh_name=mesh.name, mesh=mesh, position=part.world_co,
             corner_point=part.corner_vertex, corner_normal=normal.astype(np.float32),
             corner_albedo=material_albedo(part.corner_material),
-            corner_vertex=part.corner_vertex, vertex_count=len(mesh.vertices))
-    local_pos, local_normal, tri_index = _project_corners(mesh, arrays)
+            corner_vertex=part.corner_vertex,
+            corner_face_center=_face_centers(part.world_co[part.corner_vertex],
+                                             arrays.corner_polygon),
+            vertex_count=len(mesh.vertices))
+    local_pos, local_normal, tri_index, local_center = _project_corners(mesh, arrays)
     normal = _unit(local_normal @ np.linalg.inv(lin))
     cv = np.empty(len(mesh.loops), np.int32)
     mesh.loops.foreach_get("vertex_index", cv)
@@ -335,7 +351,8 @@ def _make_target(obj, arrays: _MeshArrays, matrix: np.ndarray, part: _Part,
         object_name=obj.name, mesh_name=mesh.name, mesh=mesh,
         position=local_pos @ lin.T + offset, corner_point=np.arange(cv.shape[0]),
         corner_normal=normal.astype(np.float32), corner_albedo=material_albedo(corner_material),
-        corner_vertex=cv.astype(np.int64), vertex_count=len(mesh.vertices), projected=True)
+        corner_vertex=cv.astype(np.int64), corner_face_center=local_center @ lin.T + offset,
+        vertex_count=len(mesh.vertices), projected=True)
 
 
 def _instance_name(instance, obj) -> str:
@@ -434,6 +451,7 @@ def extract_scene(scene, depsgraph, *,
     scene_arrays = _scene_arrays(parts, materials, light_parts, origin, scene, messages)
     for target in targets:
         target.position = target.position - origin
+        target.corner_face_center = target.corner_face_center - origin
     if (scene_arrays.lights.count == 0 and not np.any(scene_arrays.material_emission > 0)
             and not np.any(scene_arrays.world_color > 0)):
         messages.append("The scene has no lights, no emissive materials and a black world: "

@@ -12,6 +12,7 @@ import pytest
 
 from addon import blender as addon_blender
 from addon import cli
+from addon.blender import writeback
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -68,6 +69,7 @@ def test_good_file_is_baked_and_saved(batch):
         values = np.empty(len(attr.data) * 4, np.float32)
         attr.data.foreach_get("color", values)
         assert np.all(np.isfinite(values)) and values.reshape(-1, 4)[:, :3].max() > 0
+        assert writeback.owned_attributes(mesh) == ["PBGI"]  # the mark survives a save
     assert bpy.context.scene.pbgi.bounces == 1  # --bounces applied to the bake, not saved
     # The inputs themselves were not touched.
     bpy.ops.wm.open_mainfile(filepath=str(folder / "good.blend"))

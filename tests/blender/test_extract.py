@@ -268,3 +268,13 @@ def test_geometry_nodes_instances(fresh_scene):
     assert ex.scene.triangle_area().sum() == pytest.approx(4 * 6 * 0.04, rel=1e-5)
     assert not any("no faces" in m for m in ex.messages)
     assert ex.targets == []  # the evaluated plane has no mesh of its own to write to
+
+
+def test_corner_face_centers(fresh_scene):
+    _cube(location=(3.0, 0.0, 0.0))
+    ex = _extract(fresh_scene)
+    target = ex.targets[0]
+    center = target.corner_face_center + ex.origin - (3.0, 0.0, 0.0)
+    # Each face center lies on one axis at distance 1, along the corner's (flat) normal.
+    assert np.allclose(np.sort(np.abs(center), axis=1), (0.0, 0.0, 1.0), atol=1e-6)
+    assert np.allclose(center, target.corner_normal, atol=1e-6)
