@@ -2,9 +2,10 @@
  * the receiver's raster cube (raster.h), then the cosine-weighted integral.
  *
  * Per node: cull it if its box lies below the receiver's tangent plane; if the receiver is
- * outside the node's bounding sphere and the node's solid angle A(w) / r^2 (SH of projected
- * area toward the receiver) is below max_solid_angle, splat it as one square of its color
- * P(w) / A(w); else open it (children, or a leaf's surfels). Surfels closer than NEAR_RADII
+ * outside the node's bounding sphere and the node's solid angle A(w) / r^2 (two-sided projected
+ * area toward the receiver: back faces emit nothing but still occlude) is below
+ * max_solid_angle, splat it as one square of color P(w) / A(w); else open it (children, or a
+ * leaf's surfels; back-facing surfels are drawn black). Surfels closer than NEAR_RADII
  * radii, or covering more than NEAR_OMEGA sr, are drawn exactly (ray per subpixel against the
  * disk) so corners do not leak; the others are squares too. Result: E / pi per receiver.
  * addon/core/gather_reference.py is the numpy twin.
@@ -25,6 +26,10 @@
 
 #ifndef SPHERE_FACTOR
 #define SPHERE_FACTOR 4.0f
+#endif
+
+#ifndef PBGI_COMPLETENESS
+#define PBGI_COMPLETENESS 0
 #endif
 
 #define ERROR_STACK_OVERFLOW 1
@@ -52,8 +57,10 @@ inline void draw_surfel(raster_cube *rc, __global const pbgi_surfel *s, float3 r
         return;
     float d = sqrt(d2);
     float cos_emit = -dot(n, c) / d;
-    if (cos_emit <= 0.0f)
-        return; /* back-facing: it sends nothing this way */
+    if (cos_emit < 0.0f) { /* back-facing: sends nothing this way, but hides what is behind */
+        cos_emit = -cos_emit;
+        radiance = (float3)(0.0f);
+    }
     float nn = dot(n, N);
     if (dot(N, c) + r * sqrt(fmax(0.0f, 1.0f - nn * nn)) <= 0.0f)
         return; /* entirely below the tangent plane */
@@ -90,6 +97,9 @@ __kernel void gather(const int first, const int count,
 
     raster_cube rc;
     raster_clear(&rc);
+#if PBGI_COMPLETENESS
+    float completeness = 0.0f;
+#endif
 
     int stack[STACK_SIZE];
     int sp = 0;
@@ -99,8 +109,10 @@ __kernel void gather(const int first, const int count,
         __global const pbgi_node *nd = nodes + ni;
         float3 lo = vload3(0, nd->lo), hi = vload3(0, nd->hi);
         float3 bc = 0.5f * (lo + hi), he = 0.5f * (hi - lo);
+#if !PBGI_COMPLETENESS
         if (dot(N, bc - x) + dot(fabs(N), he) <= 0.0f)
             continue; /* below the tangent plane */
+#endif
         bool inside = all(x >= lo) && all(x <= hi);
         float3 dv = vload3(0, nd->center) - x;
         float dist2 = dot(dv, dv);
@@ -109,9 +121,12 @@ __kernel void gather(const int first, const int count,
             float3 w = -dv / dist;
             float y[PBGI_SH_COEFFS];
             sh_basis(w, y);
-            float area = sh_eval_lobe(y, nd->sh_area, vload3(0, nd->area_vector), w);
+            float area = sh_eval_two_sided(y, nd->sh_area, vload3(0, nd->area_vector), w);
+#if PBGI_COMPLETENESS
+            area = fmax(area, 1e-30f);
+#endif
             if (area <= 0.0f)
-                continue; /* faces away (or edge-on): nothing comes this way */
+                continue; /* edge-on: it neither shines nor hides anything */
             float omega = area / dist2;
             /* The bounding sphere must be small too: a thin node that mixes surfaces at
              * different depths has a small projected area but must not become one splat. */
@@ -123,6 +138,10 @@ __kernel void gather(const int first, const int count,
                     sh_eval_lobe(y, pw + PBGI_POWER_TERMS, vload3(0, pw + PBGI_POWER_TERMS + 9), w),
                     sh_eval_lobe(y, pw + 2 * PBGI_POWER_TERMS,
                                  vload3(0, pw + 2 * PBGI_POWER_TERMS + 9), w));
+#if PBGI_COMPLETENESS
+                completeness += nd->sh_area[0] / (M_PI_F * 0.28209479177387814f);
+                continue;
+#endif
                 float3 u = (float3)(-dot(w, T), -dot(w, B), -dot(w, N));
                 if (u.z > 0.0f)
                     splat_square(&rc, u, omega, fmax(pc, 0.0f) / area, dist, length(he),
@@ -140,10 +159,21 @@ __kernel void gather(const int first, const int count,
             continue;
         }
         int end = nd->surfel_begin + nd->surfel_count;
+#if PBGI_COMPLETENESS
+        for (int s = nd->surfel_begin; s < end; ++s)
+            completeness += surfels[s].area;
+        continue;
+#endif
         for (int s = nd->surfel_begin; s < end; ++s)
             draw_surfel(&rc, surfels + s, vload3(s, surfel_radiance), x, T, B, N,
                         pixel_weight + NPIX);
     }
+#if PBGI_COMPLETENESS
+    /* Test mode: the total area of everything the traversal reached, culling off; it must be
+     * the total surfel area at every receiver (each surfel counted exactly once). */
+    vstore3((float3)(completeness), gid, out);
+    return;
+#endif
     float3 e = raster_integrate(&rc, pixel_weight) * M_1_PI_F;
     vstore3(e, gid, out);
 }

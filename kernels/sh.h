@@ -34,4 +34,22 @@ inline float sh_eval_lobe(const float *y, __global const float *c, float3 v, flo
     return e;
 }
 
+/* Two-sided area sum_i A_i |n_i . w| from the one-sided coefficients: max(0, x) = (|x| + x) / 2,
+ * the SH of |x| has only even bands and that of x only band 1, so doubling bands 0 and 2 gives
+ * the two-sided SH; the dominant lobe is corrected exactly as in sh_eval_lobe. Back faces do not
+ * shine toward the viewer but they do hide what lies behind them: coverage uses this area. */
+inline float sh_eval_two_sided(const float *y, __global const float *c, float3 v, float3 w)
+{
+    float e = c[0] * y[0];
+    for (int k = 4; k < 9; ++k)
+        e += c[k] * y[k];
+    e *= 2.0f;
+    float m = length(v);
+    if (m > 0.0f) {
+        float u = dot(v, w);
+        e += fabs(u) - 2.0f * (0.25f * m + 0.15625f * (3.0f * u * u / m - m));
+    }
+    return e;
+}
+
 #endif

@@ -33,6 +33,7 @@ from .sh import clamped_cosine_sh
 from .surfels import Surfels
 
 LEAF_SIZE = 8
+NORMAL_WEIGHT = 0.5  # normal-space extent per unit of scene diagonal, for the splits
 
 
 @dataclass(frozen=True)
@@ -77,7 +78,13 @@ def build_cluster_tree(surfels: Surfels, leaf_size: int = LEAF_SIZE) -> ClusterT
     """Build the tree over `surfels` (see the module docstring)."""
     if surfels.count == 0:
         raise ValueError("build_cluster_tree: no surfels (the scene has no surface area)")
-    topo = build_kd_topology(surfels.position, leaf_size)
+    # Split on normals too (seed: similarity of position and normal): clusters at a corner of
+    # two walls would mix two lobes, which band-2 SH approximates poorly; flat clusters have
+    # one lobe, which the area vector evaluates exactly.
+    lo, hi = surfels.position.min(axis=0), surfels.position.max(axis=0)
+    normal_weight = NORMAL_WEIGHT * float(np.linalg.norm(hi - lo))
+    topo = build_kd_topology(np.concatenate(
+        [surfels.position, normal_weight * surfels.normal], axis=1), leaf_size)
     order = topo.order
     pos = surfels.position[order].astype(np.float64)
     nrm = surfels.normal[order].astype(np.float64)

@@ -89,7 +89,7 @@ class Gatherer:
     def __init__(self, rt: Runtime, tree: ClusterTree, *, res: int = 8,
                  max_solid_angle: float = 0.03, offset: float = 1e-4,
                  batch_size: int = 8192, local_size: int = 8,
-                 stack_size: int | None = None):
+                 stack_size: int | None = None, completeness_test: bool = False):
         self.rt = rt
         self.tree = tree
         self.res = int(res)
@@ -100,6 +100,8 @@ class Gatherer:
         # Two entries per level suffice for the depth-first stack of a binary tree.
         self.stack_size = int(stack_size or max(16, 2 * tree.depth + 4))
         defines = {"RES": self.res, "STACK_SIZE": self.stack_size}
+        if completeness_test:  # kernel test mode: sum of reached areas instead of light
+            defines["PBGI_COMPLETENESS"] = 1
         self.kernel = rt.kernel("gather.cl", "gather", defines)
         self.nodes_buf = rt.to_device(tree.nodes)
         self.surfels_buf = rt.to_device(tree.surfels)

@@ -11,7 +11,7 @@ import numpy as np
 
 from .cluster_tree import ClusterTree
 from .gather import pixel_solid_angles, pixel_weights
-from .sh import eval_lobe_corrected
+from .sh import eval_lobe_corrected, eval_two_sided
 
 DEPTH_TOL = 0.15
 NEAR_RADII = 4.0
@@ -182,7 +182,7 @@ def gather_reference(tree: ClusterTree, position: np.ndarray, normal: np.ndarray
             if not inside and dist2 > he @ he:
                 dist = np.sqrt(dist2)
                 w = -dv / dist
-                area = float(eval_lobe_corrected(nd["sh_area"], nd["area_vector"], w))
+                area = float(eval_two_sided(nd["sh_area"], nd["area_vector"], w))
                 if area <= 0:
                     continue
                 omega = area / dist2
@@ -212,8 +212,8 @@ def _draw_surfel(rc: RasterCube, s, radiance, x, frame, nn, near_omega) -> None:
         return
     d = np.sqrt(d2)
     cos_emit = -(n @ c) / d
-    if cos_emit <= 0:
-        return
+    if cos_emit < 0:  # back-facing: black, but it hides what is behind it
+        cos_emit, radiance = -cos_emit, np.zeros(3)
     ndot = n @ nn
     if nn @ c + r * np.sqrt(max(0.0, 1 - ndot * ndot)) <= 0:
         return

@@ -50,3 +50,16 @@ def eval_lobe_corrected(coeffs: np.ndarray, vector: np.ndarray, w: np.ndarray) -
     y = sh_basis(w)
     u = np.sum(np.asarray(vector, np.float64) * w, axis=-1)
     return np.sum(coeffs * y, axis=-1) + np.maximum(u, 0) - band2_lobe(vector, w)
+
+
+def eval_two_sided(coeffs: np.ndarray, vector: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Two-sided area sum_i A_i |n_i . w| from one-sided coefficients (see kernels/sh.h)."""
+    y = sh_basis(w)
+    c = np.asarray(coeffs, np.float64)
+    even = 2 * (c[..., 0] * y[..., 0] + np.sum(c[..., 4:] * y[..., 4:], axis=-1))
+    v = np.asarray(vector, np.float64)
+    m = np.linalg.norm(v, axis=-1)
+    u = np.sum(v * w, axis=-1)
+    safe = np.where(m > 0, m, 1.0)
+    lobe = np.where(m > 0, np.abs(u) - 2 * (0.25 * m + 0.15625 * (3 * u * u / safe - m)), 0.0)
+    return even + lobe

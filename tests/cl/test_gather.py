@@ -1,0 +1,181 @@
+"""The gather kernel against its numpy twin, against closed forms, and the whole bake pipeline.
+
+Closed forms (ALGORITHM.md section 9): completeness (every surfel counted once), point under a
+coaxial disk, disk-to-disk form factor, an occluder against a ray-cast reference, the furnace.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from addon.core.bake import bake
+from addon.core.cluster_tree import build_cluster_tree
+from addon.core.errors import BakeCancelled
+from addon.core.gather import Gatherer
+from addon.core.gather_reference import gather_reference
+from addon.core.records import C_STRUCTS
+from addon.core.scene import Receivers
+from addon.core.settings import BakeSettings
+from addon.core.surfels import make_surfels
+from geometry import disk, inward_box, make_scene, quad
+
+
+def _tree(scene, budget):
+    surfels = make_surfels(scene, BakeSettings(surfel_budget=budget))
+    return surfels, build_cluster_tree(surfels)
+
+
+def test_record_layouts_match_c_structs(runtime):
+    """sizeof/offsetof of the C structs equal the numpy dtypes (one source of truth)."""
+    import pyopencl as cl
+
+    fields = [(s, f) for s, dt in C_STRUCTS.items() for f in dt.names]
+    body = "\n".join(
+        [f"out[{2 * k}] = offsetof({s}, {f});" for k, (s, f) in enumerate(fields)]
+        + [f"out[{2 * len(fields) + k}] = sizeof({s});" for k, s in enumerate(C_STRUCTS)])
+    src = ('#include "records.h"\n#define offsetof(t, m) ((int)(size_t)&(((t *)0)->m))\n'
+           f"__kernel void layout(__global int *out) {{ {body} }}")
+    prg = cl.Program(runtime.context, src).build(options=runtime.build_options({}))
+    out = np.zeros(2 * len(fields) + len(C_STRUCTS), np.int32)
+    buf = cl.Buffer(runtime.context, cl.mem_flags.WRITE_ONLY, out.nbytes)
+    cl.Kernel(prg, "layout")(runtime.queue, (1,), None, buf)
+    cl.enqueue_copy(runtime.queue, out, buf)
+    for k, (s, f) in enumerate(fields):
+        assert out[2 * k] == C_STRUCTS[s].fields[f][1], (s, f)
+    for k, s in enumerate(C_STRUCTS):
+        assert out[2 * len(fields) + k] == C_STRUCTS[s].itemsize, s
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_kernel_matches_numpy_twin(runtime, seed):
+    """Random triangle soup with random radiances: kernel == numpy reference (float rounding)."""
+    rng = np.random.default_rng(seed)
+    tris = rng.uniform(-1, 1, (40, 3, 3))
+    scene = make_scene([(tris[:20], (0.5, 0.5, 0.5), (0, 0, 0)),
+                        (tris[20:], (0.5, 0.5, 0.5), (0, 0, 0))])
+    surfels, tree = _tree(scene, 300)
+    radiance = rng.uniform(0, 2, (surfels.count, 3)).astype(np.float32)
+    pos = rng.uniform(-1.2, 1.2, (6, 3))
+    nrm = rng.normal(size=(6, 3))
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    res = 8 if seed != 2 else 6
+    got = Gatherer(runtime, tree, res=res).gather(pos, nrm, radiance)
+    want = gather_reference(tree, pos, nrm, radiance, res=res)
+    np.testing.assert_allclose(got, want, rtol=2e-3, atol=2e-4 * max(1.0, want.max()))
+    assert np.all(np.isfinite(got)) and np.all(got >= 0)
+
+
+def test_completeness_every_surfel_once(runtime):
+    """Sum of the areas the traversal reaches (culling off) = total surfel area, everywhere."""
+    rng = np.random.default_rng(5)
+    scene = make_scene([(rng.uniform(-2, 2, (300, 3, 3)), (0.5,) * 3, (0, 0, 0))])
+    surfels, tree = _tree(scene, 5000)
+    pos = rng.uniform(-3, 3, (256, 3))
+    nrm = rng.normal(size=(256, 3))
+    g = Gatherer(runtime, tree, completeness_test=True)
+    got = g.gather(pos, nrm, np.ones((surfels.count, 3), np.float32))[:, 0]
+    np.testing.assert_allclose(got, surfels.area.sum(dtype=np.float64), rtol=1e-4)
+
+
+def _coaxial(runtime, rho):
+    """E / pi at radius rho under an emitting disk (radius 1, height 1, radiance 1)."""
+    scene = make_scene([(disk(1.0, 1.0, facing_up=False), (0.5,) * 3, (1, 1, 1))])
+    surfels, tree = _tree(scene, 20000)
+    pos = np.column_stack([rho, np.zeros_like(rho), np.zeros_like(rho)])
+    nrm = np.tile([0.0, 0.0, 1.0], (len(rho), 1))
+    return Gatherer(runtime, tree).gather(pos, nrm, surfels.emission)[:, 0]
+
+
+def test_point_under_coaxial_disk(runtime):
+    """E / pi = 1/2 (1 - (h^2 + rho^2 - a^2) / sqrt((h^2 + rho^2 + a^2)^2 - 4 a^2 rho^2))."""
+    rho = np.array([0.0, 0.3, 0.6, 0.9, 1.3])
+    exact = 0.5 * (1 - (1 + rho**2 - 1) / np.sqrt((2 + rho**2) ** 2 - 4 * rho**2))
+    got = _coaxial(runtime, rho)
+    assert abs(got[0] - 0.5) < 0.02 * 0.5  # the issue's number: center within 2% of 0.5
+    np.testing.assert_allclose(got, exact, rtol=0.025)
+
+
+def test_disk_to_disk_form_factor_through_the_bake(runtime):
+    """Two coaxial unit disks 1 apart, one emitting 1: the receiver's area-weighted mean of the
+    direct pass is the form factor F = (X - sqrt(X^2 - 4)) / 2, X = 3 (0.382); indirect is 0."""
+    emitter = disk(1.0, 1.0, facing_up=False)
+    receiver = disk(0.0, 1.0, facing_up=True, rings=12, segments=48)
+    scene = make_scene([(emitter, (0.8,) * 3, (1, 1, 1)), (receiver, (0.8,) * 3, (0, 0, 0))])
+    # Receivers at the receiver disk's triangle centroids, weighted by triangle area.
+    area = 0.5 * np.linalg.norm(np.cross(receiver[:, 1] - receiver[:, 0],
+                                         receiver[:, 2] - receiver[:, 0]), axis=1)
+    rec = Receivers(receiver.mean(axis=1), np.tile([0, 0, 1.0], (len(receiver), 1)),
+                    np.full((len(receiver), 3), 0.8))
+    settings = BakeSettings(use_direct=True, use_indirect=False, surfel_budget=20000)
+    direct = bake(scene, rec, settings, runtime=runtime).rgb[:, 0]
+    form_factor = (3 - np.sqrt(5)) / 2
+    assert abs(np.average(direct, weights=area) - form_factor) < 0.02 * form_factor
+    settings = BakeSettings(use_direct=False, use_indirect=True, surfel_budget=20000)
+    indirect = bake(scene, rec, settings, runtime=runtime).rgb[:, 0]
+    # Light seen straight from an emitter is direct; the only indirect path bounces off the
+    # receiver disk itself and then the emitter's albedo back: small, but not zero.
+    assert np.average(indirect, weights=area) < 0.5 * form_factor
+
+
+def test_occluder_against_ray_casting(runtime):
+    """A black square between a point and a big emitter: compare with cosine-weighted rays."""
+    emitter = quad((0, 0, 2), (0, 3, 0), (3, 0, 0), 16)  # faces -z
+    blocker = quad((0, 0, 1), (0, 0.4, 0), (0.4, 0, 0), 8)  # faces -z
+    scene = make_scene([(emitter, (0, 0, 0), (1, 1, 1)), (blocker, (0, 0, 0), (0, 0, 0))])
+    surfels, tree = _tree(scene, 20000)
+    xs = np.array([0.0, 0.3, 0.6, 1.0])
+    pos = np.column_stack([xs, np.zeros(4), np.zeros(4)])
+    got = Gatherer(runtime, tree).gather(pos, np.tile([0, 0, 1.0], (4, 1)), surfels.emission)
+    rng = np.random.default_rng(1)
+    u1, u2 = rng.random(400_000), rng.random(400_000)
+    d = np.column_stack([np.sqrt(u1) * np.cos(2 * np.pi * u2), np.sqrt(u1) * np.sin(2 * np.pi * u2),
+                         np.sqrt(1 - u1)])
+    for x, value in zip(xs, got[:, 0]):
+        hit_e = np.all(np.abs(np.column_stack([x + d[:, 0] * 2 / d[:, 2],
+                                               d[:, 1] * 2 / d[:, 2]])) <= 3, axis=1)
+        hit_b = np.all(np.abs(np.column_stack([x + d[:, 0] / d[:, 2], d[:, 1] / d[:, 2]]))
+                       <= 0.4, axis=1)
+        expected = np.mean(hit_e & ~hit_b)
+        assert abs(value - expected) < 0.03 * expected, (x, value, expected)
+
+
+@pytest.fixture(scope="module")
+def furnace():
+    """Closed box, albedo 0.5, uniform emission 1, no lamps."""
+    return make_scene([(inward_box(1.0, 6), (0.5,) * 3, (1, 1, 1))])
+
+
+def _box_receivers(scene) -> Receivers:
+    tv = scene.triangle_vertices
+    n = np.cross(tv[:, 1] - tv[:, 0], tv[:, 2] - tv[:, 0])
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    return Receivers(tv.mean(axis=1), n, np.full((len(tv), 3), 0.5))
+
+
+def test_furnace_direct_and_bounces(runtime, furnace):
+    """Direct = L; indirect after n bounces = L (rho + ... + rho^n), within 2%, n = 1..4."""
+    rec = _box_receivers(furnace)
+    direct = bake(furnace, rec, BakeSettings(use_direct=True, use_indirect=False,
+                                             surfel_budget=30000), runtime=runtime).rgb
+    assert abs(direct.mean() - 1.0) < 0.02
+    for n in range(1, 5):
+        settings = BakeSettings(bounces=n, surfel_budget=30000)
+        got = bake(furnace, rec, settings, runtime=runtime).rgb
+        expected = sum(0.5**k for k in range(1, n + 1))
+        assert abs(got.mean() - expected) < 0.02 * expected, (n, got.mean(), expected)
+        assert got.min() > 0.9 * expected
+
+
+def test_color_pass_and_cancel(runtime, furnace):
+    rec = _box_receivers(furnace)
+    color = bake(furnace, rec, BakeSettings(use_color=True, use_indirect=False), runtime=runtime)
+    np.testing.assert_allclose(color.rgb, 0.5)
+    with pytest.raises(BakeCancelled):
+        bake(furnace, rec, BakeSettings(surfel_budget=2000), runtime=runtime,
+             cancel=lambda: True)
+    stages = []
+    bake(furnace, rec, BakeSettings(surfel_budget=2000), runtime=runtime,
+         progress=lambda name, frac: stages.append((name, frac)))
+    fracs = [f for _, f in stages]
+    assert fracs == sorted(fracs) and fracs[-1] == 1.0
