@@ -30,6 +30,25 @@ def _power(light) -> np.ndarray:
     return color * float(light.energy) * 2.0 ** float(getattr(light, "exposure", 0.0))
 
 
+def _nodes_change_light(light) -> bool:
+    """True when the light's shader nodes do more than the default white Emission of strength 1
+    (which changes nothing): pbgi cannot evaluate light nodes."""
+    tree = getattr(light, "node_tree", None)
+    if not getattr(light, "use_nodes", False) or tree is None:
+        return False
+    output = next((n for n in tree.nodes if n.bl_idname == "ShaderNodeOutputLight"
+                   and getattr(n, "is_active_output", True)), None)
+    if output is None or not output.inputs[0].links:
+        return True
+    node = output.inputs[0].links[0].from_node
+    if node.bl_idname != "ShaderNodeEmission":
+        return True
+    color, strength = node.inputs["Color"], node.inputs["Strength"]
+    return (color.is_linked or strength.is_linked
+            or any(abs(c - 1.0) > 1e-6 for c in tuple(color.default_value)[:3])
+            or abs(strength.default_value - 1.0) > 1e-6)
+
+
 def light_params(obj, matrix, messages: list[str]) -> dict | None:
     """One light object (evaluated, data `bpy.types.Light`) at world `matrix` (4x4) as the
     keyword arguments of `make_light` (position in float64), or None with a message.
@@ -45,7 +64,7 @@ def light_params(obj, matrix, messages: list[str]) -> dict | None:
     if not np.isfinite(norm) or norm < 1e-30:
         messages.append(f"Light '{name}' has a degenerate transform (zero scale); skipped")
         return None
-    if getattr(light, "use_nodes", False) and light.node_tree is not None:
+    if _nodes_change_light(light):
         messages.append(f"Light '{name}' uses shader nodes, which pbgi does not support; "
                         f"using its color and power only")
     power = _power(light)

@@ -107,7 +107,10 @@ def test_hidden_light_is_skipped(fresh_scene):
 
 def test_light_nodes_warn(fresh_scene):
     lamp = _light("POINT", name="Noded")
-    lamp.data.use_nodes = True
+    lamp.data.use_nodes = True  # the default tree: white Emission of strength 1, no effect
+    _, messages = _lights(fresh_scene)
+    assert not any("'Noded'" in m for m in messages)
+    lamp.data.node_tree.nodes["Emission"].inputs["Strength"].default_value = 2.0
     _, messages = _lights(fresh_scene)
     assert any("'Noded'" in m and "nodes" in m for m in messages)
 
