@@ -13,7 +13,6 @@ so a failed or cancelled bake leaves the scene as it was. `bake_scene()` runs al
 
 from __future__ import annotations
 
-import inspect
 import sys
 import time
 from collections.abc import Callable
@@ -31,10 +30,6 @@ from .extract import BakeTarget, Extraction, extract_scene
 
 ProgressFn = Callable[[str, float], None]
 CancelFn = Callable[[], bool]
-
-# Receivers move slightly into their faces when the engine's `vertex_receivers` supports it
-# (`corner_face_center`); older engines place them exactly at the vertex.
-_INSET_RECEIVERS = "corner_face_center" in inspect.signature(vertex_receivers).parameters
 
 
 @dataclass
@@ -149,9 +144,10 @@ def prepare_bake(scene, depsgraph, settings_override: dict[str, Any] | None = No
 
     slices, parts, start = [], [], 0
     for target in targets:
-        extra = {"corner_face_center": target.corner_face_center} if _INSET_RECEIVERS else {}
+        # Receivers sit a little inside their faces (see `vertex_receivers`).
         vr = vertex_receivers(target.position.astype(np.float32), target.corner_point,
-                              target.corner_normal, target.corner_albedo, **extra)
+                              target.corner_normal, target.corner_albedo,
+                              corner_face_center=target.corner_face_center)
         count = vr.receivers.count
         slices.append(_TargetSlice(target, start, start + count, vr.corner_receiver))
         parts.append(vr.receivers)
