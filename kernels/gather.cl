@@ -70,7 +70,8 @@ inline void draw_surfel(raster_cube *rc, __global const pbgi_surfel *s, float3 r
         float3 nl = (float3)(dot(n, T), dot(n, B), dot(n, N));
         splat_disk(rc, cl, nl, r, radiance);
     } else if (cl.z > 0.0f) {
-        splat_square(rc, cl / d, omega, radiance, d, r, pixel_solid_angle);
+        splat_square(rc, cl / d, omega, radiance, d, r * sqrt(fmax(0.0f, 1.0f - cos_emit * cos_emit)),
+                     pixel_solid_angle);
     }
 }
 
@@ -144,7 +145,7 @@ __kernel void gather(const int first, const int count,
 #endif
                 float3 u = (float3)(-dot(w, T), -dot(w, B), -dot(w, N));
                 if (u.z > 0.0f)
-                    splat_square(&rc, u, omega, fmax(pc, 0.0f) / area, dist, length(he),
+                    splat_square(&rc, u, omega, fmax(pc, 0.0f) / area, dist, dot(fabs(w), he),
                                  pixel_weight + NPIX);
                 continue;
             }

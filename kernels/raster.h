@@ -7,9 +7,10 @@
  * a, b in [-1, 1] on the top face and a in [-1, 1], b in [0, 1] (b = height above the horizon)
  * on the side faces. Pixel edge D = 2 / RES on every face.
  *
- * Compositing: each pixel keeps a front layer (depth, coverage, premultiplied RGB) and a back
- * layer (coverage, RGB) that sums everything behind it. A fragment within DEPTH_TOL (relative)
- * of the front depth adds to the front layer (pieces of one surface add up), a farther one adds
+ * Compositing: each pixel keeps a front layer (depth range, coverage, premultiplied RGB) and a back
+ * layer (coverage, RGB) that sums everything behind it. A fragment (a depth range: its depth +-
+ * the primitive's extent along the view direction) overlapping the front range, give or take
+ * DEPTH_TOL (relative), adds to the front layer (pieces of one surface add up), a farther one adds
  * to the back layer, a nearer one pushes the front layer back and becomes the new front. A pixel
  * shows the front layer plus as much of the back layer as fits in the coverage the front leaves
  * free (coverages add; they are not multiplied, so pieces of one surface that land in both
@@ -26,12 +27,15 @@
 #define NPIX (3 * RES * RES)
 #define PIX_D (2.0f / RES)
 #ifndef DEPTH_TOL
-#define DEPTH_TOL 0.15f
+#define DEPTH_TOL 0.02f
 #endif
 #ifndef CLAMP_FRONT
 #define CLAMP_FRONT 0
 #endif
 #define SUBS 2 /* subsamples per pixel edge for exactly drawn disks */
+#ifndef DISK_SPREAD
+#define DISK_SPREAD 1.25f
+#endif
 
 typedef struct {
     float front_z[NPIX];    /* depth range of the front layer */
@@ -203,6 +207,10 @@ inline void splat_square(raster_cube *rc, float3 u, float omega, float3 col, flo
  * exactly: SUBS x SUBS rays per pixel near its bounding cone, coverage = fraction that hit. */
 inline void splat_disk(raster_cube *rc, float3 c, float3 n, float r, float3 col)
 {
+    /* Disks of a surface overlap and leave gaps; up close the gaps would let light through.
+     * Draw each disk DISK_SPREAD times wider at 1/DISK_SPREAD^2 the coverage: same solid
+     * angle, but the surface comes out evenly covered. */
+    r *= DISK_SPREAD;
     float d = length(c);
     float3 chat = c / d;
     float alpha = d > r ? asin(r / d) : M_PI_F;
@@ -235,7 +243,8 @@ inline void splat_disk(raster_cube *rc, float3 c, float3 n, float r, float3 col)
                     }
                 }
                 if (hits)
-                    raster_add(rc, face_pixel(face, ii, jj), (float)hits / (SUBS * SUBS), col,
+                    raster_add(rc, face_pixel(face, ii, jj),
+                               (float)hits / (SUBS * SUBS * DISK_SPREAD * DISK_SPREAD), col,
                                zsum / hits, 0.0f);
             }
         }

@@ -13,10 +13,11 @@ from .cluster_tree import ClusterTree
 from .gather import pixel_solid_angles, pixel_weights
 from .sh import eval_lobe_corrected, eval_two_sided
 
-DEPTH_TOL = 0.15
+DEPTH_TOL = 0.02
 NEAR_RADII = 4.0
 SUBS = 2
 SPHERE_FACTOR = 4.0
+DISK_SPREAD = 1.25
 
 
 def _overlap(lo0: float, hi0: float, lo1: float, hi1: float) -> float:
@@ -119,6 +120,7 @@ class RasterCube:
 
     def splat_disk(self, c, n, r, col) -> None:
         d = self.d
+        r = r * DISK_SPREAD
         dist = np.linalg.norm(c)
         chat = c / dist
         alpha = np.arcsin(r / dist) if dist > r else np.pi
@@ -148,7 +150,8 @@ class RasterCube:
                                 hits += 1
                                 zsum += t
                     if hits:
-                        self.add(self.pixel(face, ii, jj), hits / SUBS**2, col, zsum / hits, 0.0)
+                        self.add(self.pixel(face, ii, jj), hits / (SUBS**2 * DISK_SPREAD**2), col,
+                                 zsum / hits, 0.0)
 
 
 def gather_reference(tree: ClusterTree, position: np.ndarray, normal: np.ndarray,
@@ -192,7 +195,7 @@ def gather_reference(tree: ClusterTree, position: np.ndarray, normal: np.ndarray
                     if u[2] > 0:
                         col = np.maximum(eval_lobe_corrected(power[ni, :, :9], power[ni, :, 9:], w),
                                          0) / area
-                        rc.splat_square(u, omega, col, dist, float(np.linalg.norm(he)))
+                        rc.splat_square(u, omega, col, dist, float(np.abs(w) @ he))
                     continue
             if nd["first_child"] >= 0:
                 stack.append(int(nd["first_child"]) + 1)
@@ -222,4 +225,4 @@ def _draw_surfel(rc: RasterCube, s, radiance, x, frame, nn, near_omega) -> None:
     if d < NEAR_RADII * r or omega > near_omega:
         rc.splat_disk(cl, frame @ n, r, radiance)
     elif cl[2] > 0:
-        rc.splat_square(cl / d, omega, radiance, d, r)
+        rc.splat_square(cl / d, omega, radiance, d, r * np.sqrt(max(0.0, 1 - cos_emit**2)))

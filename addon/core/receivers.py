@@ -25,7 +25,7 @@ class VertexReceivers:
     corner_receiver: np.ndarray
 
 
-INSET_FRACTION = 0.005
+INSET_FRACTION = 0.1
 """How far a receiver moves from its vertex toward the centers of its faces, as a fraction of
 that distance: a vertex on an edge between two walls lies in the plane of the other wall, which
 it would see exactly edge-on; a receiver just inside its own faces sees it as Cycles does (the
