@@ -27,6 +27,7 @@ FLOAT_FLOOR = 5e-4
 
 EXPECTED = [
     "cornell_indirect_b1", "cornell_indirect_b4", "cornell_direct",
+    "cornell_indirect_b1_hq", "cornell_indirect_b4_hq",
     "light_sun", "light_point", "light_point_soft", "light_point_soft_nofalloff", "light_spot",
     "light_spot_soft", "light_area_square", "light_area_rectangle", "light_area_disk",
     "light_area_ellipse", "coaxial_disks_direct", "coaxial_disks_indirect", "furnace_direct",
@@ -163,6 +164,14 @@ def test_cornell_references():
     b1, b4 = _ref("cornell_indirect_b1"), _ref("cornell_indirect_b4")
     # More bounces only add light.
     assert b4.concatenated().sum() > 1.2 * b1.concatenated().sum()
+    # The 2 x 8192-sample versions (other seeds) differ from these by their combined noise: the
+    # noise floor is an honest estimate of a reference's error.
+    for b in (1, 4):
+        name, hq = f"cornell_indirect_b{b}", f"cornell_indirect_b{b}_hq"
+        expected = math.hypot(refdata.noise_floor(name), refdata.noise_floor(hq))
+        measured = refdata.relative_rmse(_ref(name).concatenated(), _ref(hq))
+        assert 0.8 * expected < measured < 1.25 * expected, (name, measured, expected)
+        assert set(_ref(name).meta["seeds"]).isdisjoint(_ref(hq).meta["seeds"])
     # Color bleeding: the floor next to the red wall (x = -1) is redder than next to the green.
     P, v = b1.positions("Floor"), b1.mean("Floor")
     near_red, near_green = v[P[:, 0] < -0.8].mean(0), v[P[:, 0] > 0.8].mean(0)
@@ -343,3 +352,16 @@ def test_principled_table():
     f0 = ((ior - 1.0) / (ior + 1.0)) ** 2
     assert a[0, :, 0] == pytest.approx(1.0 - f0, abs=1e-4)
     assert np.all((a > 0.0) & (a <= 1.0 + 1e-6))
+
+
+def test_refdata_loader():
+    ref = _ref("cornell_indirect_b1")
+    half_a = {obj: ref.halves(obj)[0] for obj in ref.objects}
+    # a - mean = (a - b) / 2, so one half's error against the mean is the noise floor.
+    assert refdata.relative_rmse(half_a, ref) == pytest.approx(
+        refdata.noise_floor("cornell_indirect_b1"), rel=1e-9)
+    assert refdata.relative_rmse(ref.concatenated(), "cornell_indirect_b1") == 0.0
+    with pytest.raises(KeyError):
+        refdata.relative_rmse({"Floor": ref.mean("Floor")}, ref)
+    with pytest.raises(FileNotFoundError, match="render_cycles.py"):
+        refdata.load("no_such_reference")

@@ -220,6 +220,7 @@ class Ref:
     builder: str                  # how to rebuild the scene (for meta and tests)
     params: dict = field(default_factory=dict)
     note: str = ""
+    seeds: tuple = SEEDS          # Cycles seeds of half a and half b
 
 
 def _references():
@@ -232,7 +233,8 @@ def _references():
         add(f"cornell_indirect_b{b}", scenes.cornell_box, ("INDIRECT",), b, 2048, "cornell_box")
     for b in (1, 4):  # the same at 4x the samples: half the noise, for benchmarks
         add(f"cornell_indirect_b{b}_hq", scenes.cornell_box, ("INDIRECT",), b, 8192,
-            "cornell_box", note="cornell_indirect_b%d at 2 x 8192 samples" % b)
+            "cornell_box", note=f"cornell_indirect_b{b} at 2 x 8192 samples, other seeds",
+            seeds=(3, 4))
     add("cornell_direct", scenes.cornell_box, ("DIRECT",), 1, 2048, "cornell_box")
     for name, (kind, params) in scenes.LIGHT_SCENES.items():
         add(name, (lambda n=name: scenes.light_scene(n)), ("DIRECT",), 1, 2048,
@@ -254,11 +256,11 @@ REFERENCES = _references()
 
 
 def render_halves(ref, objects):
-    """Bake the current scene twice (SEEDS); returns ({obj: {a, b}}, [seconds a, seconds b])."""
+    """Bake the current scene twice (ref.seeds); returns ({obj: {a, b}}, [seconds a, b])."""
     scene = bpy.context.scene
     halves = {o.name: {} for o in objects}
     seconds = []
-    for label, seed in zip("ab", SEEDS):
+    for label, seed in zip("ab", ref.seeds):
         scenes.set_cycles(scene, ref.samples, seed, ref.bounces)
         values, dt = bake_diffuse(objects, ref.pass_filter)
         seconds.append(dt)
@@ -276,7 +278,7 @@ def base_meta(ref, seconds):
         "bake_type": "DIFFUSE",
         "bounces": ref.bounces,
         "samples_per_half": ref.samples,
-        "seeds": list(SEEDS),
+        "seeds": list(ref.seeds),
         "seconds_per_half": seconds,
         "blender_version": bpy.app.version_string,
         "note": ref.note,
