@@ -61,7 +61,9 @@ SEEDS = (1, 2)  # half a, half b
 def bake_diffuse(objects, pass_filter, attribute=BAKE_ATTRIBUTE):
     """Cycles Diffuse bake of `objects` (all at once) into a CORNER FLOAT_COLOR attribute.
 
-    Uses the scene's current Cycles settings (see scenes.set_cycles). Returns
+    Uses the scene's current Cycles settings (see scenes.set_cycles). Leaves `attribute` as
+    each mesh's active color attribute. Values are in the mesh's own corner order, so objects
+    must not carry modifiers that change topology. Returns
     ({object name: float32 (n_corners, 3)}, seconds spent in the bake operator)."""
     scene = bpy.context.scene
     view_layer = bpy.context.view_layer
