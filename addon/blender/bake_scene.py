@@ -152,11 +152,7 @@ def prepare_bake(scene, depsgraph, settings_override: dict[str, Any] | None = No
         slices.append(_TargetSlice(target, start, start + count, vr.corner_receiver))
         parts.append(vr.receivers)
         start += count
-    receivers = Receivers(
-        position=np.concatenate([r.position for r in parts]),
-        normal=np.concatenate([r.normal for r in parts]),
-        albedo=np.concatenate([r.albedo for r in parts]),
-    )
+    receivers = Receivers.concatenate(parts)
     return BakeJob(values=values, settings=settings, device=properties.device_argument(values),
                    extraction=extraction, receivers=receivers, slices=slices,
                    messages=messages, started=started)

@@ -80,6 +80,21 @@ class _Stages:
             raise BakeCancelled("Bake cancelled")
 
 
+INSET_FRACTION = 0.1
+"""A receiver moves this fraction of the way toward its faces' center, but at most one surfel
+radius: enough that a vertex on an edge sees the neighboring wall as the face just beside it
+does (Cycles' value at the vertex is that limit), little enough to stay at the vertex."""
+
+
+def inset_receivers(receivers: Receivers, max_distance: float) -> np.ndarray:
+    """Receiver positions moved along `receivers.inset` (see INSET_FRACTION). float32 (R, 3)."""
+    inset = receivers.inset.astype(np.float64)
+    length = np.linalg.norm(inset, axis=1, keepdims=True)
+    step = np.minimum(INSET_FRACTION * length, max_distance)
+    moved = receivers.position + inset * (step / np.maximum(length, 1e-30))
+    return moved.astype(np.float32)
+
+
 def bake(scene: SceneArrays, receivers: Receivers, settings: BakeSettings | None = None, *,
          device: str | None = None, runtime: Runtime | None = None,
          progress: ProgressFn | None = None, cancel: CancelFn | None = None) -> BakeResult:
@@ -144,15 +159,15 @@ def bake(scene: SceneArrays, receivers: Receivers, settings: BakeSettings | None
     final_radiance = radiance_sum if settings.use_indirect else np.zeros_like(emission)
     if settings.use_direct:
         final_radiance = final_radiance + emission
+    position = inset_receivers(receivers, radius0)
     value = np.zeros((receivers.count, 3), np.float32)
     if np.any(final_radiance > 0):
         stages.start("gather at receivers")
-        value += run_gather(receivers.position, receivers.normal, final_radiance)
+        value += run_gather(position, receivers.normal, final_radiance)
         stages.finish()
     if settings.use_direct:
         stages.start("direct at receivers")
-        value += direct_light(rt, scene, receivers.position, receivers.normal, settings,
-                              cancel=cancel)
+        value += direct_light(rt, scene, position, receivers.normal, settings, cancel=cancel)
         stages.finish()
     if settings.use_color:
         value = value * receivers.albedo

@@ -25,22 +25,15 @@ class VertexReceivers:
     corner_receiver: np.ndarray
 
 
-INSET_FRACTION = 0.1
-"""How far a receiver moves from its vertex toward the centers of its faces, as a fraction of
-that distance: a vertex on an edge between two walls lies in the plane of the other wall, which
-it would see exactly edge-on; a receiver just inside its own faces sees it as Cycles does (the
-limit from inside the face)."""
-
-
 def vertex_receivers(vertex_position, corner_vertex, corner_normal, corner_albedo,
                      corner_face_center=None, normal_tolerance: float = 1e-4) -> VertexReceivers:
     """Deduplicate mesh corners into receivers.
 
     `vertex_position`: float (V, 3) world positions; `corner_vertex`: int (C,) vertex of each
     corner; `corner_normal`: float (C, 3) world unit normals; `corner_albedo`: float (C, 3);
-    `corner_face_center`: optional float (C, 3), center of each corner's face (see
-    INSET_FRACTION). Corners whose normals differ by less than `normal_tolerance` (per
-    component) share a receiver.
+    `corner_face_center`: optional float (C, 3), center of each corner's face; the receivers'
+    `inset` points from the vertex toward the mean of those centers. Corners whose normals
+    differ by less than `normal_tolerance` (per component) share a receiver.
     """
     vp = _as("vertex_position", vertex_position, np.float32, (-1, 3))
     cv = _as("corner_vertex", corner_vertex, np.int64, (-1,))
@@ -61,14 +54,13 @@ def vertex_receivers(vertex_position, corner_vertex, corner_normal, corner_albed
     np.add.at(normal, inverse, cn.astype(np.float64))
     length = np.linalg.norm(normal, axis=1, keepdims=True)
     normal = np.where(length > 0, normal / np.maximum(length, 1e-30), cn[first])
-    position = vp[cv[first]].astype(np.float64)
+    inset = None
     if corner_face_center is not None:
         fc = _as("corner_face_center", corner_face_center, np.float64, (cv.shape[0], 3))
         toward = np.zeros((first.shape[0], 3), np.float64)
         np.add.at(toward, inverse, fc - vp[cv].astype(np.float64))
-        count = np.bincount(inverse, minlength=first.shape[0])[:, None]
-        position += INSET_FRACTION * toward / count
-    rec = Receivers(position=position, normal=normal, albedo=ca[first])
+        inset = toward / np.bincount(inverse, minlength=first.shape[0])[:, None]
+    rec = Receivers(position=vp[cv[first]], normal=normal, albedo=ca[first], inset=inset)
     return VertexReceivers(rec, inverse.astype(np.int32))
 
 

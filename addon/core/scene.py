@@ -256,11 +256,16 @@ class Receivers:
     - `position`: float32 (R, 3), world space, on the surface.
     - `normal`: float32 (R, 3), unit shading normal.
     - `albedo`: float32 (R, 3), diffuse albedo at the point (used by the COLOR pass).
+    - `inset`: float32 (R, 3), optional: vector from the point toward the center of the faces it
+      belongs to (vertex receivers). The bake moves each receiver a little along it, so a
+      vertex on an edge does not lie in the plane of the neighboring wall (which it would see
+      exactly edge-on). Zero = stay.
     """
 
     position: np.ndarray
     normal: np.ndarray
     albedo: np.ndarray
+    inset: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         p = _as("Receivers.position", self.position, np.float32, (-1, 3))
@@ -272,7 +277,20 @@ class Receivers:
         object.__setattr__(self, "position", p)
         object.__setattr__(self, "normal", n)
         object.__setattr__(self, "albedo", a)
+        inset = np.zeros_like(p) if self.inset is None else _as(
+            "Receivers.inset", self.inset, np.float32, (p.shape[0], 3))
+        _finite("Receivers.inset", inset)
+        object.__setattr__(self, "inset", inset)
 
     @property
     def count(self) -> int:
         return int(self.position.shape[0])
+
+    @classmethod
+    def concatenate(cls, parts: list[Receivers]) -> Receivers:
+        """All receivers of `parts`, in order."""
+        if not parts:
+            z = np.zeros((0, 3), np.float32)
+            return cls(z, z, z)
+        return cls(**{k: np.concatenate([getattr(p, k) for p in parts])
+                      for k in ("position", "normal", "albedo", "inset")})
