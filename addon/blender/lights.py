@@ -72,7 +72,8 @@ def light_params(obj, matrix, messages: list[str]) -> dict | None:
         messages.append(f"Light '{name}' has negative power; skipped")
         return None
     kind = light.type
-    params = dict(position=m[:3, 3].copy(), direction=direction / norm, power=power, name=name)
+    params = dict(position=m[:3, 3].copy(), direction=direction / norm, power=power, name=name,
+                  soft_falloff=bool(getattr(light, "use_soft_falloff", True)))
     if kind == "POINT":
         return dict(params, kind=LIGHT_POINT, radius=float(light.shadow_soft_size))
     if kind == "SPOT":

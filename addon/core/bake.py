@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .bvh import TriangleBVH
 from .cl_runtime import Runtime, get_runtime
 from .cluster_tree import build_cluster_tree
 from .direct import direct_light
@@ -136,13 +137,14 @@ def bake(scene: SceneArrays, receivers: Receivers, settings: BakeSettings | None
     def run_gather(pos, nrm, radiance) -> np.ndarray:
         return gatherer.gather(pos, nrm, radiance, cancel=cancel, progress=stages.report)
 
+    bvh = TriangleBVH.build(scene) if (settings.use_indirect or settings.use_direct) else None
     emission = surfels.emission.astype(np.float32)
     has_emission = bool(np.any(emission > 0))
     radiance_sum = np.zeros_like(emission)
     if settings.use_indirect:
         stages.start("direct at surfels")
         direct_s = direct_light(rt, scene, surfels.position, surfels.normal, settings,
-                                cancel=cancel)
+                                bvh=bvh, cancel=cancel)
         stages.finish()
         if has_emission:
             stages.start("emission at surfels")
@@ -167,7 +169,8 @@ def bake(scene: SceneArrays, receivers: Receivers, settings: BakeSettings | None
         stages.finish()
     if settings.use_direct:
         stages.start("direct at receivers")
-        value += direct_light(rt, scene, position, receivers.normal, settings, cancel=cancel)
+        value += direct_light(rt, scene, position, receivers.normal, settings, bvh=bvh,
+                              cancel=cancel)
         stages.finish()
     if settings.use_color:
         value = value * receivers.albedo

@@ -18,6 +18,9 @@ LIGHT_SUN = 2
 LIGHT_AREA_RECT = 3
 LIGHT_AREA_DISK = 4
 
+LIGHT_ARRAYS = ("kind", "position", "direction", "axis_u", "axis_v", "power", "radius",
+                "spot_cos_half", "spot_smooth", "sun_half_angle", "soft_falloff")
+
 
 def _as(name: str, value, dtype, shape: tuple) -> np.ndarray:
     """Return `value` as a C-contiguous array of `dtype`, checking its shape.
@@ -53,6 +56,8 @@ class Lights:
     - `spot_cos_half`: float32 (L,), cos(spot_size / 2); spot lights only.
     - `spot_smooth`: float32 (L,), (1 - spot_cos_half) * spot_blend; spot lights only.
     - `sun_half_angle`: float32 (L,), half of the sun's angular diameter, radians.
+    - `soft_falloff`: bool (L,), point/spot: Blender's "Soft Falloff" (the sphere acts as a disk
+      facing the point; Blender's default) rather than a true sphere. None = all True.
     - `name`: tuple of str, the light object's name, for messages.
     """
 
@@ -67,6 +72,7 @@ class Lights:
     spot_smooth: np.ndarray
     sun_half_angle: np.ndarray
     name: tuple[str, ...] = ()
+    soft_falloff: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n = np.asarray(self.kind).reshape(-1).shape[0]
@@ -91,6 +97,11 @@ class Lights:
             raise ValueError("Lights.kind: unknown light type")
         if np.any(self.power < 0) or np.any(self.radius < 0):
             raise ValueError("Lights.power and Lights.radius must be >= 0")
+        soft = np.ones(n, bool) if self.soft_falloff is None else np.asarray(
+            self.soft_falloff, bool).reshape(-1)
+        if soft.shape[0] != n:
+            raise ValueError(f"Lights.soft_falloff: expected {n} values, got {soft.shape[0]}")
+        object.__setattr__(self, "soft_falloff", soft)
         names = tuple(self.name) or tuple(f"light{i}" for i in range(n))
         if len(names) != n:
             raise ValueError(f"Lights.name: expected {n} names, got {len(names)}")
@@ -110,16 +121,15 @@ class Lights:
     def concatenate(cls, parts: list[Lights]) -> Lights:
         if not parts:
             return cls.empty()
-        keys = ["kind", "position", "direction", "axis_u", "axis_v", "power", "radius",
-                "spot_cos_half", "spot_smooth", "sun_half_angle"]
-        arrays = {k: np.concatenate([getattr(p, k) for p in parts]) for k in keys}
+        arrays = {k: np.concatenate([getattr(p, k) for p in parts]) for k in LIGHT_ARRAYS}
         names = tuple(n for p in parts for n in p.name)
         return cls(**arrays, name=names)
 
 
 def make_light(kind: int, *, position=(0, 0, 0), direction=(0, 0, -1), axis_u=(0, 0, 0),
                axis_v=(0, 0, 0), power=(1, 1, 1), radius=0.0, spot_cos_half=-1.0,
-               spot_smooth=0.0, sun_half_angle=0.0, name: str = "") -> Lights:
+               spot_smooth=0.0, sun_half_angle=0.0, soft_falloff: bool = True,
+               name: str = "") -> Lights:
     """One light as a `Lights` table; a convenience for tests and scripts."""
     d = np.asarray(direction, np.float64)
     d = d / max(np.linalg.norm(d), 1e-30)
@@ -134,6 +144,7 @@ def make_light(kind: int, *, position=(0, 0, 0), direction=(0, 0, -1), axis_u=(0
         spot_cos_half=np.array([spot_cos_half], np.float32),
         spot_smooth=np.array([spot_smooth], np.float32),
         sun_half_angle=np.array([sun_half_angle], np.float32),
+        soft_falloff=np.array([soft_falloff], bool),
         name=(name or f"light_{kind}",),
     )
 
@@ -223,9 +234,7 @@ class SceneArrays:
 
     def save_npz(self, path) -> None:
         """Write every array to one .npz (the GPU machine has no bpy: it bakes from these)."""
-        lights = {f"lights_{k}": getattr(self.lights, k) for k in
-                  ["kind", "position", "direction", "axis_u", "axis_v", "power", "radius",
-                   "spot_cos_half", "spot_smooth", "sun_half_angle"]}
+        lights = {f"lights_{k}": getattr(self.lights, k) for k in LIGHT_ARRAYS}
         np.savez_compressed(
             path, triangle_vertices=self.triangle_vertices, triangle_normals=self.triangle_normals,
             triangle_material=self.triangle_material, material_albedo=self.material_albedo,

@@ -332,8 +332,8 @@ def plane_with_light(kind, *, strength=3.0, tilt_deg=30.0, angle_deg=1.0, power=
     - 'POINT': `power` W at (0, 0, height), sphere radius `radius` (shadow_soft_size),
       `soft_falloff` (Blender's use_soft_falloff, default on).
     - 'SPOT': `power` W at (0, 0, height) pointing straight down, cone `spot_size_deg` (full
-      angle), `spot_blend`, radius `radius`, `soft_falloff`. At height 1 the 60 deg cone's edge is a circle of
-      radius tan(30 deg) = 0.577 m on the plane.
+      angle), `spot_blend`, radius `radius`, `soft_falloff`. At height 1 the 60 deg cone's edge
+      is a circle of radius tan(30 deg) = 0.577 m on the plane.
     - 'AREA': `power` W at (0, 0, height) pointing straight down, `shape` SQUARE / RECTANGLE /
       DISK / ELLIPSE, `size` (x) and `size_y` (y, for RECTANGLE and ELLIPSE).
     Returns [plane]."""
