@@ -9,6 +9,16 @@
  * radii, or covering more than NEAR_OMEGA sr, are drawn exactly (ray per subpixel against the
  * disk) so corners do not leak; the others are squares too. Result: E / pi per receiver.
  * addon/core/gather_reference.py is the numpy twin.
+ *
+ * Two traversals share the per-node test (node_test) and the drawing:
+ * - gather: a private stack per work-item over the node array in global memory.
+ * - gather_chunked_local: the seed's chunking (section 3.2) with the chunk in __local memory.
+ *   Nodes are laid out in chunks (addon/core/chunks.py) whose children come after their
+ *   parents. A work-group sweeps the chunks in order, loading only the next chunk that one of
+ *   its receivers has a pending node in (chunks nobody needs are skipped); each receiver
+ *   traverses inside the loaded chunk and defers nodes of later chunks to its pending list.
+ * With PBGI_COUNTERS, per receiver: nodes visited, far (cluster) splats, mid (surfel square)
+ * splats, near (exact disk) splats, chunks loaded by its work-group.
  */
 #include "records.h"
 #include "sh.h"
@@ -32,7 +42,16 @@
 #define PBGI_COMPLETENESS 0
 #endif
 
+#ifndef PBGI_COUNTERS
+#define PBGI_COUNTERS 0
+#endif
+#define COUNTERS 5
+#ifndef CHUNK_ORDER_SWEEP
+#define CHUNK_ORDER_SWEEP 0
+#endif
+
 #define ERROR_STACK_OVERFLOW 1
+#define ERROR_PENDING_OVERFLOW 2
 
 /* Tangent frame of a unit normal (Duff et al. 2017); the numpy twin uses the same formula. */
 inline void tangent_frame(float3 n, float3 *t, float3 *b)
@@ -44,9 +63,10 @@ inline void tangent_frame(float3 n, float3 *t, float3 *b)
     *b = (float3)(c, s + n.y * n.y * a, -n.y);
 }
 
-inline void draw_surfel(raster_cube *rc, __global const pbgi_surfel *s, float3 radiance,
-                        float3 x, float3 T, float3 B, float3 N,
-                        __constant const float *pixel_solid_angle)
+/* Draws one surfel; returns 1 for a square splat, 2 for an exact disk, 0 for nothing. */
+inline int draw_surfel(raster_cube *rc, __global const pbgi_surfel *s, float3 radiance,
+                       float3 x, float3 T, float3 B, float3 N,
+                       __constant const float *pixel_solid_angle)
 {
     float3 p = vload3(0, s->position);
     float3 n = vload3(0, s->normal);
@@ -54,7 +74,7 @@ inline void draw_surfel(raster_cube *rc, __global const pbgi_surfel *s, float3 r
     float3 c = p - x;
     float d2 = dot(c, c);
     if (d2 <= 0.0f)
-        return;
+        return 0;
     float d = sqrt(d2);
     float cos_emit = -dot(n, c) / d;
     if (cos_emit < 0.0f) { /* back-facing: sends nothing this way, but hides what is behind */
@@ -63,118 +83,341 @@ inline void draw_surfel(raster_cube *rc, __global const pbgi_surfel *s, float3 r
     }
     float nn = dot(n, N);
     if (dot(N, c) + r * sqrt(fmax(0.0f, 1.0f - nn * nn)) <= 0.0f)
-        return; /* entirely below the tangent plane */
+        return 0; /* entirely below the tangent plane */
     float omega = s->area * cos_emit / d2;
     float3 cl = (float3)(dot(c, T), dot(c, B), dot(c, N));
     if (d < NEAR_RADII * r || omega > NEAR_OMEGA) {
         float3 nl = (float3)(dot(n, T), dot(n, B), dot(n, N));
         splat_disk(rc, cl, nl, r, radiance);
-    } else if (cl.z > 0.0f) {
-        splat_square(rc, cl / d, omega, radiance, d, r * sqrt(fmax(0.0f, 1.0f - cos_emit * cos_emit)),
+        return 2;
+    }
+    if (cl.z > 0.0f) {
+        splat_square(rc, cl / d, omega, radiance, d,
+                     r * sqrt(fmax(0.0f, 1.0f - cos_emit * cos_emit)), pixel_solid_angle);
+        return 1;
+    }
+    return 0;
+}
+
+#define NODE_SKIP 0
+#define NODE_SPLAT 1
+#define NODE_OPEN 2
+
+/* What to do with a node seen from x: skip it (below the tangent plane, or edge-on), splat it
+ * (small enough: fills *w, y, *area, *omega, *dist), or open it. The node is a private copy,
+ * so every traversal (global, __local, __constant node storage) shares this test. */
+inline int node_test(const pbgi_node *nd, float3 x, float3 N, float max_solid_angle,
+                     float3 *w, float *y, float *area, float *omega, float *dist, float3 *he)
+{
+    float3 lo = vload3(0, nd->lo), hi = vload3(0, nd->hi);
+    float3 bc = 0.5f * (lo + hi);
+    *he = 0.5f * (hi - lo);
+#if !PBGI_COMPLETENESS
+    if (dot(N, bc - x) + dot(fabs(N), *he) <= 0.0f)
+        return NODE_SKIP; /* below the tangent plane */
+#endif
+    bool inside = all(x >= lo) && all(x <= hi);
+    float3 dv = vload3(0, nd->center) - x;
+    float dist2 = dot(dv, dv);
+    if (inside || dist2 <= dot(*he, *he))
+        return NODE_OPEN;
+    *dist = sqrt(dist2);
+    *w = -dv / *dist;
+    sh_basis(*w, y);
+    /* The sh_area coefficients are read from the private copy. */
+    float e = nd->sh_area[0] * y[0];
+    for (int k = 4; k < 9; ++k)
+        e += nd->sh_area[k] * y[k];
+    e *= 2.0f;
+    float3 v = vload3(0, nd->area_vector);
+    float m = length(v);
+    if (m > 0.0f) {
+        float u = dot(v, *w);
+        e += fabs(u) - 2.0f * (0.25f * m + 0.15625f * (3.0f * u * u / m - m));
+    }
+    *area = e; /* two-sided projected area, as sh_eval_two_sided */
+#if PBGI_COMPLETENESS
+    *area = fmax(*area, 1e-30f);
+#endif
+    if (*area <= 0.0f)
+        return NODE_SKIP; /* edge-on: it neither shines nor hides anything */
+    *omega = *area / dist2;
+    /* The bounding sphere must be small too: a thin node that mixes surfaces at different
+     * depths has a small projected area but must not become one splat. */
+    float sphere = M_PI_F * dot(*he, *he) / dist2;
+    if (*omega < max_solid_angle && sphere < SPHERE_FACTOR * max_solid_angle)
+        return NODE_SPLAT;
+    return NODE_OPEN;
+}
+
+/* The lobe-corrected SH of one channel of node power (9 SH + 3 vector), any source. */
+inline float power_eval(const float *y, const float *pw, float3 w)
+{
+    float e = 0.0f;
+    for (int k = 0; k < 9; ++k)
+        e += pw[k] * y[k];
+    float3 v = (float3)(pw[9], pw[10], pw[11]);
+    float m = length(v);
+    if (m > 0.0f) {
+        float u = dot(v, w);
+        e += fmax(u, 0.0f) - (0.25f * m + 0.5f * u + 0.15625f * (3.0f * u * u / m - m));
+    }
+    return e;
+}
+
+inline void node_splat(raster_cube *rc, const float *power, const float *y, float3 w, float area,
+                       float omega, float dist, float3 he, float3 T, float3 B, float3 N,
+                       __constant const float *pixel_solid_angle)
+{
+    float3 pc = (float3)(power_eval(y, power, w), power_eval(y, power + PBGI_POWER_TERMS, w),
+                         power_eval(y, power + 2 * PBGI_POWER_TERMS, w));
+    float3 u = (float3)(-dot(w, T), -dot(w, B), -dot(w, N));
+    if (u.z > 0.0f)
+        splat_square(rc, u, omega, fmax(pc, 0.0f) / area, dist, dot(fabs(w), he),
                      pixel_solid_angle);
+}
+
+/* The surfels of a leaf; counts square and disk splats. */
+inline void draw_leaf(raster_cube *rc, const pbgi_node *nd, __global const pbgi_surfel *surfels,
+                      __global const float *surfel_radiance, float3 x, float3 T, float3 B,
+                      float3 N, __constant const float *pixel_solid_angle, int *counters,
+                      float *completeness)
+{
+    int end = nd->surfel_begin + nd->surfel_count;
+    for (int s = nd->surfel_begin; s < end; ++s) {
+#if PBGI_COMPLETENESS
+        *completeness += surfels[s].area;
+#else
+        int kind = draw_surfel(rc, surfels + s, vload3(s, surfel_radiance), x, T, B, N,
+                               pixel_solid_angle);
+#if PBGI_COUNTERS
+        if (kind)
+            counters[kind == 1 ? 2 : 3] += 1;
+#endif
+#endif
     }
 }
 
-__kernel void gather(const int first, const int count,
-                     __global const float *receiver_position, /* 3 * R */
-                     __global const float *receiver_normal,   /* 3 * R */
-                     __global const pbgi_node *nodes,
-                     __global const float *node_power,        /* K * 3 * PBGI_POWER_TERMS */
-                     __global const pbgi_surfel *surfels,     /* tree order */
-                     __global const float *surfel_radiance,   /* 3 * S, tree order */
-                     __constant const float *pixel_weight,    /* 2 * NPIX: cos-weighted, then plain sr */
-                     const float max_solid_angle, const float offset,
-                     __global float *out,                     /* 3 * count: E / pi */
-                     __global int *error)
+inline void receiver_frame(int r, __global const float *receiver_position,
+                           __global const float *receiver_normal, float offset, float3 *x,
+                           float3 *T, float3 *B, float3 *N)
+{
+    *N = normalize(vload3(r, receiver_normal));
+    *x = vload3(r, receiver_position) + offset * *N;
+    tangent_frame(*N, T, B);
+}
+
+inline void finish_receiver(const raster_cube *rc, float completeness, const int *counters,
+                            int gid, __constant const float *pixel_weight, __global float *out,
+                            __global int *counters_out)
+{
+#if PBGI_COUNTERS
+    for (int k = 0; k < COUNTERS; ++k)
+        counters_out[COUNTERS * gid + k] = counters[k];
+#endif
+#if PBGI_COMPLETENESS
+    /* Test mode: the total area of everything the traversal reached, culling off; it must be
+     * the total surfel area at every receiver (each surfel counted exactly once). */
+    vstore3((float3)(completeness), gid, out);
+#else
+    vstore3(raster_integrate(rc, pixel_weight) * M_1_PI_F, gid, out);
+#endif
+}
+
+
+#define GATHER_ARGS                                                                           \
+    const int first, const int count,                                                          \
+    __global const float *receiver_position, /* 3 * R */                                       \
+    __global const float *receiver_normal,   /* 3 * R */                                       \
+    __global const pbgi_node *nodes,                                                           \
+    __global const float *node_power,        /* K * 3 * PBGI_POWER_TERMS */                    \
+    __global const pbgi_surfel *surfels,     /* tree order */                                  \
+    __global const float *surfel_radiance,   /* 3 * S, tree order */                           \
+    __constant const float *pixel_weight,    /* 2 * NPIX: cos-weighted, then plain sr */       \
+    const float max_solid_angle, const float offset,                                           \
+    __global float *out,                     /* 3 * count: E / pi */                           \
+    __global int *counters_out,              /* COUNTERS * count, with PBGI_COUNTERS */        \
+    __global int *error
+
+#define POWER_FLOATS (3 * PBGI_POWER_TERMS)
+
+__kernel void gather(GATHER_ARGS)
 {
     int gid = get_global_id(0);
     if (gid >= count)
         return;
-    int r = first + gid;
-    float3 N = normalize(vload3(r, receiver_normal));
-    float3 x = vload3(r, receiver_position) + offset * N;
-    float3 T, B;
-    tangent_frame(N, &T, &B);
-
+    float3 x, T, B, N;
+    receiver_frame(first + gid, receiver_position, receiver_normal, offset, &x, &T, &B, &N);
     raster_cube rc;
     raster_clear(&rc);
-#if PBGI_COMPLETENESS
+    int counters[COUNTERS] = {0, 0, 0, 0, 0};
     float completeness = 0.0f;
-#endif
 
     int stack[STACK_SIZE];
     int sp = 0;
     stack[sp++] = 0;
     while (sp > 0) {
         int ni = stack[--sp];
-        __global const pbgi_node *nd = nodes + ni;
-        float3 lo = vload3(0, nd->lo), hi = vload3(0, nd->hi);
-        float3 bc = 0.5f * (lo + hi), he = 0.5f * (hi - lo);
-#if !PBGI_COMPLETENESS
-        if (dot(N, bc - x) + dot(fabs(N), he) <= 0.0f)
-            continue; /* below the tangent plane */
+        pbgi_node nd = nodes[ni];
+#if PBGI_COUNTERS
+        counters[0] += 1;
 #endif
-        bool inside = all(x >= lo) && all(x <= hi);
-        float3 dv = vload3(0, nd->center) - x;
-        float dist2 = dot(dv, dv);
-        if (!inside && dist2 > dot(he, he)) {
-            float dist = sqrt(dist2);
-            float3 w = -dv / dist;
-            float y[PBGI_SH_COEFFS];
-            sh_basis(w, y);
-            float area = sh_eval_two_sided(y, nd->sh_area, vload3(0, nd->area_vector), w);
+        float3 w, he;
+        float y[PBGI_SH_COEFFS], area, omega, dist;
+        int what = node_test(&nd, x, N, max_solid_angle, &w, y, &area, &omega, &dist, &he);
+        if (what == NODE_SKIP)
+            continue;
+        if (what == NODE_SPLAT) {
 #if PBGI_COMPLETENESS
-            area = fmax(area, 1e-30f);
+            completeness += nd.sh_area[0] / (M_PI_F * 0.28209479177387814f);
+#else
+            float power[POWER_FLOATS];
+            for (int k = 0; k < POWER_FLOATS; ++k)
+                power[k] = node_power[POWER_FLOATS * ni + k];
+            node_splat(&rc, power, y, w, area, omega, dist, he, T, B, N, pixel_weight + NPIX);
+#if PBGI_COUNTERS
+            counters[1] += 1;
 #endif
-            if (area <= 0.0f)
-                continue; /* edge-on: it neither shines nor hides anything */
-            float omega = area / dist2;
-            /* The bounding sphere must be small too: a thin node that mixes surfaces at
-             * different depths has a small projected area but must not become one splat. */
-            float sphere = M_PI_F * dot(he, he) / dist2;
-            if (omega < max_solid_angle && sphere < SPHERE_FACTOR * max_solid_angle) {
-                __global const float *pw = node_power + 3 * PBGI_POWER_TERMS * ni;
-                float3 pc = (float3)(
-                    sh_eval_lobe(y, pw, vload3(0, pw + 9), w),
-                    sh_eval_lobe(y, pw + PBGI_POWER_TERMS, vload3(0, pw + PBGI_POWER_TERMS + 9), w),
-                    sh_eval_lobe(y, pw + 2 * PBGI_POWER_TERMS,
-                                 vload3(0, pw + 2 * PBGI_POWER_TERMS + 9), w));
-#if PBGI_COMPLETENESS
-                completeness += nd->sh_area[0] / (M_PI_F * 0.28209479177387814f);
-                continue;
 #endif
-                float3 u = (float3)(-dot(w, T), -dot(w, B), -dot(w, N));
-                if (u.z > 0.0f)
-                    splat_square(&rc, u, omega, fmax(pc, 0.0f) / area, dist, dot(fabs(w), he),
-                                 pixel_weight + NPIX);
-                continue;
-            }
+            continue;
         }
-        if (nd->first_child >= 0) {
+        if (nd.first_child >= 0) {
             if (sp + 2 > STACK_SIZE) {
                 atomic_or(error, ERROR_STACK_OVERFLOW);
                 break;
             }
-            stack[sp++] = nd->first_child + 1;
-            stack[sp++] = nd->first_child;
+            stack[sp++] = nd.first_child + 1;
+            stack[sp++] = nd.first_child;
             continue;
         }
-        int end = nd->surfel_begin + nd->surfel_count;
-#if PBGI_COMPLETENESS
-        for (int s = nd->surfel_begin; s < end; ++s)
-            completeness += surfels[s].area;
-        continue;
-#endif
-        for (int s = nd->surfel_begin; s < end; ++s)
-            draw_surfel(&rc, surfels + s, vload3(s, surfel_radiance), x, T, B, N,
-                        pixel_weight + NPIX);
+        draw_leaf(&rc, &nd, surfels, surfel_radiance, x, T, B, N, pixel_weight + NPIX, counters,
+                  &completeness);
     }
-#if PBGI_COMPLETENESS
-    /* Test mode: the total area of everything the traversal reached, culling off; it must be
-     * the total surfel area at every receiver (each surfel counted exactly once). */
-    vstore3((float3)(completeness), gid, out);
-    return;
-#endif
-    float3 e = raster_integrate(&rc, pixel_weight) * M_1_PI_F;
-    vstore3(e, gid, out);
+    finish_receiver(&rc, completeness, counters, gid, pixel_weight, out, counters_out);
 }
+
+#ifdef CHUNK_MAX
+/* The seed's chunked traversal with each chunk in __local memory (see the header). */
+__kernel void gather_chunked_local(GATHER_ARGS,
+                                   __global const int *node_chunk,  /* K: chunk of each node */
+                                   __global const int *chunk_begin) /* C + 1: node ranges */
+{
+    __local pbgi_node chunk_nodes[CHUNK_MAX];
+    __local float chunk_power[CHUNK_MAX * POWER_FLOATS];
+    __local int group_next;
+
+    int gid = get_global_id(0);
+    int lid = get_local_id(0);
+    int lsize = get_local_size(0);
+    bool active = gid < count;
+    float3 x = (float3)(0.0f), T = x, B = x, N = (float3)(0.0f, 0.0f, 1.0f);
+    if (active)
+        receiver_frame(first + gid, receiver_position, receiver_normal, offset, &x, &T, &B, &N);
+    raster_cube rc;
+    raster_clear(&rc);
+    int counters[COUNTERS] = {0, 0, 0, 0, 0};
+    float completeness = 0.0f;
+
+    int pending[PENDING_SIZE];
+    int npend = 0;
+    if (active)
+        pending[npend++] = 0;
+    for (;;) {
+#if CHUNK_ORDER_SWEEP
+        /* One sweep in chunk order: each chunk is loaded at most once, but the pending lists
+         * hold a breadth-first frontier. */
+        int mine = INT_MAX;
+        for (int i = 0; i < npend; ++i)
+            mine = min(mine, node_chunk[pending[i]]);
+        if (lid == 0)
+            group_next = INT_MAX;
+        barrier(CLK_LOCAL_MEM_FENCE);
+        atomic_min(&group_next, mine);
+#else
+        /* Deepest chunk first: a depth-first walk over chunks keeps the pending lists short;
+         * a chunk may be loaded again when a shallower one defers into it later. */
+        int mine = -1;
+        for (int i = 0; i < npend; ++i)
+            mine = max(mine, node_chunk[pending[i]]);
+        if (lid == 0)
+            group_next = -1;
+        barrier(CLK_LOCAL_MEM_FENCE);
+        atomic_max(&group_next, mine);
+#endif
+        barrier(CLK_LOCAL_MEM_FENCE);
+        int c = group_next;
+        if (c == INT_MAX || c < 0)
+            break;
+        int c0 = chunk_begin[c], c_count = chunk_begin[c + 1] - c0;
+        for (int i = lid; i < c_count; i += lsize)
+            chunk_nodes[i] = nodes[c0 + i];
+        for (int i = lid; i < c_count * POWER_FLOATS; i += lsize)
+            chunk_power[i] = node_power[POWER_FLOATS * c0 + i];
+        barrier(CLK_LOCAL_MEM_FENCE);
+#if PBGI_COUNTERS
+        counters[4] += 1;
+#endif
+        /* Take this chunk's pending nodes onto a private stack; keep the others. */
+        int stack[STACK_SIZE];
+        int sp = 0, keep = 0;
+        for (int i = 0; i < npend; ++i) {
+            int ni = pending[i];
+            if (node_chunk[ni] != c)
+                pending[keep++] = ni;
+            else if (sp < STACK_SIZE)
+                stack[sp++] = ni;
+            else
+                atomic_or(error, ERROR_STACK_OVERFLOW);
+        }
+        npend = keep;
+        while (sp > 0) {
+            int ni = stack[--sp];
+            pbgi_node nd = chunk_nodes[ni - c0];
+#if PBGI_COUNTERS
+            counters[0] += 1;
+#endif
+            float3 w, he;
+            float y[PBGI_SH_COEFFS], area, omega, dist;
+            int what = node_test(&nd, x, N, max_solid_angle, &w, y, &area, &omega, &dist, &he);
+            if (what == NODE_SKIP)
+                continue;
+            if (what == NODE_SPLAT) {
+#if PBGI_COMPLETENESS
+                completeness += nd.sh_area[0] / (M_PI_F * 0.28209479177387814f);
+#else
+                float power[POWER_FLOATS];
+                for (int k = 0; k < POWER_FLOATS; ++k)
+                    power[k] = chunk_power[POWER_FLOATS * (ni - c0) + k];
+                node_splat(&rc, power, y, w, area, omega, dist, he, T, B, N,
+                           pixel_weight + NPIX);
+#if PBGI_COUNTERS
+                counters[1] += 1;
+#endif
+#endif
+                continue;
+            }
+            if (nd.first_child >= 0) {
+                for (int k = 1; k >= 0; --k) {
+                    int child = nd.first_child + k;
+                    if (node_chunk[child] == c) {
+                        if (sp < STACK_SIZE)
+                            stack[sp++] = child;
+                        else
+                            atomic_or(error, ERROR_STACK_OVERFLOW);
+                    } else if (npend < PENDING_SIZE) {
+                        pending[npend++] = child; /* its chunk comes later in the sweep */
+                    } else {
+                        atomic_or(error, ERROR_PENDING_OVERFLOW);
+                    }
+                }
+                continue;
+            }
+            draw_leaf(&rc, &nd, surfels, surfel_radiance, x, T, B, N, pixel_weight + NPIX,
+                      counters, &completeness);
+        }
+        barrier(CLK_LOCAL_MEM_FENCE); /* everyone is done with this chunk before the next */
+    }
+    if (active)
+        finish_receiver(&rc, completeness, counters, gid, pixel_weight, out, counters_out);
+}
+#endif

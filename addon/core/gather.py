@@ -15,15 +15,19 @@ see progress between them.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 
 import numpy as np
 
+from .chunks import chunk_layout
 from .cl_runtime import Runtime, cl
 from .cluster_tree import ClusterTree
 from .errors import BakeCancelled, DeviceError
+from .reorder import METHODS, receiver_order
 
 ERROR_STACK_OVERFLOW = 1
+ERROR_PENDING_OVERFLOW = 2
 
 
 def _top_cos_integral(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -79,34 +83,76 @@ def pixel_solid_angles(res: int) -> np.ndarray:
     return _rect(_solid_angle_integral, a0, a1, b0, b1)
 
 
+TRAVERSALS = ("stack", "chunked_local")
+COUNTER_NAMES = ("nodes_visited", "far_splats", "mid_splats", "near_splats", "chunks_loaded")
+
+
 class Gatherer:
     """Gathers at arbitrary points against one `ClusterTree` on one device.
 
     The tree's geometry is uploaded once; `gather()` takes new surfel radiances each call
     (one per bounce) and recomputes the node power sums.
+
+    | option | meaning | default |
+    |---|---|---|
+    | `traversal` | `stack` (private stack, global nodes) or `chunked_local` (seed) | `stack` |
+    | `reorder` | receiver dispatch order: `none`, `kdtree`, `morton` (reorder.py) | `kdtree` |
+    | `chunk_size` | nodes per chunk for the chunked traversal | 128 |
+    | `local_size` | work-group size | 8 on CPUs, 64 on GPUs |
+    | `counters` | also return per-receiver counters (COUNTER_NAMES) | False |
     """
 
     def __init__(self, rt: Runtime, tree: ClusterTree, *, res: int = 8,
                  max_solid_angle: float = 0.03, offset: float = 1e-4,
-                 batch_size: int = 8192, local_size: int = 8,
-                 stack_size: int | None = None, completeness_test: bool = False):
+                 batch_size: int | None = None, local_size: int | None = None,
+                 stack_size: int | None = None, completeness_test: bool = False,
+                 traversal: str = "stack", reorder: str = "kdtree", chunk_size: int = 128,
+                 pending_size: int = 128, chunk_order: str = "depth_first",
+                 counters: bool = False):
+        if traversal not in TRAVERSALS:
+            raise ValueError(f"traversal: expected one of {TRAVERSALS}, got {traversal!r}")
+        if reorder not in METHODS:
+            raise ValueError(f"reorder: expected one of {METHODS}, got {reorder!r}")
         self.rt = rt
         self.tree = tree
         self.res = int(res)
         self.max_solid_angle = float(max_solid_angle)
         self.offset = float(offset)
-        self.batch_size = int(batch_size)
-        self.local_size = int(local_size)
+        self.traversal = traversal
+        self.reorder = reorder
+        self.counters = bool(counters)
+        self.local_size = int(local_size or (64 if rt.info.is_gpu else 8))
+        # Per-receiver state is bounded (raster cube, stack, pending list); a batch is as many
+        # receivers as keep the outputs small next to the device's allocation limit.
+        self.batch_size = int(batch_size or max(self.local_size, min(
+            1 << 18, rt.info.max_alloc_bytes // 4096) // self.local_size * self.local_size))
         # Two entries per level suffice for the depth-first stack of a binary tree.
         self.stack_size = int(stack_size or max(16, 2 * tree.depth + 4))
-        defines = {"RES": self.res, "STACK_SIZE": self.stack_size}
+        defines = {"RES": self.res, "STACK_SIZE": self.stack_size,
+                   "PBGI_COUNTERS": int(self.counters)}
         if completeness_test:  # kernel test mode: sum of reached areas instead of light
             defines["PBGI_COMPLETENESS"] = 1
-        self.kernel = rt.kernel("gather.cl", "gather", defines)
-        self.nodes_buf = rt.to_device(tree.nodes)
+        nodes = tree.nodes
+        self.layout = None
+        if traversal == "chunked_local":
+            self.layout = chunk_layout(tree.nodes, tree.topology.node_level, chunk_size)
+            nodes = self.layout.nodes
+            if chunk_order not in ("depth_first", "sweep"):
+                raise ValueError(f"chunk_order: expected 'depth_first' or 'sweep', got "
+                                 f"{chunk_order!r}")
+            defines.update(CHUNK_MAX=max(1, self.layout.max_chunk_nodes),
+                           PENDING_SIZE=int(pending_size),
+                           CHUNK_ORDER_SWEEP=int(chunk_order == "sweep"))
+            self.chunk_bufs = (rt.to_device(self.layout.node_chunk),
+                               rt.to_device(self.layout.chunk_begin))
+        name = "gather" if traversal == "stack" else "gather_chunked_local"
+        self.kernel = rt.kernel("gather.cl", name, defines)
+        self.nodes_buf = rt.to_device(nodes)
         self.surfels_buf = rt.to_device(tree.surfels)
         self.weights_buf = rt.to_device(np.concatenate(
             [pixel_weights(self.res), pixel_solid_angles(self.res)]).astype(np.float32))
+        self.last_counters: np.ndarray | None = None
+        self.last_order_seconds = 0.0
 
     def gather(self, position: np.ndarray, normal: np.ndarray, surfel_radiance: np.ndarray, *,
                cancel: Callable[[], bool] | None = None,
@@ -114,23 +160,34 @@ class Gatherer:
         """E / pi at each point (float32 (N, 3)) from surfels of radiance `surfel_radiance`.
 
         `position`, `normal`: float (N, 3) world space; `surfel_radiance`: float (S, 3) in
-        surfel order (the tree permutes it).
+        surfel order (the tree permutes it). With `counters`, `last_counters` holds int32
+        (N, 5) per point (COUNTER_NAMES), in the points' order.
         """
         rt = self.rt
         n = int(position.shape[0])
         out = np.zeros((n, 3), np.float32)
         if n == 0:
             return out
+        t0 = time.perf_counter()
+        order = receiver_order(position, normal, self.reorder)
+        self.last_order_seconds = time.perf_counter() - t0
         power = self.tree.node_power(surfel_radiance)
+        if self.layout is not None:
+            power = power[self.layout.node_order]
         radiance_tree = np.ascontiguousarray(
             np.asarray(surfel_radiance, np.float32)[self.tree.surfel_order])
         power_buf = rt.to_device(power)
         radiance_buf = rt.to_device(radiance_tree)
-        pos_buf = rt.to_device(np.asarray(position, np.float32))
-        nrm_buf = rt.to_device(np.asarray(normal, np.float32))
+        pos_buf = rt.to_device(np.asarray(position, np.float32)[order])
+        nrm_buf = rt.to_device(np.asarray(normal, np.float32)[order])
         error = np.zeros(1, np.int32)
         error_buf = rt.to_device(error)
         out_buf = rt.empty(self.batch_size * 3 * 4)
+        ncounters = len(COUNTER_NAMES)
+        counters_buf = rt.empty(self.batch_size * ncounters * 4 if self.counters else 4)
+        counters = np.zeros((n, ncounters), np.int32) if self.counters else None
+        extra = self.chunk_bufs if self.layout is not None else ()
+        result = np.empty((n, 3), np.float32)
         done = 0
         while done < n:
             if cancel is not None and cancel():
@@ -140,18 +197,25 @@ class Gatherer:
             try:
                 self.kernel(rt.queue, (global_size,), (self.local_size,), np.int32(done),
                             np.int32(count), pos_buf, nrm_buf, self.nodes_buf, power_buf,
-                            self.surfels_buf, radiance_buf,
-                            self.weights_buf, np.float32(self.max_solid_angle),
-                            np.float32(self.offset), out_buf, error_buf)
-                batch = np.empty((count, 3), np.float32)
-                cl.enqueue_copy(rt.queue, batch, out_buf)
+                            self.surfels_buf, radiance_buf, self.weights_buf,
+                            np.float32(self.max_solid_angle), np.float32(self.offset), out_buf,
+                            counters_buf, error_buf, *extra)
+                cl.enqueue_copy(rt.queue, result[done:done + count], out_buf)
+                if counters is not None:
+                    cl.enqueue_copy(rt.queue, counters[done:done + count], counters_buf)
             except cl.Error as exc:
                 raise DeviceError(f"Gather kernel failed on {rt.info.label}: {exc}") from exc
-            out[done:done + count] = batch
             done += count
             if progress is not None:
                 progress(done / n)
         cl.enqueue_copy(rt.queue, error, error_buf)
         if error[0] & ERROR_STACK_OVERFLOW:
             raise DeviceError(f"Gather traversal stack overflowed ({self.stack_size} entries)")
+        if error[0] & ERROR_PENDING_OVERFLOW:
+            raise DeviceError("Chunked gather: a receiver's pending list overflowed; use the "
+                              "stack traversal or a larger pending_size")
+        out[order] = result
+        if counters is not None:
+            self.last_counters = np.empty_like(counters)
+            self.last_counters[order] = counters
         return out

@@ -1,0 +1,102 @@
+"""Chunked node layout for the seed's chunked traversal (section 3.2, ALGORITHM.md section 6).
+
+How it works
+------------
+The level-order tree is cut into treelets: the top one is the root and the next `depth`
+levels; below it, every sibling pair at level 1 + k * depth roots a treelet of `depth` levels.
+With `depth` = floor(log2(chunk_size + 2)) - 2 a treelet holds at most chunk_size nodes
+(126 for chunk_size 128). Treelets are ordered by band (how deep they start), then by the
+level-order index of their root, so a child treelet always comes after its parent; small
+treelets near the leaves are packed greedily into chunks of at most `chunk_size` nodes, in that
+order. Inside a treelet nodes keep level order, so the two children of a node stay adjacent.
+
+A receiver traversing the tree therefore moves from chunk to chunk in increasing order: one
+sweep over the chunks (skipping those none of a work-group's receivers needs) finishes it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .records import NODE_DTYPE
+
+
+@dataclass(frozen=True)
+class ChunkLayout:
+    """Nodes renumbered into chunks.
+
+    - `nodes`: NODE_DTYPE (K,), in chunk order (`first_child` remapped).
+    - `node_order`: int64 (K,), chunk order -> level order: `level_nodes[node_order]`.
+    - `node_chunk`: int32 (K,), chunk of each node (chunk order), non-decreasing.
+    - `chunk_begin`: int32 (C + 1,), first node of each chunk, then K.
+    """
+
+    nodes: np.ndarray
+    node_order: np.ndarray
+    node_chunk: np.ndarray
+    chunk_begin: np.ndarray
+
+    @property
+    def chunk_count(self) -> int:
+        return int(self.chunk_begin.shape[0] - 1)
+
+    @property
+    def max_chunk_nodes(self) -> int:
+        return int(np.diff(self.chunk_begin).max()) if self.chunk_count else 0
+
+
+def treelet_depth(chunk_size: int) -> int:
+    """Levels per treelet so that a sibling-pair treelet (2 (2^d - 1) nodes) fits."""
+    if chunk_size < 6:
+        raise ValueError(f"chunk_size: expected >= 6, got {chunk_size}")
+    d = 1
+    while 2 * (2 ** (d + 1) - 1) <= chunk_size:
+        d += 1
+    return d
+
+
+def chunk_layout(nodes: np.ndarray, node_level: np.ndarray, chunk_size: int = 128) -> ChunkLayout:
+    """Lay out level-order `nodes` (NODE_DTYPE, children adjacent) in chunks (see above)."""
+    k = nodes.shape[0]
+    depth = treelet_depth(chunk_size)
+    level = np.asarray(node_level, np.int64)
+    first_child = nodes["first_child"].astype(np.int64)
+    parent = np.full(k, -1, np.int64)
+    inner = np.flatnonzero(first_child >= 0)
+    parent[first_child[inner]] = inner
+    parent[first_child[inner] + 1] = inner
+    # Band of each node: 0 for levels 0..depth, then bands of `depth` levels.
+    band = np.where(level <= depth, 0, (level - 1) // depth)
+    # Treelet key: the ancestor at level band * depth (the root for band 0; for deeper bands
+    # the parent of the sibling pair that roots the treelet).
+    key = np.arange(k)
+    key_level = band * depth
+    for _ in range(depth + 1):
+        up = level[key] > key_level
+        if not np.any(up):
+            break
+        key = np.where(up, parent[key], key)
+    order = np.lexsort((np.arange(k), key, band))  # band, then treelet key, then level order
+    # Greedy packing of consecutive treelets into chunks.
+    key_sorted = key[order]
+    starts = np.flatnonzero(np.r_[True, key_sorted[1:] != key_sorted[:-1]])
+    sizes = np.diff(np.r_[starts, k])
+    chunk_of_treelet = np.empty(len(sizes), np.int64)
+    chunk, fill = 0, 0
+    for t, size in enumerate(sizes):  # one entry per treelet: K / ~100 iterations
+        if fill and fill + size > chunk_size:
+            chunk, fill = chunk + 1, 0
+        chunk_of_treelet[t] = chunk
+        fill += size
+    node_chunk = np.repeat(chunk_of_treelet, sizes).astype(np.int32)
+    chunk_begin = np.r_[np.searchsorted(node_chunk, np.arange(chunk + 1)), k].astype(np.int32)
+    new_index = np.empty(k, np.int64)
+    new_index[order] = np.arange(k)
+    out = nodes[order].copy()
+    fc = out["first_child"]
+    out["first_child"] = np.where(fc >= 0, new_index[np.maximum(fc, 0)], -1)
+    assert np.all(new_index[first_child[inner] + 1] == new_index[first_child[inner]] + 1)
+    return ChunkLayout(nodes=out.astype(NODE_DTYPE), node_order=order, node_chunk=node_chunk,
+                       chunk_begin=chunk_begin)

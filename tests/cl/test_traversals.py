@@ -1,0 +1,105 @@
+"""Every traversal variant and receiver order gives the stack traversal's result (float
+rounding), the chunk layout keeps the tree intact, and the counters add up."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from addon.core.chunks import chunk_layout, treelet_depth
+from addon.core.cluster_tree import build_cluster_tree
+from addon.core.gather import COUNTER_NAMES, Gatherer
+from addon.core.reorder import receiver_order
+from addon.core.settings import BakeSettings
+from addon.core.surfels import make_surfels
+from geometry import inward_box, make_scene, quad
+
+
+@pytest.fixture(scope="module")
+def room():
+    rng = np.random.default_rng(3)
+    parts = [(inward_box(1.0, 4), (0.6, 0.5, 0.4), (0, 0, 0)),
+             (quad((0.2, -0.1, -0.5), (0.3, 0, 0), (0, 0.3, 0.1), 3), (0.9,) * 3, (2, 1, 1))]
+    scene = make_scene(parts)
+    surfels = make_surfels(scene, BakeSettings(surfel_budget=6000))
+    tree = build_cluster_tree(surfels)
+    radiance = rng.uniform(0, 1, (surfels.count, 3)).astype(np.float32)
+    pick = rng.choice(surfels.count, 300, replace=False)
+    return tree, radiance, surfels.position[pick], surfels.normal[pick]
+
+
+@pytest.mark.parametrize("chunk_size", [16, 128])
+def test_chunk_layout_is_the_same_tree(room, chunk_size):
+    tree = room[0]
+    layout = chunk_layout(tree.nodes, tree.topology.node_level, chunk_size)
+    assert np.all(np.diff(layout.chunk_begin) > 0)
+    assert layout.max_chunk_nodes <= chunk_size
+    assert np.all(np.diff(layout.node_chunk) >= 0)
+    nodes = layout.nodes
+    inner = np.flatnonzero(nodes["first_child"] >= 0)
+    fc = nodes["first_child"][inner]
+    # Children come in no earlier chunk than their parent, and map to the original children.
+    assert np.all(layout.node_chunk[fc] >= layout.node_chunk[inner])
+    orig = tree.nodes
+    old = layout.node_order
+    np.testing.assert_array_equal(old[fc], orig["first_child"][old[inner]])
+    np.testing.assert_array_equal(old[fc + 1], orig["first_child"][old[inner]] + 1)
+    np.testing.assert_array_equal(nodes["surfel_begin"], orig["surfel_begin"][old])
+    d = treelet_depth(chunk_size)  # the deepest treelet whose sibling-pair form still fits
+    assert 2 * (2**d - 1) <= chunk_size < 2 * (2 ** (d + 1) - 1)
+    assert 2 ** (d + 1) - 1 <= chunk_size  # the top treelet (root + d levels) fits too
+
+
+@pytest.mark.parametrize("reorder", ["kdtree", "morton"])
+def test_reordering_changes_nothing(runtime, room, reorder):
+    """Dispatch order only changes which work-item does what: results equal (float rounding)."""
+    tree, radiance, pos, nrm = room
+    base = Gatherer(runtime, tree, reorder="none").gather(pos, nrm, radiance)
+    got = Gatherer(runtime, tree, reorder=reorder, local_size=16).gather(pos, nrm, radiance)
+    np.testing.assert_allclose(got, base, rtol=1e-5, atol=1e-7)
+
+
+@pytest.mark.parametrize("chunk_order", ["depth_first", "sweep"])
+@pytest.mark.parametrize("chunk_size", [32, 128])
+def test_chunked_traversal_visits_what_the_stack_visits(runtime, room, chunk_size, chunk_order):
+    """The chunked traversal reaches exactly the stack's nodes and draws exactly its splats
+    (counters equal, completeness equal); only the order of the fragments differs, which moves
+    the depth-layer compositing of a pixel a little (raster.h), so radiance agrees closely but
+    not bit for bit."""
+    tree, radiance, pos, nrm = room
+    kw = dict(chunk_size=chunk_size, chunk_order=chunk_order, pending_size=512, local_size=16)
+    stack = Gatherer(runtime, tree, reorder="none", counters=True)
+    chunked = Gatherer(runtime, tree, traversal="chunked_local", reorder="none", counters=True,
+                       **kw)
+    base = stack.gather(pos, nrm, radiance)
+    got = chunked.gather(pos, nrm, radiance)
+    np.testing.assert_array_equal(chunked.last_counters[:, :4], stack.last_counters[:, :4])
+    assert np.abs(got - base).max() < 0.03 * base.max()
+    assert np.abs(got - base).mean() < 0.005 * base.mean()
+    area = [Gatherer(runtime, tree, traversal=t, completeness_test=True,
+                     **(kw if t != "stack" else {})).gather(pos, nrm, radiance)[:, 0]
+            for t in ("stack", "chunked_local")]
+    np.testing.assert_allclose(area[1], area[0], rtol=1e-4)  # float32 sums in another order
+
+
+def test_counters(runtime, room):
+    tree, radiance, pos, nrm = room
+    g = Gatherer(runtime, tree, counters=True, traversal="chunked_local", chunk_size=32,
+                 pending_size=512)
+    g.gather(pos, nrm, radiance)
+    c = g.last_counters
+    assert c.shape == (len(pos), len(COUNTER_NAMES))
+    visited, far, mid, near, chunks = c.T
+    assert np.all(visited >= 1) and np.all(visited <= tree.node_count)
+    assert np.all(far + mid + near > 0)
+    layout = chunk_layout(tree.nodes, tree.topology.node_level, 32)
+    assert np.all((chunks >= 1) & (chunks <= layout.chunk_count))
+
+
+def test_receiver_orders_are_permutations(room):
+    _, _, pos, nrm = room
+    for method in ("none", "kdtree", "morton"):
+        order = receiver_order(pos, nrm, method)
+        np.testing.assert_array_equal(np.sort(order), np.arange(len(pos)))
+    with pytest.raises(ValueError, match="method"):
+        receiver_order(pos, nrm, "random")
