@@ -85,7 +85,7 @@ def test_chunked_traversal_visits_what_the_stack_visits(runtime, room, chunk_siz
 def test_counters(runtime, room):
     tree, radiance, pos, nrm = room
     g = Gatherer(runtime, tree, counters=True, traversal="chunked_local", chunk_size=32,
-                 pending_size=512)
+                 pending_size=512, chunk_order="sweep")  # sweep: each chunk loaded at most once
     g.gather(pos, nrm, radiance)
     c = g.last_counters
     assert c.shape == (len(pos), len(COUNTER_NAMES))
