@@ -18,7 +18,9 @@
  *   its receivers has a pending node in (chunks nobody needs are skipped); each receiver
  *   traverses inside the loaded chunk and defers nodes of later chunks to its pending list.
  * With PBGI_COUNTERS, per receiver: nodes visited, far (cluster) splats, mid (surfel square)
- * splats, near (exact disk) splats, chunks loaded by its work-group.
+ * splats, near (exact disk) splats, chunks loaded by its work-group, and the number of bits set
+ * in its work-group's 65536-bit map of visited nodes (node index mod 65536; the host turns it
+ * into the union of visited nodes, exact below 65536 nodes, a linear-counting estimate above).
  */
 #include "records.h"
 #include "sh.h"
@@ -45,7 +47,8 @@
 #ifndef PBGI_COUNTERS
 #define PBGI_COUNTERS 0
 #endif
-#define COUNTERS 5
+#define COUNTERS 6
+#define UNION_WORDS 2048 /* 65536-bit map of visited nodes per work-group (counters) */
 #ifndef CHUNK_ORDER_SWEEP
 #define CHUNK_ORDER_SWEEP 0
 #endif
@@ -241,27 +244,48 @@ inline void finish_receiver(const raster_cube *rc, float completeness, const int
 
 #define POWER_FLOATS (3 * PBGI_POWER_TERMS)
 
+#if PBGI_COUNTERS
+#define UNION_BEGIN()                                                                          \
+    __local uint visited_bits[UNION_WORDS];                                                    \
+    for (int i = get_local_id(0); i < UNION_WORDS; i += get_local_size(0))                     \
+        visited_bits[i] = 0u;                                                                  \
+    barrier(CLK_LOCAL_MEM_FENCE)
+#define UNION_VISIT(ni)                                                                        \
+    do {                                                                                       \
+        counters[0] += 1;                                                                      \
+        atomic_or(&visited_bits[((ni) & 0xFFFF) >> 5], 1u << ((ni) & 31));                     \
+    } while (0)
+#define UNION_END()                                                                            \
+    barrier(CLK_LOCAL_MEM_FENCE);                                                              \
+    for (int i = 0; i < UNION_WORDS; ++i)                                                      \
+        counters[5] += popcount(visited_bits[i])
+#else
+#define UNION_BEGIN()
+#define UNION_VISIT(ni)
+#define UNION_END()
+#endif
+
 __kernel void gather(GATHER_ARGS)
 {
     int gid = get_global_id(0);
-    if (gid >= count)
-        return;
-    float3 x, T, B, N;
-    receiver_frame(first + gid, receiver_position, receiver_normal, offset, &x, &T, &B, &N);
+    bool active = gid < count;
+    float3 x = (float3)(0.0f), T = x, B = x, N = (float3)(0.0f, 0.0f, 1.0f);
+    if (active)
+        receiver_frame(first + gid, receiver_position, receiver_normal, offset, &x, &T, &B, &N);
     raster_cube rc;
     raster_clear(&rc);
-    int counters[COUNTERS] = {0, 0, 0, 0, 0};
+    int counters[COUNTERS] = {0, 0, 0, 0, 0, 0};
     float completeness = 0.0f;
+    UNION_BEGIN();
 
     int stack[STACK_SIZE];
     int sp = 0;
-    stack[sp++] = 0;
+    if (active)
+        stack[sp++] = 0;
     while (sp > 0) {
         int ni = stack[--sp];
         pbgi_node nd = nodes[ni];
-#if PBGI_COUNTERS
-        counters[0] += 1;
-#endif
+        UNION_VISIT(ni);
         float3 w, he;
         float y[PBGI_SH_COEFFS], area, omega, dist;
         int what = node_test(&nd, x, N, max_solid_angle, &w, y, &area, &omega, &dist, &he);
@@ -293,7 +317,9 @@ __kernel void gather(GATHER_ARGS)
         draw_leaf(&rc, &nd, surfels, surfel_radiance, x, T, B, N, pixel_weight + NPIX, counters,
                   &completeness);
     }
-    finish_receiver(&rc, completeness, counters, gid, pixel_weight, out, counters_out);
+    UNION_END();
+    if (active)
+        finish_receiver(&rc, completeness, counters, gid, pixel_weight, out, counters_out);
 }
 
 #ifdef CHUNK_MAX
@@ -315,8 +341,9 @@ __kernel void gather_chunked_local(GATHER_ARGS,
         receiver_frame(first + gid, receiver_position, receiver_normal, offset, &x, &T, &B, &N);
     raster_cube rc;
     raster_clear(&rc);
-    int counters[COUNTERS] = {0, 0, 0, 0, 0};
+    int counters[COUNTERS] = {0, 0, 0, 0, 0, 0};
     float completeness = 0.0f;
+    UNION_BEGIN();
 
     int pending[PENDING_SIZE];
     int npend = 0;
@@ -373,9 +400,7 @@ __kernel void gather_chunked_local(GATHER_ARGS,
         while (sp > 0) {
             int ni = stack[--sp];
             pbgi_node nd = chunk_nodes[ni - c0];
-#if PBGI_COUNTERS
-            counters[0] += 1;
-#endif
+            UNION_VISIT(ni);
             float3 w, he;
             float y[PBGI_SH_COEFFS], area, omega, dist;
             int what = node_test(&nd, x, N, max_solid_angle, &w, y, &area, &omega, &dist, &he);
@@ -417,6 +442,7 @@ __kernel void gather_chunked_local(GATHER_ARGS,
         }
         barrier(CLK_LOCAL_MEM_FENCE); /* everyone is done with this chunk before the next */
     }
+    UNION_END();
     if (active)
         finish_receiver(&rc, completeness, counters, gid, pixel_weight, out, counters_out);
 }

@@ -84,7 +84,15 @@ def pixel_solid_angles(res: int) -> np.ndarray:
 
 
 TRAVERSALS = ("stack", "chunked_local")
-COUNTER_NAMES = ("nodes_visited", "far_splats", "mid_splats", "near_splats", "chunks_loaded")
+COUNTER_NAMES = ("nodes_visited", "far_splats", "mid_splats", "near_splats", "chunks_loaded",
+                 "group_union_bits")
+UNION_BITS = 65536
+
+
+def group_union(bits_set: np.ndarray) -> np.ndarray:
+    """Visited-node union per work-group from its bitmap's set bits (linear counting)."""
+    frac = np.minimum(np.asarray(bits_set, np.float64) / UNION_BITS, 1 - 1e-9)
+    return -UNION_BITS * np.log1p(-frac)
 
 
 class Gatherer:
@@ -161,7 +169,7 @@ class Gatherer:
 
         `position`, `normal`: float (N, 3) world space; `surfel_radiance`: float (S, 3) in
         surfel order (the tree permutes it). With `counters`, `last_counters` holds int32
-        (N, 5) per point (COUNTER_NAMES), in the points' order.
+        (N, 6) per point (COUNTER_NAMES), in the points' order.
         """
         rt = self.rt
         n = int(position.shape[0])

@@ -89,7 +89,15 @@ def test_counters(runtime, room):
     g.gather(pos, nrm, radiance)
     c = g.last_counters
     assert c.shape == (len(pos), len(COUNTER_NAMES))
-    visited, far, mid, near, chunks = c.T
+    visited, far, mid, near, chunks, union_bits = c.T
+    # Below 65536 nodes the union map is exact: a group's union is at least what any of its
+    # receivers visited and at most all of them together (receivers are in dispatch order).
+    order = receiver_order(pos, nrm, "kdtree")
+    groups = np.arange(len(pos)) // g.local_size
+    for k in np.unique(groups):
+        members = order[groups == k]
+        assert visited[members].max() <= union_bits[members[0]] <= visited[members].sum()
+        assert np.all(union_bits[members] == union_bits[members[0]])
     assert np.all(visited >= 1) and np.all(visited <= tree.node_count)
     assert np.all(far + mid + near > 0)
     layout = chunk_layout(tree.nodes, tree.topology.node_level, 32)
