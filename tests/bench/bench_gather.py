@@ -1,0 +1,170 @@
+"""Gather benchmark: every traversal variant on exported scene arrays (no bpy).
+
+    python tests/bench/bench_gather.py [--scene tests/bench/data/cornell_box.npz]
+        [--sizes 50000,500000,2000000] [--device NVIDIA] [--json out/bench_gather.json]
+        [--quick]
+
+For each scene size (surfel budget; the receivers are the surfels themselves, as in a bounce)
+it builds surfels, the tree and one bounce of real radiance (albedo x direct light), then times
+one gather per variant: stack traversal unordered / kd-tree reordered / Morton reordered, and
+the chunked __local traversal (several chunk sizes, both chunk orders) unordered and reordered,
+at several work-group sizes. It prints, per variant, seconds per bounce, receivers per second,
+the speedup over the unordered stack baseline of the same size and card, the counters (mean
+nodes visited, far/mid/near splats, chunks loaded per work-group, work-group divergence =
+union of visited nodes over mean visited), the reordering time, the peak host memory and the
+device bytes allocated, and a log-log fit of time per receiver against surfel count. All ratios
+come from one run on one device.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import resource
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT))
+
+from addon.core.cluster_tree import build_cluster_tree  # noqa: E402
+from addon.core.direct import direct_light  # noqa: E402
+from addon.core.gather import COUNTER_NAMES, Gatherer, group_union  # noqa: E402
+from addon.core.scene import SceneArrays  # noqa: E402
+from addon.core.settings import BakeSettings  # noqa: E402
+from addon.core.surfels import make_surfels, target_surfel_area  # noqa: E402
+
+
+def variants(quick: bool, is_gpu: bool) -> list[dict]:
+    local = [32, 64, 128] if is_gpu and not quick else ([64] if is_gpu else [8])
+    out = []
+    for ls in local:
+        for reorder in ("none", "kdtree", "morton"):
+            out.append(dict(traversal="stack", reorder=reorder, local_size=ls))
+        for chunk_size in ([128] if quick else [64, 128, 256]):
+            for reorder in ("none", "kdtree"):
+                for order in ("depth_first",) if quick else ("depth_first", "sweep"):
+                    out.append(dict(traversal="chunked_local", reorder=reorder, local_size=ls,
+                                    chunk_size=chunk_size, chunk_order=order,
+                                    pending_size=256))
+    return out
+
+
+def label(v: dict) -> str:
+    if v["traversal"] == "stack":
+        return f"stack/{v['reorder']}/wg{v['local_size']}"
+    return (f"chunked_local/{v['reorder']}/c{v['chunk_size']}/{v['chunk_order']}"
+            f"/wg{v['local_size']}")
+
+
+def run(args) -> dict:
+    from addon.core.cl_runtime import get_runtime
+
+    rt = get_runtime(args.device)
+    print(f"device: {rt.info.label} ({rt.info.compute_units} compute units)", flush=True)
+    scene = SceneArrays.load_npz(args.scene)
+    rows = []
+    for size in [int(s) for s in args.sizes.split(",")]:
+        settings = BakeSettings(surfel_budget=size)
+        t0 = time.perf_counter()
+        surfels = make_surfels(scene, settings)
+        tree = build_cluster_tree(surfels)
+        t_build = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        direct = direct_light(rt, scene, surfels.position, surfels.normal, settings)
+        t_direct = time.perf_counter() - t0
+        radiance = (surfels.albedo * direct).astype(np.float32)
+        receivers = surfels.count if not args.receivers else min(args.receivers, surfels.count)
+        pick = np.random.default_rng(0).permutation(surfels.count)[:receivers] \
+            if receivers < surfels.count else np.arange(surfels.count)
+        pos, nrm = surfels.position[pick], surfels.normal[pick]
+        offset = 0.01 * float(np.sqrt(target_surfel_area(scene, settings) / np.pi))
+        print(f"\nsurfels {surfels.count}, nodes {tree.node_count}, receivers {receivers}; "
+              f"surfels+tree {t_build:.2f}s, direct {t_direct:.2f}s", flush=True)
+        base_time = None
+        reference = None
+        for v in variants(args.quick, rt.info.is_gpu):
+            g = Gatherer(rt, tree, offset=offset, counters=False, **v)
+            g.gather(pos[:4096], nrm[:4096], radiance)  # build + warm up
+            t0 = time.perf_counter()
+            value = g.gather(pos, nrm, radiance)
+            seconds = time.perf_counter() - t0
+            if reference is None:
+                reference = value
+            gc = Gatherer(rt, tree, offset=offset, counters=True, **v)
+            sample = slice(0, min(receivers, 65536))
+            order_pos, order_nrm = pos[sample], nrm[sample]
+            gc.gather(order_pos, order_nrm, radiance)
+            c = gc.last_counters.astype(np.float64)
+            visited = c[:, 0]
+            union = group_union(c[:, 5])
+            if base_time is None and v["traversal"] == "stack" and v["reorder"] == "none":
+                base_time = seconds
+            row = dict(surfels=surfels.count, nodes=tree.node_count, receivers=receivers,
+                       variant=label(v), **v, seconds=seconds,
+                       receivers_per_s=receivers / seconds,
+                       reorder_seconds=g.last_order_seconds,
+                       speedup=(base_time / seconds) if base_time else float("nan"),
+                       max_rel_diff=float(np.abs(value - reference).max()
+                                          / max(reference.max(), 1e-30)),
+                       mean_value=float(value.mean()),
+                       **{f"mean_{k}": float(c[:, i].mean())
+                          for i, k in enumerate(COUNTER_NAMES[:5])},
+                       divergence=float(np.mean(union / np.maximum(visited, 1))),
+                       peak_host_mib=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
+            rows.append(row)
+            print(f"  {row['variant']:<42} {seconds:8.3f}s {row['receivers_per_s']:12.0f}/s "
+                  f"x{row['speedup']:5.2f}  visited {row['mean_nodes_visited']:7.0f} "
+                  f"far {row['mean_far_splats']:6.0f} mid {row['mean_mid_splats']:6.0f} "
+                  f"near {row['mean_near_splats']:5.0f} chunks {row['mean_chunks_loaded']:6.0f}"
+                  f" div {row['divergence']:5.2f} reorder {row['reorder_seconds']:.2f}s",
+                  flush=True)
+    # Scaling: time per receiver against surfel count, for the baseline and the best variant.
+    fits = {}
+    for name in {r["variant"] for r in rows}:
+        pts = [(r["surfels"], r["seconds"] / r["receivers"]) for r in rows if r["variant"] == name]
+        if len(pts) >= 2:
+            s, t = np.log(np.array(pts)).T
+            fits[name] = float(np.polyfit(s, t, 1)[0])
+    return dict(device=rt.info.label, is_gpu=rt.info.is_gpu, host=platform.node(),
+                date=time.strftime("%Y-%m-%d"), command=" ".join(sys.argv), rows=rows,
+                time_per_receiver_exponent=fits)
+
+
+def summarize(result: dict) -> None:
+    print(f"\n== {result['device']} ==")
+    print(f"{'surfels':>9} {'variant':<42} {'s/bounce':>9} {'recv/s':>12} {'speedup':>8}")
+    for size in sorted({r["surfels"] for r in result["rows"]}):
+        rows = sorted((r for r in result["rows"] if r["surfels"] == size),
+                      key=lambda r: r["seconds"])
+        for r in rows[:6]:
+            print(f"{size:>9} {r['variant']:<42} {r['seconds']:9.3f} "
+                  f"{r['receivers_per_s']:12.0f} {r['speedup']:8.2f}")
+    print("time per receiver ~ surfels^k, k per variant (k near 0: logarithmic growth):")
+    for name, k in sorted(result["time_per_receiver_exponent"].items(), key=lambda p: p[1])[:6]:
+        print(f"  {name:<42} k = {k:.3f}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--scene", default=str(ROOT / "tests/bench/data/cornell_box.npz"))
+    ap.add_argument("--sizes", default="50000,500000,2000000")
+    ap.add_argument("--receivers", type=int, default=0, help="cap on receivers (0 = all)")
+    ap.add_argument("--device", default=None, help="device id or name part (default AUTO)")
+    ap.add_argument("--json", default=None)
+    ap.add_argument("--quick", action="store_true", help="fewer variants")
+    args = ap.parse_args()
+    result = run(args)
+    summarize(result)
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(result, indent=1))
+        print(f"wrote {args.json}")
+
+
+if __name__ == "__main__":
+    main()
