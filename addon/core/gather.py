@@ -134,8 +134,10 @@ class Gatherer:
         # receivers as keep the outputs small next to the device's allocation limit.
         self.batch_size = int(batch_size or max(self.local_size, min(
             1 << 18, rt.info.max_alloc_bytes // 4096) // self.local_size * self.local_size))
-        # Two entries per level suffice for the depth-first stack of a binary tree.
-        self.stack_size = int(stack_size or max(16, 2 * tree.depth + 4))
+        # Two entries per level suffice for the depth-first stack of a binary tree; the chunked
+        # traversal also starts each chunk with up to all of its pending nodes on the stack.
+        extra = int(pending_size) if traversal == "chunked_local" else 0
+        self.stack_size = int(stack_size or max(16, 2 * tree.depth + 4) + extra)
         defines = {"RES": self.res, "STACK_SIZE": self.stack_size,
                    "PBGI_COUNTERS": int(self.counters)}
         if completeness_test:  # kernel test mode: sum of reached areas instead of light
@@ -161,6 +163,7 @@ class Gatherer:
             [pixel_weights(self.res), pixel_solid_angles(self.res)]).astype(np.float32))
         self.last_counters: np.ndarray | None = None
         self.last_order_seconds = 0.0
+        self.last_kernel_seconds = 0.0
 
     def gather(self, position: np.ndarray, normal: np.ndarray, surfel_radiance: np.ndarray, *,
                cancel: Callable[[], bool] | None = None,
@@ -196,6 +199,8 @@ class Gatherer:
         counters = np.zeros((n, ncounters), np.int32) if self.counters else None
         extra = self.chunk_bufs if self.layout is not None else ()
         result = np.empty((n, 3), np.float32)
+        rt.queue.finish()
+        t_kernel = time.perf_counter()
         done = 0
         while done < n:
             if cancel is not None and cancel():
@@ -217,6 +222,7 @@ class Gatherer:
             if progress is not None:
                 progress(done / n)
         cl.enqueue_copy(rt.queue, error, error_buf)
+        self.last_kernel_seconds = time.perf_counter() - t_kernel
         if error[0] & ERROR_STACK_OVERFLOW:
             raise DeviceError(f"Gather traversal stack overflowed ({self.stack_size} entries)")
         if error[0] & ERROR_PENDING_OVERFLOW:

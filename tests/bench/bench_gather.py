@@ -6,13 +6,14 @@
 
 For each scene size (surfel budget; the receivers are the surfels themselves, as in a bounce)
 it builds surfels, the tree and one bounce of real radiance (albedo x direct light), then times
-one gather per variant: stack traversal unordered / kd-tree reordered / Morton reordered, and
-the chunked __local traversal (several chunk sizes, both chunk orders) unordered and reordered,
-at several work-group sizes. It prints, per variant, seconds per bounce, receivers per second,
-the speedup over the unordered stack baseline of the same size and card, the counters (mean
-nodes visited, far/mid/near splats, chunks loaded per work-group, work-group divergence =
-union of visited nodes over mean visited), the reordering time, the peak host memory and the
-device bytes allocated, and a log-log fit of time per receiver against surfel count. All ratios
+one gather per variant (kernel time from first launch to last read-back; the receiver sort and
+the node power sums are timed apart): the stack traversal unordered, kd-tree reordered and
+Morton reordered, and the chunked __local traversal (several chunk sizes, both chunk orders)
+unordered and reordered, at several work-group sizes. It prints, per variant, seconds per
+bounce, receivers per second, the speedup over the unordered stack baseline of the same size
+and card, the counters (mean nodes visited, far/mid/near splats, chunks loaded per work-group,
+work-group divergence = union of visited nodes over mean visited), the reordering time, the
+peak host memory, and a log-log fit of time per receiver against surfel count. All ratios
 come from one run on one device.
 """
 
@@ -33,6 +34,7 @@ sys.path.insert(0, str(ROOT))
 
 from addon.core.cluster_tree import build_cluster_tree  # noqa: E402
 from addon.core.direct import direct_light  # noqa: E402
+from addon.core.errors import DeviceError  # noqa: E402
 from addon.core.gather import COUNTER_NAMES, Gatherer, group_union  # noqa: E402
 from addon.core.scene import SceneArrays  # noqa: E402
 from addon.core.settings import BakeSettings  # noqa: E402
@@ -50,7 +52,7 @@ def variants(quick: bool, is_gpu: bool) -> list[dict]:
                 for order in ("depth_first",) if quick else ("depth_first", "sweep"):
                     out.append(dict(traversal="chunked_local", reorder=reorder, local_size=ls,
                                     chunk_size=chunk_size, chunk_order=order,
-                                    pending_size=256))
+                                    pending_size=128))
     return out
 
 
@@ -88,11 +90,17 @@ def run(args) -> dict:
         base_time = None
         reference = None
         for v in variants(args.quick, rt.info.is_gpu):
-            g = Gatherer(rt, tree, offset=offset, counters=False, **v)
-            g.gather(pos[:4096], nrm[:4096], radiance)  # build + warm up
-            t0 = time.perf_counter()
-            value = g.gather(pos, nrm, radiance)
-            seconds = time.perf_counter() - t0
+            try:
+                g = Gatherer(rt, tree, offset=offset, counters=False, **v)
+                g.gather(pos[:4096], nrm[:4096], radiance)  # build + warm up
+                t0 = time.perf_counter()
+                value = g.gather(pos, nrm, radiance)
+            except DeviceError as exc:  # e.g. a pending list too short for this scene
+                print(f"  {label(v):<42} failed: {exc}", flush=True)
+                rows.append(dict(surfels=surfels.count, variant=label(v), **v, error=str(exc)))
+                continue
+            total_seconds = time.perf_counter() - t0
+            seconds = g.last_kernel_seconds  # the gather itself; sorting is reported apart
             if reference is None:
                 reference = value
             gc = Gatherer(rt, tree, offset=offset, counters=True, **v)
@@ -105,7 +113,7 @@ def run(args) -> dict:
             if base_time is None and v["traversal"] == "stack" and v["reorder"] == "none":
                 base_time = seconds
             row = dict(surfels=surfels.count, nodes=tree.node_count, receivers=receivers,
-                       variant=label(v), **v, seconds=seconds,
+                       variant=label(v), **v, seconds=seconds, total_seconds=total_seconds,
                        receivers_per_s=receivers / seconds,
                        reorder_seconds=g.last_order_seconds,
                        speedup=(base_time / seconds) if base_time else float("nan"),
@@ -125,8 +133,9 @@ def run(args) -> dict:
                   flush=True)
     # Scaling: time per receiver against surfel count, for the baseline and the best variant.
     fits = {}
-    for name in {r["variant"] for r in rows}:
-        pts = [(r["surfels"], r["seconds"] / r["receivers"]) for r in rows if r["variant"] == name]
+    for name in {r["variant"] for r in rows if "error" not in r}:
+        pts = [(r["surfels"], r["seconds"] / r["receivers"]) for r in rows
+               if r["variant"] == name and "error" not in r]
         if len(pts) >= 2:
             s, t = np.log(np.array(pts)).T
             fits[name] = float(np.polyfit(s, t, 1)[0])
@@ -139,7 +148,7 @@ def summarize(result: dict) -> None:
     print(f"\n== {result['device']} ==")
     print(f"{'surfels':>9} {'variant':<42} {'s/bounce':>9} {'recv/s':>12} {'speedup':>8}")
     for size in sorted({r["surfels"] for r in result["rows"]}):
-        rows = sorted((r for r in result["rows"] if r["surfels"] == size),
+        rows = sorted((r for r in result["rows"] if r["surfels"] == size and "error" not in r),
                       key=lambda r: r["seconds"])
         for r in rows[:6]:
             print(f"{size:>9} {r['variant']:<42} {r['seconds']:9.3f} "
