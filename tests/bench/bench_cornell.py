@@ -120,6 +120,10 @@ def _matching_estimate(rows, pbgi):
             "between": [lo["samples"], hi["samples"]], "extrapolated": not 0.0 <= u <= 1.0}
 
 
+def _times(ratio):
+    return f"{ratio:.1f}x" if ratio >= 1.0 else f"{ratio:.2f}x"
+
+
 def format_table(result):
     rows, pbgi = result["rows"], result["rows"][0]
     ref, ref2 = result["reference"], result["reference_2048"]
@@ -130,7 +134,7 @@ def format_table(result):
              f"{'vs 2x2048':>9s} {'speedup':>8s}"]
     for row in rows:
         samples = "-" if row["samples"] is None else str(row["samples"])
-        speedup = "-" if row["speedup"] is None else f"{row['speedup']:.1f}x"
+        speedup = "-" if row["speedup"] is None else _times(row["speedup"])
         lines.append(f"{row['method']:8s} {samples:>8s} {row['seconds']:9.2f} "
                      f"{row['rmse']:9.2%} {row['rmse_2048']:9.2%} {speedup:>8s}")
     lines.append("speedup: Cycles seconds / pbgi seconds, for Cycles runs whose error is equal "
@@ -140,7 +144,7 @@ def format_table(result):
         how = "extrapolated" if est["extrapolated"] else "interpolated"
         lines.append(f"Cycles at pbgi's error ({how} log-log between {est['between'][0]} and "
                      f"{est['between'][1]} samples): ~{est['samples']:.0f} samples, "
-                     f"~{est['seconds']:.1f} s, speedup ~{est['speedup']:.1f}x")
+                     f"~{est['seconds']:.1f} s, speedup ~{_times(est['speedup'])}")
     stages = ", ".join(f"{k} {v:.2f} s" for k, v in pbgi["stages"].items())
     lines.append(f"pbgi: {pbgi['surfels']} surfels, {pbgi['receivers']} receivers on "
                  f"{pbgi['device']}; engine stages: {stages}")
