@@ -100,7 +100,8 @@ def bake(scene: SceneArrays, receivers: Receivers, settings: BakeSettings | None
          device: str | None = None, runtime: Runtime | None = None,
          progress: ProgressFn | None = None, cancel: CancelFn | None = None) -> BakeResult:
     """Bake the passes `settings` asks for at `receivers` (see the module docstring)."""
-    settings = settings or BakeSettings()
+    if settings is None:
+        settings = BakeSettings()
     if not isinstance(scene, SceneArrays):
         raise ValueError(f"scene: expected SceneArrays, got {type(scene).__name__}")
     if not isinstance(receivers, Receivers):

@@ -137,3 +137,19 @@ def reduce_to_nodes(topology: KdTopology, item_values: np.ndarray) -> np.ndarray
                            np.cumsum(item_values, axis=0, dtype=np.float64)])
     b = topology.node_begin
     return csum[b + topology.node_count] - csum[b]
+
+
+def spread_bits(v: np.ndarray) -> np.ndarray:
+    """Insert two zero bits between the low 21 bits of each value (3-D Morton)."""
+    v = v.astype(np.uint64) & np.uint64(0x1FFFFF)
+    for shift, mask in [(32, 0x1F00000000FFFF), (16, 0x1F0000FF0000FF), (8, 0x100F00F00F00F00F),
+                        (4, 0x10C30C30C30C30C3), (2, 0x1249249249249249)]:
+        v = (v | (v << np.uint64(shift))) & np.uint64(mask)
+    return v
+
+
+def morton_code(cells: np.ndarray) -> np.ndarray:
+    """3-D Morton code (uint64) of non-negative integer cells (N, 3), 21 bits per axis."""
+    c = np.asarray(cells)
+    return (spread_bits(c[:, 0]) | (spread_bits(c[:, 1]) << np.uint64(1))
+            | (spread_bits(c[:, 2]) << np.uint64(2)))

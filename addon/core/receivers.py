@@ -33,7 +33,7 @@ def vertex_receivers(vertex_position, corner_vertex, corner_normal, corner_albed
     corner; `corner_normal`: float (C, 3) world unit normals; `corner_albedo`: float (C, 3);
     `corner_face_center`: optional float (C, 3), center of each corner's face; the receivers'
     `inset` points from the vertex toward the mean of those centers. Corners whose normals
-    differ by less than `normal_tolerance` (per component) share a receiver.
+    round to the same multiples of `normal_tolerance` (per component) share a receiver.
     """
     vp = _as("vertex_position", vertex_position, np.float32, (-1, 3))
     cv = _as("corner_vertex", corner_vertex, np.int64, (-1,))

@@ -13,18 +13,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .kdtree import build_kd_topology
+from .kdtree import build_kd_topology, spread_bits
 
 METHODS = ("none", "kdtree", "morton")
-
-
-def _spread_bits(v: np.ndarray) -> np.ndarray:
-    """Insert two zero bits between the low 21 bits of each value (3-D Morton)."""
-    v = v.astype(np.uint64) & np.uint64(0x1FFFFF)
-    for shift, mask in [(32, 0x1F00000000FFFF), (16, 0x1F0000FF0000FF), (8, 0x100F00F00F00F00F),
-                        (4, 0x10C30C30C30C30C3), (2, 0x1249249249249249)]:
-        v = (v | (v << np.uint64(shift))) & np.uint64(mask)
-    return v
 
 
 def receiver_order(position: np.ndarray, normal: np.ndarray, method: str = "kdtree",
@@ -43,8 +34,8 @@ def receiver_order(position: np.ndarray, normal: np.ndarray, method: str = "kdtr
         return build_kd_topology(np.concatenate([p, normal_weight * diag * n], axis=1),
                                  leaf_size=4).order
     q = np.floor((p - lo) / max(float((hi - lo).max()), 1e-30) * (2**19 - 1)).astype(np.int64)
-    code = (_spread_bits(q[:, 0]) | (_spread_bits(q[:, 1]) << np.uint64(1))
-            | (_spread_bits(q[:, 2]) << np.uint64(2)))
+    code = (spread_bits(q[:, 0]) | (spread_bits(q[:, 1]) << np.uint64(1))
+            | (spread_bits(q[:, 2]) << np.uint64(2)))
     octant = ((n[:, 0] > 0).astype(np.uint64) | ((n[:, 1] > 0).astype(np.uint64) << np.uint64(1))
               | ((n[:, 2] > 0).astype(np.uint64) << np.uint64(2)))
     return np.argsort((code << np.uint64(3)) | octant, kind="stable")

@@ -3,13 +3,13 @@
 How it works
 ------------
 A target disk area `a0` comes from the settings (`surfel_size`, or the total area divided by
-`surfel_budget`). A triangle of area `A >= a0` is cut into `k * k` congruent sub-triangles
-(`k = ceil(sqrt(A / a0))`, the midpoint subdivision repeated) and each becomes one surfel at its
-centroid with area `A / k^2`. Triangles smaller than `a0 / 2` share: they are grouped by grid
-cell (edge `sqrt(a0)`), coarse normal direction, object and material, and each group becomes
-one surfel whose area is the group's total, placed at the area-weighted centroid. Either way
-every surfel's area is an exact share of the surface: the areas of the surfels of a mesh sum to
-the mesh's area (tested).
+`surfel_budget`). A triangle of area `A >= a0 / 2` is cut into `k * k` congruent
+sub-triangles (`k = ceil(sqrt(A / 2 a0))`: pieces between a0 / 2 and 2 a0), and each becomes
+one surfel at its centroid with area `A / k^2`. Triangles smaller than `a0 / 2` share: they
+are grouped (by cell, normal direction, object and material, then in equal-area runs along a
+Morton curve; see `_merge_small`) and each group becomes one surfel whose area is the group's
+total, placed at the area-weighted centroid. Either way every surfel's area is an exact share
+of the surface: the areas of the surfels of a mesh sum to the mesh's area (tested).
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .kdtree import morton_code
 from .scene import SceneArrays
 from .settings import BakeSettings
 
@@ -85,7 +86,9 @@ def make_surfels(scene: SceneArrays, settings: BakeSettings) -> Surfels:
 
     pos_parts, nrm_parts, area_parts, tri_parts = [], [], [], []
     if big.size:
-        k_all = np.maximum(1, np.ceil(np.sqrt(area[big] / a0) - 1e-9)).astype(np.int64)
+        # Pieces between a0 / 2 and 2 a0: a triangle just above a0 stays one surfel instead of
+        # four quarters, so the count stays within [B / 2, 2 B] whatever the tessellation.
+        k_all = np.maximum(1, np.ceil(np.sqrt(area[big] / (2 * a0)) - 1e-9)).astype(np.int64)
         for k in np.unique(k_all):
             tris = big[k_all == k]
             uv = _subdivision_centroids(int(k))
@@ -121,14 +124,35 @@ def make_surfels(scene: SceneArrays, settings: BakeSettings) -> Surfels:
 
 def _merge_small(scene: SceneArrays, tris: np.ndarray, area: np.ndarray, tv: np.ndarray,
                  tn: np.ndarray, a0: float):
-    """Group small triangles into shared surfels with exact total areas."""
+    """Group small triangles into shared surfels of about `a0` each, with exact total areas.
+
+    Triangles are binned by coarse cell (edge 2 sqrt(a0)), normal direction, object and
+    material; inside a bin they are ordered along a Morton curve and cut into
+    round(bin area / a0) runs of equal area, so a tilted or curved surface that crosses a cell
+    in a sliver does not leave sliver-sized surfels behind.
+    """
     centroid = tv.mean(axis=1)
     normal = _normalize(tn.mean(axis=1))
-    cell = np.floor(centroid / np.sqrt(a0)).astype(np.int64)
+    cell = np.floor(centroid / (2.0 * np.sqrt(a0))).astype(np.int64)
     ndir = np.round(normal * 1.5).astype(np.int64)  # about 45-degree normal buckets
     key = np.column_stack([cell, ndir, scene.triangle_object[tris],
                            scene.triangle_material[tris]])
-    _, group = np.unique(key, axis=0, return_inverse=True)
+    _, bin_of = np.unique(key, axis=0, return_inverse=True)
+    bin_of = bin_of.reshape(-1)
+    fine = np.floor((centroid - centroid.min(axis=0)) / (0.25 * np.sqrt(a0))).astype(np.int64)
+    order = np.lexsort((morton_code(fine), bin_of))
+    b, a = bin_of[order], area[order]
+    bins = int(b.max()) + 1
+    bin_area = np.bincount(b, weights=a, minlength=bins)
+    runs = np.maximum(1, np.round(bin_area / a0)).astype(np.int64)
+    run_offset = np.concatenate([[0], np.cumsum(runs)[:-1]])
+    csum = np.cumsum(a)
+    bin_start = np.concatenate([[0.0], np.cumsum(bin_area)[:-1]])
+    middle = csum - 0.5 * a - bin_start[b]  # area before this triangle's middle, in its bin
+    local = np.minimum(runs[b] - 1, np.floor(middle / bin_area[b] * runs[b]).astype(np.int64))
+    group = np.empty_like(b)
+    group[order] = run_offset[b] + local
+    _, group = np.unique(group, return_inverse=True)  # drop runs that got no triangle
     group = group.reshape(-1)
     g = int(group.max()) + 1
     total = np.bincount(group, weights=area, minlength=g)

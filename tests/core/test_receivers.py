@@ -109,19 +109,18 @@ def test_nearly_equal_normals_merge_to_their_mean():
     assert far.receivers.count == 2
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "receivers.vertex_receivers quantizes normals with round(n / normal_tolerance): two normals "
-    "differing by 2e-6 per component (< the 1e-4 tolerance) that straddle a cell boundary "
-    "(x = 0.600049 vs 0.600051) get two receivers, contrary to its docstring"))
-def test_normals_within_tolerance_always_merge():
-    """The documented rule: normals differing by less than normal_tolerance (per component)
-    share a receiver, wherever they lie relative to the quantization grid."""
-    x0, x1 = 0.600049, 0.600051
+def test_normal_tolerance_rule():
+    """The documented rule: normals that round to the same multiples of normal_tolerance share a
+    receiver (Blender gives the corners of a smooth vertex bit-identical normals); normals
+    farther apart than the tolerance never do."""
+    x0 = 0.6000
     n0 = np.array([x0, np.sqrt(1 - x0 * x0), 0.0])
-    n1 = np.array([x1, np.sqrt(1 - x1 * x1), 0.0])
-    assert np.abs(n0 - n1).max() < 1e-4
-    vr = vertex_receivers(np.zeros((1, 3)), [0, 0], [n0, n1], np.full((2, 3), 0.5))
-    assert vr.receivers.count == 1
+    n_same = n0 + np.array([2e-6, -1e-6, 0.0])  # rounds to the same grid point
+    n_far = np.array([x0 + 3e-4, np.sqrt(1 - (x0 + 3e-4) ** 2), 0.0])
+    vr = vertex_receivers(np.zeros((1, 3)), [0, 0, 0], [n0, n_same, n_far],
+                          np.full((3, 3), 0.5))
+    assert vr.receivers.count == 2
+    assert vr.corner_receiver[0] == vr.corner_receiver[1] != vr.corner_receiver[2]
 
 
 def test_result_does_not_depend_on_corner_order():

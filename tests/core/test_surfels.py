@@ -124,15 +124,15 @@ def test_area_conserved_per_object(budget):
 
 
 def test_big_triangles_are_subdivided():
-    """A 2 x 2 quad of 2 triangles becomes many equal surfels (k^2 per triangle) of the
-    requested area or less."""
+    """A 2 x 2 quad of 2 triangles becomes many equal surfels (k^2 per triangle, k =
+    ceil(sqrt(A / 2 a0))) whose area lies between a0 / 2 and 2 a0."""
     scene = scene_of([(big_quad(), 0)])
     s = make_surfels(scene, BakeSettings(surfel_budget=200))
     a0 = target_surfel_area(scene, BakeSettings(surfel_budget=200))
-    k = int(np.ceil(np.sqrt(2.0 / a0)))
-    assert s.count == 2 * k * k
+    k = int(np.ceil(np.sqrt(2.0 / (2 * a0))))
+    assert k > 1 and s.count == 2 * k * k
     np.testing.assert_allclose(s.area, 2.0 / (k * k), rtol=1e-6)
-    assert np.all(s.area <= a0 * (1 + 1e-6))
+    assert np.all((s.area >= 0.5 * a0 * (1 - 1e-6)) & (s.area <= 2 * a0 * (1 + 1e-6)))
 
 
 def test_fine_triangles_merge():
@@ -280,10 +280,6 @@ def test_surfel_size_gives_that_diameter(size):
     assert 0.5 * size <= 2 * np.median(s.radius) <= 2 * size
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "make_surfels: a triangle slightly larger than the target area a0 is cut into "
-    "k^2 = ceil(sqrt(A / a0))^2 = 4 pieces of ~a0 / 4, so a mesh whose triangles are just "
-    "above a0 gets ~4x surfel_budget surfels (3.9x for a 22 x 22 grid quad at budget 1000)"))
 def test_budget_count_independent_of_tessellation():
     """Whatever the tessellation of a plane (1 to 70 cells per side), surfel_budget B gives
     between B / 2 and 2 B surfels (ALGORITHM.md 2: size independent of the tessellation)."""
@@ -297,11 +293,6 @@ def test_budget_count_independent_of_tessellation():
     assert all(0.5 <= r <= 2 for r, _ in worst), max(worst)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "surfels._merge_small groups small triangles by axis-aligned grid cells of edge sqrt(a0): "
-    "on a tilted or curved surface the cells clip it into fragments, so a finely tessellated "
-    "sphere gets 2.4x surfel_budget surfels with median area 0.12 a0 (budget 100), a tilted "
-    "plane 2.1x with median 0.16 a0"))
 @pytest.mark.parametrize("name", ["sphere", "tilted_fine"])
 def test_merged_surfels_uniform_on_curved_and_tilted_meshes(name):
     """Merged surfels keep the requested size on surfaces that are not grid-aligned: budget B

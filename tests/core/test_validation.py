@@ -287,10 +287,6 @@ def test_bake_rejects_wrong_argument_types(arg, bad):
     assert arg in str(exc.value), str(exc.value)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "bake.bake: `settings = settings or BakeSettings()` replaces any falsy non-BakeSettings "
-    "argument ({}, 0, '', False, []) by the defaults instead of rejecting it, so "
-    "bake(scene, receivers, {}) bakes with default settings"))
 @pytest.mark.parametrize("bad", [{}, 0, "", False, []], ids=repr)
 def test_bake_rejects_falsy_wrong_settings(bad):
     """A falsy settings value of the wrong type is rejected too (only None means defaults)."""
