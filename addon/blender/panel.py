@@ -69,6 +69,11 @@ class PBGI_PT_bake(bpy.types.Panel):
         col.prop(settings, "raster_resolution")
         col.prop(settings, "light_samples")
         col.prop(settings, "world_samples")
+        col.prop(settings, "traversal")
+        col.prop(settings, "use_reorder")
+        sub = col.column()
+        sub.active = settings.use_reorder
+        sub.prop(settings, "reorder_method")
 
 
 classes = (PBGI_PT_bake,)

@@ -176,6 +176,28 @@ class PBGI_SceneSettings(bpy.types.PropertyGroup):
         description="Occlusion rays per surfel for the world color",
         default=64, min=1, max=4096, soft_max=1024,
     )
+    traversal: EnumProperty(
+        name="Traversal",
+        description="How the gather walks the cluster tree on the device",
+        items=[("STACK", "Stack", "A private stack per receiver over the whole tree (fastest "
+                "measured: BENCHMARKS.md)"),
+               ("CHUNKED_LOCAL", "Chunked (local memory)", "The tree cut into chunks of about "
+                "128 nodes that each work-group loads into local memory in turn")],
+        default="STACK",
+    )
+    use_reorder: BoolProperty(
+        name="Reorder Receivers",
+        description="Sort receivers by position and normal before the gather so neighboring "
+                    "work-items traverse alike (the results are the same)",
+        default=False,
+    )
+    reorder_method: EnumProperty(
+        name="Reorder Method",
+        description="How receivers are sorted when Reorder Receivers is on",
+        items=[("KDTREE", "Kd-Tree", "Kd-tree over position and normal (the seed's method)"),
+               ("MORTON", "Morton Curve", "Morton curve over position, normal octant last")],
+        default="KDTREE",
+    )
     overwrite: BoolProperty(
         name="Overwrite",
         description="Replace an existing color attribute of the same name that pbgi did not "
@@ -196,7 +218,7 @@ SETTING_NAMES: tuple[str, ...] = (
     "target", "use_pass_direct", "use_pass_indirect", "use_pass_color", "bounces",
     "attribute_name", "attribute_domain", "image_size", "margin", "uv_layer", "selected_only",
     "max_solid_angle", "device", "surfel_budget", "surfel_size", "raster_resolution",
-    "light_samples", "world_samples", "overwrite",
+    "light_samples", "world_samples", "traversal", "use_reorder", "reorder_method", "overwrite",
 )
 
 
@@ -228,6 +250,8 @@ def to_bake_settings(values: dict[str, Any]) -> BakeSettings:
             raster_resolution=int(values["raster_resolution"]),
             light_samples=int(values["light_samples"]),
             world_samples=int(values["world_samples"]),
+            traversal=str(values["traversal"]).lower(),
+            reorder=str(values["reorder_method"]).lower() if values["use_reorder"] else "none",
         )
     except ValueError as exc:
         raise PbgiError(f"Invalid pbgi setting: {exc}") from exc

@@ -132,7 +132,8 @@ def bake(scene: SceneArrays, receivers: Receivers, settings: BakeSettings | None
     tree = build_cluster_tree(surfels)
     radius0 = float(np.sqrt(target_surfel_area(scene, settings) / np.pi))
     gatherer = Gatherer(rt, tree, res=settings.raster_resolution,
-                        max_solid_angle=settings.max_solid_angle, offset=0.01 * radius0)
+                        max_solid_angle=settings.max_solid_angle, offset=0.01 * radius0,
+                        traversal=settings.traversal, reorder=settings.reorder)
     stages.finish()
 
     def run_gather(pos, nrm, radiance) -> np.ndarray:

@@ -25,6 +25,7 @@ from .cl_runtime import Runtime, cl
 from .cluster_tree import ClusterTree
 from .errors import BakeCancelled, DeviceError
 from .reorder import METHODS, receiver_order
+from .settings import TRAVERSALS
 
 ERROR_STACK_OVERFLOW = 1
 ERROR_PENDING_OVERFLOW = 2
@@ -83,7 +84,6 @@ def pixel_solid_angles(res: int) -> np.ndarray:
     return _rect(_solid_angle_integral, a0, a1, b0, b1)
 
 
-TRAVERSALS = ("stack", "chunked_local")
 COUNTER_NAMES = ("nodes_visited", "far_splats", "mid_splats", "near_splats", "chunks_loaded",
                  "group_union_bits")
 UNION_BITS = 65536
@@ -104,7 +104,7 @@ class Gatherer:
     | option | meaning | default |
     |---|---|---|
     | `traversal` | `stack` (private stack, global nodes) or `chunked_local` (seed) | `stack` |
-    | `reorder` | receiver dispatch order: `none`, `kdtree`, `morton` (reorder.py) | `kdtree` |
+    | `reorder` | receiver dispatch order: `none`, `kdtree`, `morton` (reorder.py) | `none` |
     | `chunk_size` | nodes per chunk for the chunked traversal | 128 |
     | `local_size` | work-group size | 8 on CPUs, 64 on GPUs |
     | `counters` | also return per-receiver counters (COUNTER_NAMES) | False |
@@ -114,7 +114,7 @@ class Gatherer:
                  max_solid_angle: float = 0.03, offset: float = 1e-4,
                  batch_size: int | None = None, local_size: int | None = None,
                  stack_size: int | None = None, completeness_test: bool = False,
-                 traversal: str = "stack", reorder: str = "kdtree", chunk_size: int = 128,
+                 traversal: str = "stack", reorder: str = "none", chunk_size: int = 128,
                  pending_size: int = 128, chunk_order: str = "depth_first",
                  counters: bool = False):
         if traversal not in TRAVERSALS:

@@ -14,8 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from .kdtree import build_kd_topology, spread_bits
-
-METHODS = ("none", "kdtree", "morton")
+from .settings import REORDER_METHODS as METHODS
 
 
 def receiver_order(position: np.ndarray, normal: np.ndarray, method: str = "kdtree",

@@ -4,6 +4,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+TRAVERSALS = ("stack", "chunked_local")
+REORDER_METHODS = ("none", "kdtree", "morton")
+
 
 def _check_range(name: str, value, lo, hi, kind=float):
     if isinstance(value, bool) or not isinstance(value, (int, float)):
@@ -30,6 +33,10 @@ class BakeSettings:
     | `raster_resolution` | pixels per raster-cube face edge (even) | 8 |
     | `light_samples` | shadow rays per lamp with an extent (area, soft point/spot, sun) | 16 |
     | `world_samples` | occlusion rays for the world color | 64 |
+    | `traversal` | gather traversal: `stack` or `chunked_local` (gather.py) | `stack` |
+    | `reorder` | receiver dispatch order: `none`, `kdtree` or `morton` (reorder.py) | `none` |
+
+    The `traversal` and `reorder` defaults are the fastest measured (BENCHMARKS.md).
     """
 
     use_direct: bool = False
@@ -42,6 +49,8 @@ class BakeSettings:
     raster_resolution: int = 8
     light_samples: int = 16
     world_samples: int = 64
+    traversal: str = "stack"
+    reorder: str = "none"
 
     def __post_init__(self) -> None:
         for name in ("use_direct", "use_indirect", "use_color"):
@@ -58,3 +67,7 @@ class BakeSettings:
             raise ValueError(f"raster_resolution: must be even, got {self.raster_resolution}")
         _check_range("light_samples", self.light_samples, 1, 1024, int)
         _check_range("world_samples", self.world_samples, 1, 4096, int)
+        if self.traversal not in TRAVERSALS:
+            raise ValueError(f"traversal: expected one of {TRAVERSALS}, got {self.traversal!r}")
+        if self.reorder not in REORDER_METHODS:
+            raise ValueError(f"reorder: expected one of {REORDER_METHODS}, got {self.reorder!r}")

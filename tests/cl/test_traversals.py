@@ -92,7 +92,7 @@ def test_counters(runtime, room):
     visited, far, mid, near, chunks, union_bits = c.T
     # Below 65536 nodes the union map is exact: a group's union is at least what any of its
     # receivers visited and at most all of them together (receivers are in dispatch order).
-    order = receiver_order(pos, nrm, "kdtree")
+    order = receiver_order(pos, nrm, g.reorder)
     groups = np.arange(len(pos)) // g.local_size
     for k in np.unique(groups):
         members = order[groups == k]
