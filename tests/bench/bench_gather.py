@@ -52,7 +52,7 @@ def variants(quick: bool, is_gpu: bool) -> list[dict]:
                 for order in ("depth_first",) if quick else ("depth_first", "sweep"):
                     out.append(dict(traversal="chunked_local", reorder=reorder, local_size=ls,
                                     chunk_size=chunk_size, chunk_order=order,
-                                    pending_size=128))
+                                    pending_size=384))
     return out
 
 
@@ -161,7 +161,8 @@ def summarize(result: dict) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--scene", default=str(ROOT / "tests/bench/data/cornell_box.npz"))
-    ap.add_argument("--sizes", default="50000,500000,2000000")
+    ap.add_argument("--sizes", default="100000,1000000,4000000",
+                    help="surfel budgets (the Cornell box gets about half as many surfels)")
     ap.add_argument("--receivers", type=int, default=0, help="cap on receivers (0 = all)")
     ap.add_argument("--device", default=None, help="device id or name part (default AUTO)")
     ap.add_argument("--json", default=None)
