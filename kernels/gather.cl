@@ -6,8 +6,9 @@
  * area toward the receiver: back faces emit nothing but still occlude) is below
  * max_solid_angle, splat it as one square of color P(w) / A(w); else open it (children, or a
  * leaf's surfels; back-facing surfels are drawn black). Surfels closer than NEAR_RADII
- * radii, or covering more than NEAR_OMEGA sr, are drawn exactly (ray per subpixel against the
- * disk) so corners do not leak; the others are squares too. Result: E / pi per receiver.
+ * radii, or covering more than NEAR_OMEGA sr, are drawn exactly (a ray per subpixel against the
+ * triangle piece the surfel stands for, or its disk when it merges several triangles) so
+ * corners do not leak; the others are squares too. Result: E / pi per receiver.
  * addon/core/gather_reference.py is the numpy twin.
  *
  * Two traversals share the per-node test (node_test) and the drawing:
@@ -90,8 +91,15 @@ inline int draw_surfel(raster_cube *rc, __global const pbgi_surfel *s, float3 ra
     float omega = s->area * cos_emit / d2;
     float3 cl = (float3)(dot(c, T), dot(c, B), dot(c, N));
     if (d < NEAR_RADII * r || omega > NEAR_OMEGA) {
-        float3 nl = (float3)(dot(n, T), dot(n, B), dot(n, N));
-        splat_disk(rc, cl, nl, r, radiance);
+        if (s->is_triangle) {
+            float3 a = vload3(0, s->v0) - x, e1 = vload3(0, s->e1), e2 = vload3(0, s->e2);
+            splat_triangle(rc, (float3)(dot(a, T), dot(a, B), dot(a, N)),
+                           (float3)(dot(e1, T), dot(e1, B), dot(e1, N)),
+                           (float3)(dot(e2, T), dot(e2, B), dot(e2, N)), radiance);
+        } else {
+            float3 nl = (float3)(dot(n, T), dot(n, B), dot(n, N));
+            splat_disk(rc, cl, nl, r, radiance);
+        }
         return 2;
     }
     if (cl.z > 0.0f) {

@@ -251,4 +251,60 @@ inline void splat_disk(raster_cube *rc, float3 c, float3 n, float r, float3 col)
     }
 }
 
+/* A triangle (corner a and edges e1, e2; local frame, relative to the receiver) drawn exactly:
+ * SUBS x SUBS rays per pixel near its bounding cone; coverage = fraction that hit. Pieces of one
+ * surface tile it without gaps or overlaps, so up close nothing leaks between them. */
+inline void splat_triangle(raster_cube *rc, float3 a, float3 e1, float3 e2, float3 col)
+{
+    float3 c = a + (e1 + e2) * (1.0f / 3.0f);
+    float reach = sqrt(fmax(dot(a - c, a - c), fmax(dot(a + e1 - c, a + e1 - c),
+                                                      dot(a + e2 - c, a + e2 - c))));
+    float d = length(c);
+    float3 chat = c / d;
+    float alpha = d > reach ? asin(reach / d) : M_PI_F;
+    float cos_limit = cos(fmin(alpha + 1.5f / RES, M_PI_F));
+    for (int face = 0; face < 5; ++face) {
+        int rows = face == 0 ? RES : HALF_RES;
+        float bmin = face == 0 ? -1.0f : 0.0f;
+        for (int jj = 0; jj < rows; ++jj) {
+            for (int ii = 0; ii < RES; ++ii) {
+                float a0 = -1.0f + ii * PIX_D, b0 = bmin + jj * PIX_D;
+                float3 w = normalize(face_direction(face, a0 + 0.5f * PIX_D, b0 + 0.5f * PIX_D));
+                if (dot(w, chat) < cos_limit)
+                    continue;
+                int hits = 0;
+                float zsum = 0.0f;
+                for (int sj = 0; sj < SUBS; ++sj) {
+                    for (int si = 0; si < SUBS; ++si) {
+                        float3 ws = normalize(face_direction(face, a0 + (si + 0.5f) * PIX_D / SUBS,
+                                                             b0 + (sj + 0.5f) * PIX_D / SUBS));
+                        /* Moller-Trumbore from the receiver (the origin) along ws. */
+                        float3 pv = cross(ws, e2);
+                        float det = dot(e1, pv);
+                        if (fabs(det) < 1e-20f)
+                            continue;
+                        float inv = 1.0f / det;
+                        float3 tv = -a;
+                        float u = dot(tv, pv) * inv;
+                        if (u < 0.0f || u > 1.0f)
+                            continue;
+                        float3 qv = cross(tv, e1);
+                        float v = dot(ws, qv) * inv;
+                        if (v < 0.0f || u + v > 1.0f)
+                            continue;
+                        float t = dot(e2, qv) * inv;
+                        if (t > 0.0f) {
+                            ++hits;
+                            zsum += t;
+                        }
+                    }
+                }
+                if (hits)
+                    raster_add(rc, face_pixel(face, ii, jj), (float)hits / (SUBS * SUBS), col,
+                               zsum / hits, 0.0f);
+            }
+        }
+    }
+}
+
 #endif

@@ -9,6 +9,10 @@ typedef struct {
     float radius;
     float normal[3];
     float area;
+    float v0[3];     /* the triangle piece (is_triangle = 1): v0, v0 + e1, v0 + e2 */
+    int is_triangle;
+    float e1[3];
+    float e2[3];
 } pbgi_surfel;
 
 typedef struct {

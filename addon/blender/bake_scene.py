@@ -114,7 +114,8 @@ def prepare_bake(scene, depsgraph, settings_override: dict[str, Any] | None = No
         def want(obj) -> bool:
             return obj.select_get(view_layer=view_layer)
 
-    extraction = extract_scene(scene, depsgraph, want_target=want)
+    extraction = extract_scene(scene, depsgraph, want_target=want,
+                               needs_light=settings.use_direct or settings.use_indirect)
     messages = list(extraction.messages)
     targets = []
     for target in _shared_mesh_filter(extraction.targets, messages):

@@ -363,11 +363,13 @@ def _instance_name(instance, obj) -> str:
 
 
 def extract_scene(scene, depsgraph, *,
-                  want_target: Callable[[object], bool] | None = None) -> Extraction:
+                  want_target: Callable[[object], bool] | None = None,
+                  needs_light: bool = True) -> Extraction:
     """Read `depsgraph` (evaluated for `scene`) into `SceneArrays` and bake targets.
 
     `want_target(obj)` (original object) says which mesh objects receive the bake (default:
-    all); every visible object casts and bounces light either way.
+    all); every visible object casts and bounces light either way. `needs_light`: the passes
+    baked need light (not COLOR alone), so a scene without any is worth a warning.
     """
     messages: list[str] = []
     view_layer = depsgraph.view_layer
@@ -380,6 +382,7 @@ def extract_scene(scene, depsgraph, *,
     mesh_owners: set[str] = set()
     other_geometry: dict[str, str] = {}
     hidden: set[str] = set()
+    not_baked: set[str] = set()
     faceless: dict[str, None] = {}  # ordered set of parts without faces
 
     for instance in depsgraph.object_instances:
@@ -388,6 +391,9 @@ def extract_scene(scene, depsgraph, *,
         parent = instance.parent.original if instance.is_instance and instance.parent else None
         if (not _renders(original, visible, instance.is_instance)
                 or (parent is not None and parent.hide_render)):
+            if original.name not in hidden and obj.type in GEOMETRY_TYPES:
+                messages.append(f"Object '{original.name}' is hidden from render; it is not "
+                                f"baked and casts no light (enable it in renders to include it)")
             hidden.add(original.name)
             continue
         matrix = np.array(instance.matrix_world, np.float64)
@@ -427,6 +433,12 @@ def extract_scene(scene, depsgraph, *,
                      and (want_target is None or want_target(original)))
         if is_target:
             target_specs.append((original, arrays, matrix, part))
+        elif original.type != "MESH" and original.name not in not_baked:
+            # Curves and text evaluate to mesh instances of themselves.
+            not_baked.add(original.name)
+            messages.append(f"Object '{original.name}' ({original.type.lower()}) casts and "
+                            f"bounces light but is not baked: color attributes need a mesh "
+                            f"(convert it to a mesh to bake it)")
 
     with_faces = {p.name for p in parts}
     for name in faceless:
@@ -452,8 +464,9 @@ def extract_scene(scene, depsgraph, *,
     for target in targets:
         target.position = target.position - origin
         target.corner_face_center = target.corner_face_center - origin
-    if (scene_arrays.lights.count == 0 and not np.any(scene_arrays.material_emission > 0)
-            and not np.any(scene_arrays.world_color > 0)):
+    if needs_light and (scene_arrays.lights.count == 0
+                        and not np.any(scene_arrays.material_emission > 0)
+                        and not np.any(scene_arrays.world_color > 0)):
         messages.append("The scene has no lights, no emissive materials and a black world: "
                         "the baked light will be black")
     return Extraction(scene=scene_arrays, origin=origin, targets=targets, messages=messages)

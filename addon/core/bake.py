@@ -82,9 +82,10 @@ class _Stages:
 
 
 INSET_FRACTION = 0.1
-"""A receiver moves this fraction of the way toward its faces' center, but at most one surfel
-radius: enough that a vertex on an edge sees the neighboring wall as the face just beside it
-does (Cycles' value at the vertex is that limit), little enough to stay at the vertex."""
+INSET_RADII = 2.0
+"""A receiver moves INSET_FRACTION of the way toward its faces' center, but at most INSET_RADII
+surfel radii: enough that a vertex on an edge sees the neighboring wall as the face just beside
+it does (Cycles' value at the vertex is that limit), little enough to stay at the vertex."""
 
 
 def inset_receivers(receivers: Receivers, max_distance: float) -> np.ndarray:
@@ -163,7 +164,7 @@ def bake(scene: SceneArrays, receivers: Receivers, settings: BakeSettings | None
     final_radiance = radiance_sum if settings.use_indirect else np.zeros_like(emission)
     if settings.use_direct:
         final_radiance = final_radiance + emission
-    position = inset_receivers(receivers, radius0)
+    position = inset_receivers(receivers, INSET_RADII * radius0)
     value = np.zeros((receivers.count, 3), np.float32)
     if np.any(final_radiance > 0):
         stages.start("gather at receivers")
@@ -176,6 +177,10 @@ def bake(scene: SceneArrays, receivers: Receivers, settings: BakeSettings | None
         stages.finish()
     if settings.use_color:
         value = value * receivers.albedo
+    else:
+        # Cycles' Diffuse bake divides the diffuse light by the diffuse albedo, and a surface
+        # (or a channel) without a diffuse component bakes 0: an emission-only emitter too.
+        value = np.where(receivers.albedo > 0, value, 0.0)
     stats = {"surfels": surfels.count, "receivers": receivers.count, "nodes": tree.node_count,
              "device": rt.info.label, "seconds": dict(stages.seconds)}
     if progress is not None:

@@ -96,6 +96,13 @@ def build_cluster_tree(surfels: Surfels, leaf_size: int = LEAF_SIZE) -> ClusterT
     rec["normal"] = nrm
     rec["area"] = area
     rec["radius"] = radius
+    if surfels.piece is not None:
+        piece = surfels.piece[order].astype(np.float64)
+        is_triangle = np.all(np.isfinite(piece.reshape(-1, 9)), axis=1)
+        rec["is_triangle"] = is_triangle
+        rec["v0"] = np.where(is_triangle[:, None], piece[:, 0], pos)
+        rec["e1"] = np.where(is_triangle[:, None], piece[:, 1] - piece[:, 0], 0.0)
+        rec["e2"] = np.where(is_triangle[:, None], piece[:, 2] - piece[:, 0], 0.0)
 
     sh = clamped_cosine_sh(nrm, area)
     lo, hi = node_bounds(topo, pos - radius[:, None], pos + radius[:, None])

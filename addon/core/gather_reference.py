@@ -153,6 +153,52 @@ class RasterCube:
                         self.add(self.pixel(face, ii, jj), hits / (SUBS**2 * DISK_SPREAD**2), col,
                                  zsum / hits, 0.0)
 
+    def splat_triangle(self, a, e1, e2, col) -> None:
+        d = self.d
+        c = a + (e1 + e2) / 3
+        reach = max(np.linalg.norm(a - c), np.linalg.norm(a + e1 - c), np.linalg.norm(a + e2 - c))
+        dist = np.linalg.norm(c)
+        chat = c / dist
+        alpha = np.arcsin(reach / dist) if dist > reach else np.pi
+        cos_limit = np.cos(min(alpha + 1.5 / self.res, np.pi))
+        for face in range(5):
+            rows = self.res if face == 0 else self.res // 2
+            bmin = -1.0 if face == 0 else 0.0
+            for jj in range(rows):
+                for ii in range(self.res):
+                    a0, b0 = -1 + ii * d, bmin + jj * d
+                    w = self.face_direction(face, a0 + 0.5 * d, b0 + 0.5 * d)
+                    if (w / np.linalg.norm(w)) @ chat < cos_limit:
+                        continue
+                    hits, zsum = 0, 0.0
+                    for sj in range(SUBS):
+                        for si in range(SUBS):
+                            ws = self.face_direction(face, a0 + (si + 0.5) * d / SUBS,
+                                                     b0 + (sj + 0.5) * d / SUBS)
+                            t = _ray_triangle(ws / np.linalg.norm(ws), a, e1, e2)
+                            if t > 0:
+                                hits += 1
+                                zsum += t
+                    if hits:
+                        self.add(self.pixel(face, ii, jj), hits / SUBS**2, col, zsum / hits, 0.0)
+
+def _ray_triangle(w: np.ndarray, a: np.ndarray, e1: np.ndarray, e2: np.ndarray) -> float:
+    """Distance along w from the origin to triangle (a, a + e1, a + e2), or 0 for a miss."""
+    pv = np.cross(w, e2)
+    det = e1 @ pv
+    if abs(det) < 1e-20:
+        return 0.0
+    tv = -a
+    u = (tv @ pv) / det
+    if u < 0 or u > 1:
+        return 0.0
+    qv = np.cross(tv, e1)
+    v = (w @ qv) / det
+    if v < 0 or u + v > 1:
+        return 0.0
+    t = (e2 @ qv) / det
+    return t if t > 0 else 0.0
+
 
 def gather_reference(tree: ClusterTree, position: np.ndarray, normal: np.ndarray,
                      surfel_radiance: np.ndarray, *, res: int = 8, max_solid_angle: float = 0.03,
@@ -223,6 +269,10 @@ def _draw_surfel(rc: RasterCube, s, radiance, x, frame, nn, near_omega) -> None:
     omega = float(s["area"]) * cos_emit / d2
     cl = frame @ c
     if d < NEAR_RADII * r or omega > near_omega:
-        rc.splat_disk(cl, frame @ n, r, radiance)
+        if s["is_triangle"]:
+            rc.splat_triangle(frame @ (s["v0"] - x), frame @ s["e1"].astype(np.float64),
+                              frame @ s["e2"].astype(np.float64), radiance)
+        else:
+            rc.splat_disk(cl, frame @ n, r, radiance)
     elif cl[2] > 0:
         rc.splat_square(cl / d, omega, radiance, d, r * np.sqrt(max(0.0, 1 - cos_emit**2)))

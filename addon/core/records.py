@@ -15,8 +15,14 @@ SURFEL_DTYPE = np.dtype([
     ("radius", np.float32),
     ("normal", np.float32, 3),
     ("area", np.float32),
+    ("v0", np.float32, 3),
+    ("is_triangle", np.int32),
+    ("e1", np.float32, 3),
+    ("e2", np.float32, 3),
 ])
-"""One surfel (disk) in tree order: world position, disk radius, unit normal, area."""
+"""One surfel in tree order: world position, disk radius, unit normal, area; and, when it is a
+piece of one triangle (`is_triangle` = 1), that piece (v0, v0 + e1, v0 + e2), which the gather
+draws exactly up close instead of the disk (disks leave gaps at a surface's edges)."""
 
 NODE_DTYPE = np.dtype([
     ("lo", np.float32, 3),

@@ -33,6 +33,8 @@ class Surfels:
     - `albedo`: float32 (S, 3), diffuse albedo.
     - `emission`: float32 (S, 3), emitted radiance.
     - `triangle`: int32 (S,), a source triangle (the largest one for merged surfels).
+    - `piece`: float32 (S, 3, 3) or None: the sub-triangle each surfel stands for; NaN rows for
+      merged surfels, which are no single triangle.
     """
 
     position: np.ndarray
@@ -41,6 +43,7 @@ class Surfels:
     albedo: np.ndarray
     emission: np.ndarray
     triangle: np.ndarray
+    piece: np.ndarray | None = None
 
     @property
     def count(self) -> int:
@@ -59,14 +62,18 @@ def target_surfel_area(scene: SceneArrays, settings: BakeSettings) -> float:
     return total / settings.surfel_budget if total > 0 else 1.0
 
 
-def _subdivision_centroids(k: int) -> np.ndarray:
-    """Barycentric (u, v) of the centroids of the k*k sub-triangles. float64 (k*k, 2)."""
+def _subdivision(k: int) -> np.ndarray:
+    """Barycentric (u, v) of the corners of the k*k sub-triangles. float64 (k*k, 3, 2)."""
     i, j = np.meshgrid(np.arange(k), np.arange(k), indexing="ij")
     up = (i + j) < k
-    upright = np.column_stack([i[up] + 1 / 3, j[up] + 1 / 3])
+    i0, j0 = i[up], j[up]
+    upright = np.stack([np.column_stack([i0, j0]), np.column_stack([i0 + 1, j0]),
+                        np.column_stack([i0, j0 + 1])], axis=1)
     down = (i + j) < k - 1
-    inverted = np.column_stack([i[down] + 2 / 3, j[down] + 2 / 3])
-    return np.concatenate([upright, inverted]) / k
+    i1, j1 = i[down], j[down]
+    inverted = np.stack([np.column_stack([i1 + 1, j1]), np.column_stack([i1 + 1, j1 + 1]),
+                         np.column_stack([i1, j1 + 1])], axis=1)
+    return np.concatenate([upright, inverted]).astype(np.float64) / k
 
 
 def _normalize(v: np.ndarray) -> np.ndarray:
@@ -84,17 +91,19 @@ def make_surfels(scene: SceneArrays, settings: BakeSettings) -> Surfels:
     big = np.flatnonzero(keep & (area >= 0.5 * a0))
     small = np.flatnonzero(keep & (area < 0.5 * a0))
 
-    pos_parts, nrm_parts, area_parts, tri_parts = [], [], [], []
+    pos_parts, nrm_parts, area_parts, tri_parts, piece_parts = [], [], [], [], []
     if big.size:
         # Pieces between a0 / 2 and 2 a0: a triangle just above a0 stays one surfel instead of
         # four quarters, so the count stays within [B / 2, 2 B] whatever the tessellation.
         k_all = np.maximum(1, np.ceil(np.sqrt(area[big] / (2 * a0)) - 1e-9)).astype(np.int64)
         for k in np.unique(k_all):
             tris = big[k_all == k]
-            uv = _subdivision_centroids(int(k))
-            w = np.column_stack([1 - uv.sum(axis=1), uv[:, 0], uv[:, 1]])  # (k*k, 3)
+            corners = _subdivision(int(k))  # (k*k, 3, 2)
+            wc = np.concatenate([1 - corners.sum(axis=2, keepdims=True), corners], axis=2)
+            w = wc.mean(axis=1)  # barycentric weights of the pieces' centroids, (k*k, 3)
             p = np.einsum("sc,tcx->tsx", w, tv[tris]).reshape(-1, 3)
             n = np.einsum("sc,tcx->tsx", w, tn[tris]).reshape(-1, 3)
+            piece_parts.append(np.einsum("sqc,tcx->tsqx", wc, tv[tris]).reshape(-1, 3, 3))
             pos_parts.append(p)
             nrm_parts.append(n)
             area_parts.append(np.repeat(area[tris] / (k * k), w.shape[0]))
@@ -105,9 +114,11 @@ def make_surfels(scene: SceneArrays, settings: BakeSettings) -> Surfels:
         nrm_parts += [n]
         area_parts += [a]
         tri_parts += [t]
+        piece_parts += [np.full((len(a), 3, 3), np.nan)]
     if not pos_parts:
         z3 = np.zeros((0, 3), np.float32)
-        return Surfels(z3, z3, np.zeros(0, np.float32), z3, z3, np.zeros(0, np.int32))
+        return Surfels(z3, z3, np.zeros(0, np.float32), z3, z3, np.zeros(0, np.int32),
+                       np.zeros((0, 3, 3), np.float32))
     position = np.concatenate(pos_parts)
     normal = _normalize(np.concatenate(nrm_parts))
     triangle = np.concatenate(tri_parts).astype(np.int32)
@@ -119,6 +130,7 @@ def make_surfels(scene: SceneArrays, settings: BakeSettings) -> Surfels:
         albedo=scene.material_albedo[material],
         emission=scene.material_emission[material],
         triangle=triangle,
+        piece=np.concatenate(piece_parts).astype(np.float32),
     )
 
 

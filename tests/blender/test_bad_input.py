@@ -177,9 +177,6 @@ def test_hidden_from_render_is_left_out(fresh_scene, reports):
     assert np.allclose(_values(floor), with_hidden, rtol=1e-5, atol=1e-7)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "extract_scene skips objects hidden from render without a message (only viewport-hidden "
-    "objects get one); issue 2 asks for a message naming each skipped object"))
 def test_hidden_from_render_is_named(fresh_scene, reports):
     _floor_under_blocker(_hidden_cube)
     assert bpy.ops.pbgi.bake() == {"FINISHED"}
@@ -218,10 +215,6 @@ def test_curve_and_text_cast_light_and_are_not_written(fresh_scene, reports):
     assert np.any(with_them[:, 0] < 0.5 * without[:, 0])
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "curves and text are used as light casters but never baked, and no message says so "
-    "(extract_scene only names them when they have no faces); issue 2 asks for a message "
-    "naming each skipped object"))
 def test_curve_and_text_not_baked_are_named(fresh_scene, reports):
     _floor_under_blocker(_curve_and_text)
     assert bpy.ops.pbgi.bake() == {"FINISHED"}

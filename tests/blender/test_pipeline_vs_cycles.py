@@ -179,9 +179,6 @@ def test_coaxial_disks_indirect_receiver():
     assert peak <= 1e-3
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "pbgi bakes the emitter's indirect light (~0.13) although its material has no diffuse "
-    "BSDF; Cycles' Diffuse bake is 0 on such a surface (coaxial_disks_indirect Emitter = 0)"))
 def test_coaxial_disks_indirect_emitter():
     """Indirect pass at the emission-only disk, as the receiver test: Cycles bakes 0 there."""
     values, seconds = _disks_indirect()
@@ -214,9 +211,6 @@ def test_furnace_direct():
 # Measured at default settings: b1..b4 -1.7%, -1.9%, -2.05%, -2.15% at commit 539b059 (114k
 # surfels); -2.03%, -2.25%, -2.41%, -2.51% at 9aa8d09 (52k surfels). Each gather loses about 1%
 # of a uniform field (more along the box's edges) and the losses add up over the bounces.
-@pytest.mark.xfail(strict=False, reason=(
-    "pbgi's furnace falls short of sum 0.5^k by just over 2% at default settings: each gather "
-    "loses ~1% of a uniform field; see the printed table"))
 @pytest.mark.parametrize("bounces", [1, 2, 3, 4], ids=["b1", "b2", "b3", "b4"])
 def test_furnace_indirect(bounces):
     """Indirect pass after n bounces: sum_{k=1..n} 0.5^k within 2% (area-weighted mean);
