@@ -161,6 +161,7 @@ class Gatherer:
         self.surfels_buf = rt.to_device(tree.surfels)
         self.weights_buf = rt.to_device(np.concatenate(
             [pixel_weights(self.res), pixel_solid_angles(self.res)]).astype(np.float32))
+        self.device_bytes = nodes.nbytes + tree.surfels.nbytes  # grows with each gather's inputs
         self.last_counters: np.ndarray | None = None
         self.last_order_seconds = 0.0
         self.last_kernel_seconds = 0.0
@@ -199,6 +200,9 @@ class Gatherer:
         counters = np.zeros((n, ncounters), np.int32) if self.counters else None
         extra = self.chunk_bufs if self.layout is not None else ()
         result = np.empty((n, 3), np.float32)
+        self.device_bytes = (self.nodes_buf.size + self.surfels_buf.size + power_buf.size
+                             + radiance_buf.size + pos_buf.size + nrm_buf.size + out_buf.size
+                             + counters_buf.size)
         rt.queue.finish()
         t_kernel = time.perf_counter()
         done = 0

@@ -42,13 +42,16 @@ from addon.core.surfels import make_surfels, target_surfel_area  # noqa: E402
 
 
 def variants(quick: bool, is_gpu: bool) -> list[dict]:
-    local = [32, 64, 128] if is_gpu and not quick else ([64] if is_gpu else [8])
+    if is_gpu:
+        local = [64, 128] if quick else [32, 64, 128]
+    else:
+        local = [8]
     out = []
     for ls in local:
         for reorder in ("none", "kdtree", "morton"):
             out.append(dict(traversal="stack", reorder=reorder, local_size=ls))
-        for chunk_size in ([128] if quick else [64, 128, 256]):
-            for reorder in ("none", "kdtree"):
+        for chunk_size in ([64, 128] if quick else [64, 128, 256]):
+            for reorder in ("none", "kdtree", "morton"):
                 for order in ("depth_first",) if quick else ("depth_first", "sweep"):
                     out.append(dict(traversal="chunked_local", reorder=reorder, local_size=ls,
                                     chunk_size=chunk_size, chunk_order=order,
@@ -123,13 +126,15 @@ def run(args) -> dict:
                        **{f"mean_{k}": float(c[:, i].mean())
                           for i, k in enumerate(COUNTER_NAMES[:5])},
                        divergence=float(np.mean(union / np.maximum(visited, 1))),
-                       peak_host_mib=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
+                       peak_host_mib=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+                       device_mib=g.device_bytes / 2**20)
             rows.append(row)
             print(f"  {row['variant']:<42} {seconds:8.3f}s {row['receivers_per_s']:12.0f}/s "
                   f"x{row['speedup']:5.2f}  visited {row['mean_nodes_visited']:7.0f} "
                   f"far {row['mean_far_splats']:6.0f} mid {row['mean_mid_splats']:6.0f} "
                   f"near {row['mean_near_splats']:5.0f} chunks {row['mean_chunks_loaded']:6.0f}"
-                  f" div {row['divergence']:5.2f} reorder {row['reorder_seconds']:.2f}s",
+                  f" div {row['divergence']:5.2f} reorder {row['reorder_seconds']:.2f}s"
+                  f" host {row['peak_host_mib']:.0f} MiB dev {row['device_mib']:.0f} MiB",
                   flush=True)
     # Scaling: time per receiver against surfel count, for the baseline and the best variant.
     fits = {}
