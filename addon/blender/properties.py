@@ -179,24 +179,26 @@ class PBGI_SceneSettings(bpy.types.PropertyGroup):
     traversal: EnumProperty(
         name="Traversal",
         description="How the gather walks the cluster tree on the device",
-        items=[("STACK", "Stack", "A private stack per receiver over the whole tree (fastest "
-                "measured: BENCHMARKS.md)"),
-               ("CHUNKED_LOCAL", "Chunked (local memory)", "The tree cut into chunks of about "
-                "128 nodes that each work-group loads into local memory in turn")],
-        default="STACK",
+        items=[("AUTO", "Automatic", "The fastest measured on the device (BENCHMARKS.md): "
+                "chunked on GPUs, stack on CPUs"),
+               ("STACK", "Stack", "A private stack per receiver over the whole tree"),
+               ("CHUNKED_LOCAL", "Chunked (local memory)", "The tree cut into chunks of 64 "
+                "nodes that each work-group loads into local memory in turn (the seed's "
+                "chunking)")],
+        default="AUTO",
     )
     use_reorder: BoolProperty(
         name="Reorder Receivers",
         description="Sort receivers by position and normal before the gather so neighboring "
                     "work-items traverse alike (the results are the same)",
-        default=False,
+        default=True,
     )
     reorder_method: EnumProperty(
         name="Reorder Method",
         description="How receivers are sorted when Reorder Receivers is on",
         items=[("KDTREE", "Kd-Tree", "Kd-tree over position and normal (the seed's method)"),
                ("MORTON", "Morton Curve", "Morton curve over position, normal octant last")],
-        default="KDTREE",
+        default="MORTON",
     )
     overwrite: BoolProperty(
         name="Overwrite",

@@ -103,9 +103,9 @@ class Gatherer:
 
     | option | meaning | default |
     |---|---|---|
-    | `traversal` | `stack` (private stack, global nodes) or `chunked_local` (seed) | `stack` |
-    | `reorder` | receiver dispatch order: `none`, `kdtree`, `morton` (reorder.py) | `none` |
-    | `chunk_size` | nodes per chunk for the chunked traversal | 128 |
+    | `traversal` | `auto`, `stack` (private stack) or `chunked_local` (seed's chunks) | `auto` |
+    | `reorder` | receiver dispatch order: `none`, `kdtree`, `morton` (reorder.py) | `morton` |
+    | `chunk_size` | nodes per chunk for the chunked traversal | 64 |
     | `local_size` | work-group size | 8 on CPUs, 64 on GPUs |
     | `counters` | also return per-receiver counters (COUNTER_NAMES) | False |
     """
@@ -114,11 +114,13 @@ class Gatherer:
                  max_solid_angle: float = 0.03, offset: float = 1e-4,
                  batch_size: int | None = None, local_size: int | None = None,
                  stack_size: int | None = None, completeness_test: bool = False,
-                 traversal: str = "stack", reorder: str = "none", chunk_size: int = 128,
-                 pending_size: int = 128, chunk_order: str = "depth_first",
-                 counters: bool = False):
+                 traversal: str = "auto", reorder: str = "morton", chunk_size: int = 64,
+                 pending_size: int = 384, chunk_order: str = "depth_first",
+                 counters: bool = False, fallback_to_stack: bool = True):
         if traversal not in TRAVERSALS:
             raise ValueError(f"traversal: expected one of {TRAVERSALS}, got {traversal!r}")
+        if traversal == "auto":  # fastest measured on each kind of device (BENCHMARKS.md)
+            traversal = "chunked_local" if rt.info.is_gpu else "stack"
         if reorder not in METHODS:
             raise ValueError(f"reorder: expected one of {METHODS}, got {reorder!r}")
         self.rt = rt
@@ -129,6 +131,7 @@ class Gatherer:
         self.traversal = traversal
         self.reorder = reorder
         self.counters = bool(counters)
+        self.fallback_to_stack = bool(fallback_to_stack)
         self.local_size = int(local_size or (64 if rt.info.is_gpu else 8))
         # Per-receiver state is bounded (raster cube, stack, pending list); a batch is as many
         # receivers as keep the outputs small next to the device's allocation limit.
@@ -165,6 +168,13 @@ class Gatherer:
         self.last_counters: np.ndarray | None = None
         self.last_order_seconds = 0.0
         self.last_kernel_seconds = 0.0
+        self._order_key: tuple | None = None
+        self._order = np.zeros(0, np.int64)
+        self._fallback: Gatherer | None = None
+        self._options = dict(res=res, max_solid_angle=max_solid_angle, offset=offset,
+                             batch_size=batch_size, local_size=local_size,
+                             completeness_test=completeness_test, reorder=reorder,
+                             counters=counters)
 
     def gather(self, position: np.ndarray, normal: np.ndarray, surfel_radiance: np.ndarray, *,
                cancel: Callable[[], bool] | None = None,
@@ -181,7 +191,11 @@ class Gatherer:
         if n == 0:
             return out
         t0 = time.perf_counter()
-        order = receiver_order(position, normal, self.reorder)
+        key = (id(position), position.shape, id(normal))  # bounces gather at the same points
+        if self._order_key != key:
+            self._order = receiver_order(position, normal, self.reorder)
+            self._order_key = key
+        order = self._order
         self.last_order_seconds = time.perf_counter() - t0
         power = self.tree.node_power(surfel_radiance)
         if self.layout is not None:
@@ -230,8 +244,16 @@ class Gatherer:
         if error[0] & ERROR_STACK_OVERFLOW:
             raise DeviceError(f"Gather traversal stack overflowed ({self.stack_size} entries)")
         if error[0] & ERROR_PENDING_OVERFLOW:
-            raise DeviceError("Chunked gather: a receiver's pending list overflowed; use the "
-                              "stack traversal or a larger pending_size")
+            if not self.fallback_to_stack:
+                raise DeviceError("Chunked gather: a receiver's pending list overflowed; use "
+                                  "the stack traversal or a larger pending_size")
+            # Rare deep frontiers: the stack traversal gives the same light, so redo it there.
+            if self._fallback is None:
+                self._fallback = Gatherer(self.rt, self.tree, traversal="stack",
+                                          **self._options)
+            result = self._fallback.gather(position, normal, surfel_radiance, cancel=cancel)
+            self.last_counters = self._fallback.last_counters
+            return result
         out[order] = result
         if counters is not None:
             self.last_counters = np.empty_like(counters)

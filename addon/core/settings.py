@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-TRAVERSALS = ("stack", "chunked_local")
+TRAVERSALS = ("auto", "stack", "chunked_local")
 REORDER_METHODS = ("none", "kdtree", "morton")
 
 
@@ -33,10 +33,11 @@ class BakeSettings:
     | `raster_resolution` | pixels per raster-cube face edge (even) | 8 |
     | `light_samples` | shadow rays per lamp with an extent (area, soft point/spot, sun) | 16 |
     | `world_samples` | occlusion rays for the world color | 64 |
-    | `traversal` | gather traversal: `stack` or `chunked_local` (gather.py) | `stack` |
-    | `reorder` | receiver dispatch order: `none`, `kdtree` or `morton` (reorder.py) | `none` |
+    | `traversal` | gather traversal: `auto`, `stack` or `chunked_local` (gather.py) | `auto` |
+    | `reorder` | receiver dispatch order: `none`, `kdtree` or `morton` (reorder.py) | `morton` |
 
-    The `traversal` and `reorder` defaults are the fastest measured (BENCHMARKS.md).
+    The defaults are the fastest measured (BENCHMARKS.md): `auto` is `chunked_local` on GPUs
+    and `stack` on CPUs; Morton reordering costs a tenth of the kd-tree's sort.
     """
 
     use_direct: bool = False
@@ -49,8 +50,8 @@ class BakeSettings:
     raster_resolution: int = 8
     light_samples: int = 16
     world_samples: int = 64
-    traversal: str = "stack"
-    reorder: str = "none"
+    traversal: str = "auto"
+    reorder: str = "morton"
 
     def __post_init__(self) -> None:
         for name in ("use_direct", "use_indirect", "use_color"):

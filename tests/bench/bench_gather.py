@@ -94,7 +94,7 @@ def run(args) -> dict:
         reference = None
         for v in variants(args.quick, rt.info.is_gpu):
             try:
-                g = Gatherer(rt, tree, offset=offset, counters=False, **v)
+                g = Gatherer(rt, tree, offset=offset, counters=False, fallback_to_stack=False, **v)
                 g.gather(pos[:4096], nrm[:4096], radiance)  # build + warm up
                 t0 = time.perf_counter()
                 value = g.gather(pos, nrm, radiance)
@@ -106,7 +106,7 @@ def run(args) -> dict:
             seconds = g.last_kernel_seconds  # the gather itself; sorting is reported apart
             if reference is None:
                 reference = value
-            gc = Gatherer(rt, tree, offset=offset, counters=True, **v)
+            gc = Gatherer(rt, tree, offset=offset, counters=True, fallback_to_stack=False, **v)
             sample = slice(0, min(receivers, 65536))
             order_pos, order_nrm = pos[sample], nrm[sample]
             gc.gather(order_pos, order_nrm, radiance)

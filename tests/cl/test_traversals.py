@@ -111,3 +111,23 @@ def test_receiver_orders_are_permutations(room):
         np.testing.assert_array_equal(np.sort(order), np.arange(len(pos)))
     with pytest.raises(ValueError, match="method"):
         receiver_order(pos, nrm, "random")
+
+
+def test_pending_overflow_falls_back_to_the_stack(runtime, room):
+    """A pending list too short for the scene: by default the gather redoes the batch with the
+    stack traversal (same light); without the fallback it is a clear DeviceError."""
+    from addon.core.errors import DeviceError
+
+    tree, radiance, pos, nrm = room
+    base = Gatherer(runtime, tree, traversal="stack").gather(pos, nrm, radiance)
+    tiny = Gatherer(runtime, tree, traversal="chunked_local", chunk_size=16, pending_size=2)
+    np.testing.assert_allclose(tiny.gather(pos, nrm, radiance), base, rtol=1e-5, atol=1e-7)
+    strict = Gatherer(runtime, tree, traversal="chunked_local", chunk_size=16, pending_size=2,
+                      fallback_to_stack=False)
+    with pytest.raises(DeviceError, match="pending"):
+        strict.gather(pos, nrm, radiance)
+
+
+def test_auto_traversal_is_the_fastest_measured(runtime, room):
+    g = Gatherer(runtime, room[0])
+    assert g.traversal == ("chunked_local" if runtime.info.is_gpu else "stack")
