@@ -106,7 +106,7 @@ class Gatherer:
     | `traversal` | `auto`, `stack` (private stack) or `chunked_local` (seed's chunks) | `auto` |
     | `reorder` | receiver dispatch order: `none`, `kdtree`, `morton` (reorder.py) | `morton` |
     | `chunk_size` | nodes per chunk for the chunked traversal | 64 |
-    | `local_size` | work-group size | 8 on CPUs, 64 on GPUs |
+    | `local_size` | work-group size | 8 on CPUs; on GPUs 128 chunked, 64 stack |
     | `counters` | also return per-receiver counters (COUNTER_NAMES) | False |
     """
 
@@ -132,7 +132,9 @@ class Gatherer:
         self.reorder = reorder
         self.counters = bool(counters)
         self.fallback_to_stack = bool(fallback_to_stack)
-        self.local_size = int(local_size or (64 if rt.info.is_gpu else 8))
+        # Work-group sizes measured fastest (BENCHMARKS.md): 128 chunked / 64 stack on GPUs.
+        gpu_local = 128 if traversal == "chunked_local" else 64
+        self.local_size = int(local_size or (gpu_local if rt.info.is_gpu else 8))
         # Per-receiver state is bounded (raster cube, stack, pending list); a batch is as many
         # receivers as keep the outputs small next to the device's allocation limit.
         self.batch_size = int(batch_size or max(self.local_size, min(
