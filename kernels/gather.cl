@@ -93,12 +93,12 @@ inline int draw_surfel(raster_cube *rc, __global const pbgi_surfel *s, float3 ra
     if (d < NEAR_RADII * r || omega > NEAR_OMEGA) {
         if (s->is_triangle) {
             float3 a = vload3(0, s->v0) - x, e1 = vload3(0, s->e1), e2 = vload3(0, s->e2);
-            splat_triangle(rc, (float3)(dot(a, T), dot(a, B), dot(a, N)),
-                           (float3)(dot(e1, T), dot(e1, B), dot(e1, N)),
-                           (float3)(dot(e2, T), dot(e2, B), dot(e2, N)), radiance);
+            splat_exact(rc, true, (float3)(dot(a, T), dot(a, B), dot(a, N)),
+                        (float3)(dot(e1, T), dot(e1, B), dot(e1, N)),
+                        (float3)(dot(e2, T), dot(e2, B), dot(e2, N)), 0.0f, radiance);
         } else {
             float3 nl = (float3)(dot(n, T), dot(n, B), dot(n, N));
-            splat_disk(rc, cl, nl, r, radiance);
+            splat_exact(rc, false, cl, nl, nl, r, radiance);
         }
         return 2;
     }

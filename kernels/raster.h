@@ -203,62 +203,56 @@ inline void splat_square(raster_cube *rc, float3 u, float omega, float3 col, flo
     }
 }
 
-/* A disk (center c, unit normal n, radius r; local frame, relative to the receiver) drawn
- * exactly: SUBS x SUBS rays per pixel near its bounding cone, coverage = fraction that hit. */
-inline void splat_disk(raster_cube *rc, float3 c, float3 n, float r, float3 col)
+/* Distance along the unit ray ws (from the receiver, the origin) to a near primitive, or 0 for
+ * a miss: a disk (center p, unit normal v1, radius r) or a triangle (corner p, edges v1, v2;
+ * Moller-Trumbore). */
+inline float exact_hit(bool is_triangle, float3 ws, float3 p, float3 v1, float3 v2, float r)
 {
-    /* Disks of a surface overlap and leave gaps; up close the gaps would let light through.
-     * Draw each disk DISK_SPREAD times wider at 1/DISK_SPREAD^2 the coverage: same solid
-     * angle, but the surface comes out evenly covered. */
-    r *= DISK_SPREAD;
-    float d = length(c);
-    float3 chat = c / d;
-    float alpha = d > r ? asin(r / d) : M_PI_F;
-    float cos_limit = cos(fmin(alpha + 1.5f / RES, M_PI_F));
-    float cn = dot(c, n);
-    for (int face = 0; face < 5; ++face) {
-        int rows = face == 0 ? RES : HALF_RES;
-        float bmin = face == 0 ? -1.0f : 0.0f;
-        for (int jj = 0; jj < rows; ++jj) {
-            for (int ii = 0; ii < RES; ++ii) {
-                float a0 = -1.0f + ii * PIX_D, b0 = bmin + jj * PIX_D;
-                float3 w = normalize(face_direction(face, a0 + 0.5f * PIX_D, b0 + 0.5f * PIX_D));
-                if (dot(w, chat) < cos_limit)
-                    continue;
-                int hits = 0;
-                float zsum = 0.0f;
-                for (int sj = 0; sj < SUBS; ++sj) {
-                    for (int si = 0; si < SUBS; ++si) {
-                        float3 ws = normalize(face_direction(face, a0 + (si + 0.5f) * PIX_D / SUBS,
-                                                             b0 + (sj + 0.5f) * PIX_D / SUBS));
-                        float wn = dot(ws, n);
-                        if (wn == 0.0f)
-                            continue;
-                        float t = cn / wn;
-                        float3 q = ws * t - c;
-                        if (t > 0.0f && dot(q, q) <= r * r) {
-                            ++hits;
-                            zsum += t;
-                        }
-                    }
-                }
-                if (hits)
-                    raster_add(rc, face_pixel(face, ii, jj),
-                               (float)hits / (SUBS * SUBS * DISK_SPREAD * DISK_SPREAD), col,
-                               zsum / hits, 0.0f);
-            }
-        }
+    if (!is_triangle) {
+        float wn = dot(ws, v1);
+        if (wn == 0.0f)
+            return 0.0f;
+        float t = dot(p, v1) / wn;
+        float3 q = ws * t - p;
+        return t > 0.0f && dot(q, q) <= r * r ? t : 0.0f;
     }
+    float3 pv = cross(ws, v2);
+    float det = dot(v1, pv);
+    if (fabs(det) < 1e-20f)
+        return 0.0f;
+    float inv = 1.0f / det;
+    float3 tv = -p;
+    float u = dot(tv, pv) * inv;
+    if (u < 0.0f || u > 1.0f)
+        return 0.0f;
+    float3 qv = cross(tv, v1);
+    float v = dot(ws, qv) * inv;
+    if (v < 0.0f || u + v > 1.0f)
+        return 0.0f;
+    float t = dot(v2, qv) * inv;
+    return t > 0.0f ? t : 0.0f;
 }
 
-/* A triangle (corner a and edges e1, e2; local frame, relative to the receiver) drawn exactly:
- * SUBS x SUBS rays per pixel near its bounding cone; coverage = fraction that hit. Pieces of one
- * surface tile it without gaps or overlaps, so up close nothing leaks between them. */
-inline void splat_triangle(raster_cube *rc, float3 a, float3 e1, float3 e2, float3 col)
+/* A near primitive drawn exactly (local frame, relative to the receiver): SUBS x SUBS rays per
+ * pixel inside its bounding cone, coverage = the fraction that hit, depth = their mean distance.
+ * - A triangle piece (corner p, edges v1, v2): pieces of one surface tile it without gaps or
+ *   overlaps, so up close nothing leaks between them.
+ * - A disk (center p, unit normal v1, radius r), for surfels that merge several triangles:
+ *   disks of a surface overlap and leave gaps, and up close the gaps would let light through,
+ *   so each is drawn DISK_SPREAD times wider at 1 / DISK_SPREAD^2 the coverage (same solid
+ *   angle, evenly covered surface). */
+inline void splat_exact(raster_cube *rc, bool is_triangle, float3 p, float3 v1, float3 v2,
+                        float r, float3 col)
 {
-    float3 c = a + (e1 + e2) * (1.0f / 3.0f);
-    float reach = sqrt(fmax(dot(a - c, a - c), fmax(dot(a + e1 - c, a + e1 - c),
-                                                      dot(a + e2 - c, a + e2 - c))));
+    float3 c = p;
+    float reach = r * DISK_SPREAD, weight = 1.0f / (SUBS * SUBS * DISK_SPREAD * DISK_SPREAD);
+    if (is_triangle) {
+        c = p + (v1 + v2) * (1.0f / 3.0f);
+        reach = sqrt(fmax(dot(p - c, p - c), fmax(dot(p + v1 - c, p + v1 - c),
+                                                  dot(p + v2 - c, p + v2 - c))));
+        weight = 1.0f / (SUBS * SUBS);
+    }
+    float rr = reach; /* disk radius used by the hit test */
     float d = length(c);
     float3 chat = c / d;
     float alpha = d > reach ? asin(reach / d) : M_PI_F;
@@ -278,21 +272,7 @@ inline void splat_triangle(raster_cube *rc, float3 a, float3 e1, float3 e2, floa
                     for (int si = 0; si < SUBS; ++si) {
                         float3 ws = normalize(face_direction(face, a0 + (si + 0.5f) * PIX_D / SUBS,
                                                              b0 + (sj + 0.5f) * PIX_D / SUBS));
-                        /* Moller-Trumbore from the receiver (the origin) along ws. */
-                        float3 pv = cross(ws, e2);
-                        float det = dot(e1, pv);
-                        if (fabs(det) < 1e-20f)
-                            continue;
-                        float inv = 1.0f / det;
-                        float3 tv = -a;
-                        float u = dot(tv, pv) * inv;
-                        if (u < 0.0f || u > 1.0f)
-                            continue;
-                        float3 qv = cross(tv, e1);
-                        float v = dot(ws, qv) * inv;
-                        if (v < 0.0f || u + v > 1.0f)
-                            continue;
-                        float t = dot(e2, qv) * inv;
+                        float t = exact_hit(is_triangle, ws, p, v1, v2, rr);
                         if (t > 0.0f) {
                             ++hits;
                             zsum += t;
@@ -300,8 +280,8 @@ inline void splat_triangle(raster_cube *rc, float3 a, float3 e1, float3 e2, floa
                     }
                 }
                 if (hits)
-                    raster_add(rc, face_pixel(face, ii, jj), (float)hits / (SUBS * SUBS), col,
-                               zsum / hits, 0.0f);
+                    raster_add(rc, face_pixel(face, ii, jj), hits * weight, col, zsum / hits,
+                               0.0f);
             }
         }
     }

@@ -118,45 +118,17 @@ class RasterCube:
                     p = self.pixel(face, ii, jj)
                     self.add(p, oa * ob * scale / self.solid_angle[p], col, z, extent)
 
-    def splat_disk(self, c, n, r, col) -> None:
+    def splat_exact(self, is_triangle: bool, p, v1, v2, r, col) -> None:
+        """A near triangle piece (corner p, edges v1, v2) or disk (center p, normal v1,
+        radius r) drawn with SUBS x SUBS rays per pixel (kernels/raster.h splat_exact)."""
         d = self.d
-        r = r * DISK_SPREAD
-        dist = np.linalg.norm(c)
-        chat = c / dist
-        alpha = np.arcsin(r / dist) if dist > r else np.pi
-        cos_limit = np.cos(min(alpha + 1.5 / self.res, np.pi))
-        cn = float(c @ n)
-        for face in range(5):
-            rows = self.res if face == 0 else self.res // 2
-            bmin = -1.0 if face == 0 else 0.0
-            for jj in range(rows):
-                for ii in range(self.res):
-                    a0, b0 = -1 + ii * d, bmin + jj * d
-                    w = self.face_direction(face, a0 + 0.5 * d, b0 + 0.5 * d)
-                    if (w / np.linalg.norm(w)) @ chat < cos_limit:
-                        continue
-                    hits, zsum = 0, 0.0
-                    for sj in range(SUBS):
-                        for si in range(SUBS):
-                            ws = self.face_direction(face, a0 + (si + 0.5) * d / SUBS,
-                                                     b0 + (sj + 0.5) * d / SUBS)
-                            ws = ws / np.linalg.norm(ws)
-                            wn = float(ws @ n)
-                            if wn == 0:
-                                continue
-                            t = cn / wn
-                            q = ws * t - c
-                            if t > 0 and q @ q <= r * r:
-                                hits += 1
-                                zsum += t
-                    if hits:
-                        self.add(self.pixel(face, ii, jj), hits / (SUBS**2 * DISK_SPREAD**2), col,
-                                 zsum / hits, 0.0)
-
-    def splat_triangle(self, a, e1, e2, col) -> None:
-        d = self.d
-        c = a + (e1 + e2) / 3
-        reach = max(np.linalg.norm(a - c), np.linalg.norm(a + e1 - c), np.linalg.norm(a + e2 - c))
+        if is_triangle:
+            c = p + (v1 + v2) / 3
+            reach = max(np.linalg.norm(p - c), np.linalg.norm(p + v1 - c),
+                        np.linalg.norm(p + v2 - c))
+            weight = 1 / SUBS**2
+        else:
+            c, reach, weight = p, r * DISK_SPREAD, 1 / (SUBS**2 * DISK_SPREAD**2)
         dist = np.linalg.norm(c)
         chat = c / dist
         alpha = np.arcsin(reach / dist) if dist > reach else np.pi
@@ -175,15 +147,26 @@ class RasterCube:
                         for si in range(SUBS):
                             ws = self.face_direction(face, a0 + (si + 0.5) * d / SUBS,
                                                      b0 + (sj + 0.5) * d / SUBS)
-                            t = _ray_triangle(ws / np.linalg.norm(ws), a, e1, e2)
+                            t = _exact_hit(is_triangle, ws / np.linalg.norm(ws), p, v1, v2,
+                                           reach)
                             if t > 0:
                                 hits += 1
                                 zsum += t
                     if hits:
-                        self.add(self.pixel(face, ii, jj), hits / SUBS**2, col, zsum / hits, 0.0)
+                        self.add(self.pixel(face, ii, jj), hits * weight, col, zsum / hits, 0.0)
 
-def _ray_triangle(w: np.ndarray, a: np.ndarray, e1: np.ndarray, e2: np.ndarray) -> float:
-    """Distance along w from the origin to triangle (a, a + e1, a + e2), or 0 for a miss."""
+
+def _exact_hit(is_triangle: bool, w: np.ndarray, a: np.ndarray, e1: np.ndarray,
+               e2: np.ndarray, r: float) -> float:
+    """Distance along w from the origin to the disk (center a, normal e1, radius r) or the
+    triangle (a, a + e1, a + e2), or 0 for a miss (kernels/raster.h exact_hit)."""
+    if not is_triangle:
+        wn = float(w @ e1)
+        if wn == 0:
+            return 0.0
+        t = float(a @ e1) / wn
+        q = w * t - a
+        return t if t > 0 and q @ q <= r * r else 0.0
     pv = np.cross(w, e2)
     det = e1 @ pv
     if abs(det) < 1e-20:
@@ -270,9 +253,10 @@ def _draw_surfel(rc: RasterCube, s, radiance, x, frame, nn, near_omega) -> None:
     cl = frame @ c
     if d < NEAR_RADII * r or omega > near_omega:
         if s["is_triangle"]:
-            rc.splat_triangle(frame @ (s["v0"] - x), frame @ s["e1"].astype(np.float64),
-                              frame @ s["e2"].astype(np.float64), radiance)
+            rc.splat_exact(True, frame @ (s["v0"] - x), frame @ s["e1"].astype(np.float64),
+                           frame @ s["e2"].astype(np.float64), 0.0, radiance)
         else:
-            rc.splat_disk(cl, frame @ n, r, radiance)
+            nl = frame @ n
+            rc.splat_exact(False, cl, nl, nl, r, radiance)
     elif cl[2] > 0:
         rc.splat_square(cl / d, omega, radiance, d, r * np.sqrt(max(0.0, 1 - cos_emit**2)))
