@@ -6,8 +6,9 @@ Lambertian surface would reflect (Cycles' Diffuse bake convention):
 1. surfels cover the scene; the cluster tree is built over them once.
 2. direct light D at every surfel: lamps and world with shadow rays, plus emission seen directly
    (a gather of the emitted radiance).
-3. bounces: B_1 = albedo * D, B_{k+1} = albedo * gather(B_k) at the surfels; the tree's SH power
-   sums are recomputed each time, the topology is not.
+3. bounces: B_1 = albedo * D, B_{k+1} = albedo * gather(B_k) at the surfels (one gather per flat
+   leaf of the tree, shared by its surfels: bounced light is smooth); the tree's SH power sums
+   are recomputed each time, the topology is not.
 4. one final gather at the receivers of the summed radiance (emission if the direct pass is on,
    plus B_1 + ... + B_n if the indirect pass is on: the gather is linear in radiance), plus the
    lamps and world at the receivers for the direct pass; the COLOR pass multiplies by albedo.
@@ -23,7 +24,7 @@ import numpy as np
 
 from .bvh import TriangleBVH
 from .cl_runtime import Runtime, get_runtime
-from .cluster_tree import build_cluster_tree
+from .cluster_tree import bounce_points, build_cluster_tree
 from .direct import direct_light
 from .errors import BakeCancelled, PbgiError
 from .gather import Gatherer
@@ -155,9 +156,13 @@ def bake(scene: SceneArrays, receivers: Receivers, settings: BakeSettings | None
             stages.finish()
         bounce = surfels.albedo * direct_s
         radiance_sum += bounce
+        if bounce_gathers:
+            # Bounced light is smooth: gather once per flat leaf, not at every surfel.
+            point_pos, point_nrm, surfel_point = bounce_points(tree)
         for _ in range(bounce_gathers):
             stages.start("bounces")
-            bounce = surfels.albedo * run_gather(surfels.position, surfels.normal, bounce)
+            at_points = run_gather(point_pos, point_nrm, bounce)
+            bounce = surfels.albedo * at_points[surfel_point]
             radiance_sum += bounce
             stages.finish()
 

@@ -120,3 +120,48 @@ def build_cluster_tree(surfels: Surfels, leaf_size: int = LEAF_SIZE) -> ClusterT
     nodes["area_vector"] = reduce_to_nodes(topo, nrm * area[:, None])
     return ClusterTree(nodes=nodes, surfels=rec, surfel_order=order,
                        surfel_sh=sh.astype(np.float32), topology=topo)
+
+
+COHERENT_LEAF = 0.95
+"""A leaf whose surfels' area vector is at least this fraction of their area is flat enough to
+stand for all of them in a bounce gather (`bounce_points`)."""
+
+
+def bounce_points(tree: ClusterTree) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Where the bounce gathers run: one point per flat leaf (its area-weighted center and mean
+    normal), every surfel of the other leaves. Indirect light varies slowly across a leaf of 8
+    neighboring surfels that face the same way, so this gathers about 1/8 as often.
+
+    Returns position float32 (P, 3), normal float32 (P, 3) and `surfel_point` int64 (S,), the
+    point whose value each surfel (surfel order) takes.
+    """
+    nodes, topo = tree.nodes, tree.topology
+    leaves = np.flatnonzero(topo.is_leaf & (topo.node_count > 0))
+    area = nodes["sh_area"][leaves, 0] / (np.pi * 0.28209479177387814)
+    vec = nodes["area_vector"][leaves].astype(np.float64)
+    vlen = np.linalg.norm(vec, axis=1)
+    flat = vlen >= COHERENT_LEAF * np.maximum(area, 1e-30)
+    begin, count = topo.node_begin[leaves], topo.node_count[leaves]
+    # Flat leaves: one point each. Others: one point per surfel.
+    flat_pos = nodes["center"][leaves[flat]].astype(np.float64)
+    flat_nrm = vec[flat] / vlen[flat, None]
+    loose = np.concatenate([np.arange(b, b + c) for b, c in zip(begin[~flat], count[~flat])]
+                           ) if np.any(~flat) else np.zeros(0, np.int64)
+    loose_pos = tree.surfels["position"][loose].astype(np.float64)
+    loose_nrm = tree.surfels["normal"][loose].astype(np.float64)
+    position = np.concatenate([flat_pos, loose_pos]).astype(np.float32)
+    normal = np.concatenate([flat_nrm, loose_nrm]).astype(np.float32)
+    point_of_tree_slot = np.empty(tree.surfels.shape[0], np.int64)
+    point_of_tree_slot[np.repeat(begin[flat], count[flat]) + _ranks(count[flat])] = np.repeat(
+        np.arange(int(flat.sum())), count[flat])
+    point_of_tree_slot[loose] = int(flat.sum()) + np.arange(loose.shape[0])
+    surfel_point = np.empty_like(point_of_tree_slot)
+    surfel_point[tree.surfel_order] = point_of_tree_slot
+    return position, normal, surfel_point
+
+
+def _ranks(counts: np.ndarray) -> np.ndarray:
+    """0..c-1 for each count c, concatenated."""
+    total = int(counts.sum())
+    starts = np.repeat(np.cumsum(counts) - counts, counts)
+    return np.arange(total) - starts

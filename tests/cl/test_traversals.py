@@ -131,3 +131,21 @@ def test_pending_overflow_falls_back_to_the_stack(runtime, room):
 def test_auto_traversal_is_the_fastest_measured(runtime, room):
     g = Gatherer(runtime, room[0])
     assert g.traversal == ("chunked_local" if runtime.info.is_gpu else "stack")
+
+
+def test_bounce_points_cover_every_surfel(room):
+    """Bounce gathers run once per flat leaf: every surfel maps to a point of its own leaf that
+    faces its way, and there are far fewer points than surfels."""
+    from addon.core.cluster_tree import bounce_points
+
+    tree = room[0]
+    pos, nrm, surfel_point = bounce_points(tree)
+    s = tree.surfels.shape[0]
+    assert surfel_point.shape == (s,) and pos.shape[0] < s / 3
+    assert set(np.unique(surfel_point)) == set(range(pos.shape[0]))
+    np.testing.assert_allclose(np.linalg.norm(nrm, axis=1), 1, rtol=1e-5)
+    surfel_normal = tree.surfels["normal"][np.argsort(tree.surfel_order)]
+    assert np.all(np.sum(nrm[surfel_point] * surfel_normal, axis=1) > 0.8)
+    surfel_pos = tree.surfels["position"][np.argsort(tree.surfel_order)]
+    leaf_extent = 4 * np.sqrt(tree.surfels["area"].mean())
+    assert np.all(np.linalg.norm(pos[surfel_point] - surfel_pos, axis=1) < 4 * leaf_extent)
