@@ -188,6 +188,24 @@ inline void node_splat(raster_cube *rc, const float *power, const float *y, floa
                      pixel_solid_angle);
 }
 
+/* A node accepted as one splat, shared by both traversals (power: the node's terms, copied
+ * from wherever the traversal keeps them); in test mode its area is counted instead. */
+inline void splat_counted(raster_cube *rc, const pbgi_node *nd, const float *power,
+                          const float *y, float3 w, float area, float omega, float dist,
+                          float3 he, float3 T, float3 B, float3 N,
+                          __constant const float *pixel_solid_angle, int *counters,
+                          float *completeness)
+{
+#if PBGI_COMPLETENESS
+    *completeness += nd->sh_area[0] / (M_PI_F * 0.28209479177387814f);
+#else
+    node_splat(rc, power, y, w, area, omega, dist, he, T, B, N, pixel_solid_angle);
+#if PBGI_COUNTERS
+    counters[1] += 1;
+#endif
+#endif
+}
+
 /* The surfels of a leaf; counts square and disk splats. */
 inline void draw_leaf(raster_cube *rc, const pbgi_node *nd, __global const pbgi_surfel *surfels,
                       __global const float *surfel_radiance, float3 x, float3 T, float3 B,
@@ -300,17 +318,11 @@ __kernel void gather(GATHER_ARGS)
         if (what == NODE_SKIP)
             continue;
         if (what == NODE_SPLAT) {
-#if PBGI_COMPLETENESS
-            completeness += nd.sh_area[0] / (M_PI_F * 0.28209479177387814f);
-#else
             float power[POWER_FLOATS];
             for (int k = 0; k < POWER_FLOATS; ++k)
                 power[k] = node_power[POWER_FLOATS * ni + k];
-            node_splat(&rc, power, y, w, area, omega, dist, he, T, B, N, pixel_weight + NPIX);
-#if PBGI_COUNTERS
-            counters[1] += 1;
-#endif
-#endif
+            splat_counted(&rc, &nd, power, y, w, area, omega, dist, he, T, B, N,
+                          pixel_weight + NPIX, counters, &completeness);
             continue;
         }
         if (nd.first_child >= 0) {
@@ -415,18 +427,11 @@ __kernel void gather_chunked_local(GATHER_ARGS,
             if (what == NODE_SKIP)
                 continue;
             if (what == NODE_SPLAT) {
-#if PBGI_COMPLETENESS
-                completeness += nd.sh_area[0] / (M_PI_F * 0.28209479177387814f);
-#else
                 float power[POWER_FLOATS];
                 for (int k = 0; k < POWER_FLOATS; ++k)
                     power[k] = chunk_power[POWER_FLOATS * (ni - c0) + k];
-                node_splat(&rc, power, y, w, area, omega, dist, he, T, B, N,
-                           pixel_weight + NPIX);
-#if PBGI_COUNTERS
-                counters[1] += 1;
-#endif
-#endif
+                splat_counted(&rc, &nd, power, y, w, area, omega, dist, he, T, B, N,
+                              pixel_weight + NPIX, counters, &completeness);
                 continue;
             }
             if (nd.first_child >= 0) {
