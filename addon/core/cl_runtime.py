@@ -1,8 +1,9 @@
 """OpenCL devices, contexts and the one kernel loader.
 
-Kernels live in `kernels/*.cl` next to the package, share headers through a quoted `-I` path
-(install folders may contain spaces), take their compile-time choices as `-D` options, and are
-built once per (context, file, options): `Runtime.kernel()` returns the same `cl.Kernel` object
+Kernels live in `kernels/*.cl` next to the package and share headers, which the loader inlines
+(`expand_includes`: PoCL takes no include path with spaces, and install folders have them);
+they take their compile-time choices as `-D` options and are built once per (context, file,
+options): `Runtime.kernel()` returns the same `cl.Kernel` object
 every call, because fetching a kernel by attribute rebuilds it each time.
 
 Devices are named by a stable id `"<platform>::<device>"` so a Blender enum can store them.
@@ -104,6 +105,31 @@ def _pick(device: str | None):
     raise DeviceError(f"OpenCL device {device!r} not found; available: {names}")
 
 
+_INCLUDE = re.compile(r'^[ \t]*#[ \t]*include[ \t]*"([^"]+)"[ \t]*$', re.MULTILINE)
+
+
+def expand_includes(source: str, base: Path | None = None, seen: set[Path] | None = None) -> str:
+    """`source` with its `#include "x.h"` lines replaced by the headers in `base` (default: the
+    kernel folder), each once.
+
+    Headers are inlined here rather than found through `-I`: PoCL rejects include paths with
+    spaces, quoted or not, and install folders have them ("Application Support"). The program
+    cache then also keys on the headers' text.
+    """
+    seen = set() if seen is None else seen
+    base = KERNEL_DIR if base is None else base
+
+    def inline(match: re.Match) -> str:
+        header = (base / match.group(1)).resolve()
+        if header in seen:
+            return f"/* {match.group(1)}: already included */"
+        seen.add(header)
+        text = expand_includes(header.read_text(), header.parent, seen)
+        return f"/* begin {match.group(1)} */\n{text}\n/* end {match.group(1)} */"
+
+    return _INCLUDE.sub(inline, source)
+
+
 class Runtime:
     """A context and queue on one device, with the program and kernel cache."""
 
@@ -119,7 +145,7 @@ class Runtime:
         self._lock = threading.Lock()
 
     def build_options(self, defines: dict[str, object]) -> tuple[str, ...]:
-        opts = [f"-I{KERNEL_DIR}"]
+        opts = []
         for key in sorted(defines):
             value = defines[key]
             if isinstance(value, bool):
@@ -135,7 +161,7 @@ class Runtime:
         with self._lock:
             prg = self._programs.get(key)
             if prg is None:
-                source = (KERNEL_DIR / filename).read_text()
+                source = expand_includes((KERNEL_DIR / filename).read_text())
                 try:
                     prg = cl.Program(self.context, source).build(options=list(options))
                 except Exception as exc:

@@ -8,6 +8,7 @@ import pyopencl as cl
 import pytest
 
 from addon.core.bvh import BVH_NODE_DTYPE, LEAF_SIZE, PBGI_ERROR_BVH_STACK, TriangleBVH
+from addon.core.cl_runtime import expand_includes
 from addon.core.scene import SceneArrays
 
 TEST_SOURCE = r"""
@@ -42,7 +43,8 @@ def _program(rt, stack_size: int = 64):
     key = (id(rt.context), stack_size)
     if key not in _PROGRAMS:
         options = list(rt.build_options({"BVH_STACK_SIZE": stack_size}))
-        _PROGRAMS[key] = cl.Program(rt.context, TEST_SOURCE).build(options=options)
+        _PROGRAMS[key] = cl.Program(rt.context, expand_includes(TEST_SOURCE)).build(
+            options=options)
     return _PROGRAMS[key]
 
 

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from addon.core.bake import bake
+from addon.core.cl_runtime import expand_includes
 from addon.core.cluster_tree import build_cluster_tree
 from addon.core.errors import BakeCancelled
 from addon.core.gather import Gatherer
@@ -36,7 +37,8 @@ def test_record_layouts_match_c_structs(runtime):
         + [f"out[{2 * len(fields) + k}] = sizeof({s});" for k, s in enumerate(C_STRUCTS)])
     src = ('#include "records.h"\n#define offsetof(t, m) ((int)(size_t)&(((t *)0)->m))\n'
            f"__kernel void layout(__global int *out) {{ {body} }}")
-    prg = cl.Program(runtime.context, src).build(options=runtime.build_options({}))
+    prg = cl.Program(runtime.context, expand_includes(src)).build(
+        options=list(runtime.build_options({})))
     out = np.zeros(2 * len(fields) + len(C_STRUCTS), np.int32)
     buf = cl.Buffer(runtime.context, cl.mem_flags.WRITE_ONLY, out.nbytes)
     cl.Kernel(prg, "layout")(runtime.queue, (1,), None, buf)
