@@ -193,7 +193,11 @@ def finish_bake(job: BakeJob) -> BakeReport:
                                         sl.target.corner_vertex)
         baked.append(sl.target.object_name)
     stats = dict(getattr(job.result, "stats", {}) or {})
-    return BakeReport(baked=baked, messages=list(job.messages), stats=stats,
+    messages = list(job.messages)
+    for failure in stats.get("failed_devices", []):
+        messages.append(f"OpenCL device failed, so the bake ran on {stats.get('device', '?')} "
+                        f"instead: {failure.splitlines()[0]}")
+    return BakeReport(baked=baked, messages=messages, stats=stats,
                       seconds=time.perf_counter() - job.started)
 
 

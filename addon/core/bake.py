@@ -23,10 +23,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .bvh import TriangleBVH
-from .cl_runtime import Runtime, get_runtime
+from .cl_runtime import Runtime, get_runtime, list_devices
 from .cluster_tree import bounce_points, build_cluster_tree
 from .direct import direct_light
-from .errors import BakeCancelled, PbgiError
+from .errors import BakeCancelled, DeviceError, PbgiError
 from .gather import Gatherer
 from .scene import Receivers, SceneArrays
 from .settings import BakeSettings
@@ -101,7 +101,12 @@ def inset_receivers(receivers: Receivers, max_distance: float) -> np.ndarray:
 def bake(scene: SceneArrays, receivers: Receivers, settings: BakeSettings | None = None, *,
          device: str | None = None, runtime: Runtime | None = None,
          progress: ProgressFn | None = None, cancel: CancelFn | None = None) -> BakeResult:
-    """Bake the passes `settings` asks for at `receivers` (see the module docstring)."""
+    """Bake the passes `settings` asks for at `receivers` (see the module docstring).
+
+    `runtime` or `device` (an id or name part from `list_devices`) picks the device; `None` or
+    "AUTO" tries every device, best first, until one succeeds (`stats["failed_devices"]` lists
+    the ones that failed and why).
+    """
     if settings is None:
         settings = BakeSettings()
     if not isinstance(scene, SceneArrays):
@@ -120,9 +125,32 @@ def bake(scene: SceneArrays, receivers: Receivers, settings: BakeSettings | None
     weights = {"surfels": 1, "tree": 1, "direct at surfels": 3 if settings.use_indirect else 0,
                "emission at surfels": 2, "bounces": 4 * bounce_gathers,
                "gather at receivers": 4, "direct at receivers": 2 if settings.use_direct else 0}
-    stages = _Stages(progress, cancel, weights)
-    rt = runtime or get_runtime(device)
+    if runtime is not None or device not in (None, "", "AUTO"):
+        rt = runtime or get_runtime(device)
+        return _bake_on(rt, scene, receivers, settings, _Stages(progress, cancel, weights),
+                        progress, cancel, bounce_gathers)
+    # AUTO: the best device first (GPUs, then CPUs: PoCL last); if it fails (build error, out
+    # of resources, gone), the next one, and the result says so.
+    failures: list[str] = []
+    for info in list_devices():
+        try:
+            rt = get_runtime(info.id)
+            result = _bake_on(rt, scene, receivers, settings, _Stages(progress, cancel, weights),
+                              progress, cancel, bounce_gathers)
+        except DeviceError as exc:
+            failures.append(f"{info.label}: {exc}")
+            continue
+        result.stats["failed_devices"] = failures
+        return result
+    if not failures:
+        get_runtime(None)  # raises the clear "no OpenCL device" error
+    raise DeviceError("Every OpenCL device failed; tried:\n" + "\n".join(failures))
 
+
+def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: BakeSettings,
+             stages: _Stages, progress: ProgressFn | None, cancel: CancelFn | None,
+             bounce_gathers: int) -> BakeResult:
+    """The bake on one device (see the module docstring)."""
     stages.start("surfels")
     surfels = make_surfels(scene, settings)
     stages.finish()

@@ -181,3 +181,25 @@ def test_color_pass_and_cancel(runtime, furnace):
          progress=lambda name, frac: stages.append((name, frac)))
     fracs = [f for _, f in stages]
     assert fracs == sorted(fracs) and fracs[-1] == 1.0
+
+
+def test_auto_device_retries_the_next_device(runtime, furnace, monkeypatch):
+    """With device AUTO a failing device (here one that has vanished) is skipped: the bake runs
+    on the next and says which failed and why; with every device failing, one clear error."""
+    import addon.core.bake as bake_module
+    from addon.core.cl_runtime import DeviceInfo
+    from addon.core.errors import DeviceError
+
+    gone = DeviceInfo(id="Vanished::GPU", name="Vanished GPU", platform="Vanished",
+                      global_mem_bytes=1 << 30, max_alloc_bytes=1 << 28, compute_units=1,
+                      is_gpu=True)
+    rec = _box_receivers(furnace)
+    settings = BakeSettings(surfel_budget=2000)
+    monkeypatch.setattr(bake_module, "list_devices", lambda: [gone, runtime.info])
+    result = bake(furnace, rec, settings)
+    assert result.stats["device"] == runtime.info.label
+    assert len(result.stats["failed_devices"]) == 1
+    assert "Vanished GPU" in result.stats["failed_devices"][0]
+    monkeypatch.setattr(bake_module, "list_devices", lambda: [gone])
+    with pytest.raises(DeviceError, match="Every OpenCL device failed"):
+        bake(furnace, rec, settings)
