@@ -130,6 +130,21 @@ def expand_includes(source: str, base: Path | None = None, seen: set[Path] | Non
     return _INCLUDE.sub(inline, source)
 
 
+FAULT_ENV = "PBGI_FAULT"
+"""Fault injection for tests: "build", "alloc" or "launch" (optionally "kind:device-id-part")
+makes that step fail on matching devices the way a real device fault does."""
+
+
+def injected_fault(kind: str, info: DeviceInfo) -> bool:
+    """Whether `PBGI_FAULT` asks `kind` to fail on the device `info`."""
+    spec = os.environ.get(FAULT_ENV, "")
+    for item in filter(None, (part.strip() for part in spec.split(","))):
+        what, _, where = item.partition(":")
+        if what == kind and (not where or where.lower() in info.id.lower()):
+            return True
+    return False
+
+
 class Runtime:
     """A context and queue on one device, with the program and kernel cache."""
 
@@ -163,6 +178,9 @@ class Runtime:
             if prg is None:
                 source = expand_includes((KERNEL_DIR / filename).read_text())
                 try:
+                    if injected_fault("build", self.info):
+                        raise RuntimeError("clBuildProgram failed: BUILD_PROGRAM_FAILURE "
+                                           f"(injected by {FAULT_ENV})")
                     prg = cl.Program(self.context, source).build(options=list(options))
                 except Exception as exc:
                     raise DeviceError(
@@ -190,6 +208,8 @@ class Runtime:
         if data.nbytes == 0:
             data = np.zeros(1, data.dtype if data.dtype.itemsize else np.uint8)
         try:
+            if injected_fault("alloc", self.info):
+                raise RuntimeError(f"MEM_OBJECT_ALLOCATION_FAILURE (injected by {FAULT_ENV})")
             return cl.Buffer(self.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=data)
         except Exception as exc:
             raise DeviceError(f"Could not allocate {data.nbytes} bytes on "

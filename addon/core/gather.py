@@ -21,7 +21,7 @@ from collections.abc import Callable
 import numpy as np
 
 from .chunks import chunk_layout
-from .cl_runtime import Runtime, cl
+from .cl_runtime import FAULT_ENV, Runtime, cl, injected_fault
 from .cluster_tree import ClusterTree
 from .errors import BakeCancelled, DeviceError
 from .reorder import METHODS, receiver_order
@@ -228,6 +228,8 @@ class Gatherer:
             count = min(self.batch_size, n - done)
             global_size = -(-count // self.local_size) * self.local_size
             try:
+                if injected_fault("launch", rt.info):
+                    raise cl.Error(f"OUT_OF_RESOURCES (injected by {FAULT_ENV})")
                 self.kernel(rt.queue, (global_size,), (self.local_size,), np.int32(done),
                             np.int32(count), pos_buf, nrm_buf, self.nodes_buf, power_buf,
                             self.surfels_buf, radiance_buf, self.weights_buf,
