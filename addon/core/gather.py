@@ -193,10 +193,12 @@ class Gatherer:
         if n == 0:
             return out
         t0 = time.perf_counter()
-        key = (id(position), position.shape, id(normal))  # bounces gather at the same points
-        if self._order_key != key:
+        # Bounces gather at the same points: sort them once. The cache keeps the arrays it was
+        # computed for alive, so their ids cannot be reused by other arrays meanwhile.
+        if self._order_key is None or self._order_key[0] is not position \
+                or self._order_key[1] is not normal:
             self._order = receiver_order(position, normal, self.reorder)
-            self._order_key = key
+            self._order_key = (position, normal)
         order = self._order
         self.last_order_seconds = time.perf_counter() - t0
         power = self.tree.node_power(surfel_radiance)
