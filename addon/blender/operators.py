@@ -9,7 +9,8 @@ import bpy
 
 from ..core.errors import BakeCancelled, PbgiError
 from . import writeback
-from .bake_scene import BakeReport, bake_scene, console_progress
+from .bake_scene import BakeReport, bake_scene, console_progress, finish_bake, prepare_bake
+from .bake_thread import BakeThread
 
 
 def _report_messages(op: bpy.types.Operator, report: BakeReport) -> None:
@@ -34,25 +35,74 @@ class PBGI_OT_bake(bpy.types.Operator):
         progress = console_progress() if bpy.app.background else None
         try:
             report = bake_scene(context.scene, depsgraph, progress=progress)
-        except BakeCancelled:
-            self.report({"WARNING"}, "pbgi: bake cancelled; nothing was changed")
-            return {"CANCELLED"}
-        except PbgiError as exc:
-            self.report({"ERROR"}, f"pbgi: {exc}")
-            return {"CANCELLED"}
-        except Exception as exc:  # a bug: say so instead of failing silently
-            traceback.print_exc()
-            self.report({"ERROR"}, f"pbgi: unexpected error ({type(exc).__name__}: {exc}); "
-                                   f"nothing was changed")
-            return {"CANCELLED"}
+        except Exception as exc:
+            return self._failed(exc)
         _report_messages(self, report)
         if bpy.app.background:
             print(report.summary(), flush=True)
         return {"FINISHED"}
 
+    def _failed(self, exc: BaseException) -> set[str]:
+        """Every failure ends here: a report that says what happened, and nothing changed."""
+        if isinstance(exc, BakeCancelled):
+            self.report({"WARNING"}, "pbgi: bake cancelled; nothing was changed")
+        elif isinstance(exc, PbgiError):
+            self.report({"ERROR"}, f"pbgi: {exc}")
+        else:  # a bug: say so instead of failing silently
+            traceback.print_exception(exc)
+            self.report({"ERROR"}, f"pbgi: unexpected error ({type(exc).__name__}: {exc}); "
+                                   f"nothing was changed")
+        return {"CANCELLED"}
+
     def invoke(self, context, event):
-        # Synchronous for now; the non-blocking modal bake comes with the panel work.
-        return self.execute(context)
+        """The Bake button: the engine runs on a worker thread while Blender stays responsive;
+        progress in the status bar and the cursor, Esc cancels (the scene is left as it was).
+        Without a window (background mode, scripts) this is `execute()`."""
+        if bpy.app.background or context.window is None:
+            return self.execute(context)
+        try:
+            job = prepare_bake(context.scene, context.evaluated_depsgraph_get())
+        except Exception as exc:
+            return self._failed(exc)
+        self._thread = BakeThread(job).start()
+        wm = context.window_manager
+        self._timer = wm.event_timer_add(0.1, window=context.window)
+        wm.modal_handler_add(self)
+        wm.progress_begin(0, 100)
+        return {"RUNNING_MODAL"}
+
+    def modal(self, context, event):
+        thread: BakeThread = self._thread
+        if event.type == "ESC":
+            thread.cancel()
+            thread.wait(2.0)  # a batch ends soon; the job is dropped either way
+            self._end(context)
+            return self._failed(BakeCancelled("cancelled"))
+        if event.type != "TIMER":
+            return {"PASS_THROUGH"}
+        if context.workspace is not None:
+            context.workspace.status_text_set(thread.status_text())
+        context.window_manager.progress_update(int(100 * thread.fraction))
+        if not thread.done:
+            return {"PASS_THROUGH"}
+        self._end(context)
+        if thread.error is not None:
+            return self._failed(thread.error)
+        try:
+            report = finish_bake(thread.job)
+        except Exception as exc:
+            return self._failed(exc)
+        _report_messages(self, report)
+        return {"FINISHED"}
+
+    def _end(self, context) -> None:
+        wm = context.window_manager
+        if getattr(self, "_timer", None) is not None:
+            wm.event_timer_remove(self._timer)
+            self._timer = None
+        wm.progress_end()
+        if context.workspace is not None:
+            context.workspace.status_text_set(None)
 
 
 def _clear_meshes(context) -> list:
