@@ -8,7 +8,7 @@ import traceback
 import bpy
 
 from ..core.errors import BakeCancelled, PbgiError
-from . import writeback
+from . import state, writeback
 from .bake_scene import BakeReport, bake_scene, console_progress, finish_bake, prepare_bake
 from .bake_thread import BakeThread
 
@@ -38,6 +38,7 @@ class PBGI_OT_bake(bpy.types.Operator):
         except Exception as exc:
             return self._failed(exc)
         _report_messages(self, report)
+        state.set_last_report(report)
         if bpy.app.background:
             print(report.summary(), flush=True)
         return {"FINISHED"}
@@ -65,6 +66,7 @@ class PBGI_OT_bake(bpy.types.Operator):
         except Exception as exc:
             return self._failed(exc)
         self._thread = BakeThread(job).start()
+        state.set_running(self._thread)
         wm = context.window_manager
         self._timer = wm.event_timer_add(0.1, window=context.window)
         wm.modal_handler_add(self)
@@ -83,6 +85,9 @@ class PBGI_OT_bake(bpy.types.Operator):
         if context.workspace is not None:
             context.workspace.status_text_set(thread.status_text())
         context.window_manager.progress_update(int(100 * thread.fraction))
+        for area in getattr(context.screen, "areas", ()):
+            if area.type == "PROPERTIES":
+                area.tag_redraw()  # the panel's progress bar
         if not thread.done:
             return {"PASS_THROUGH"}
         self._end(context)
@@ -93,9 +98,11 @@ class PBGI_OT_bake(bpy.types.Operator):
         except Exception as exc:
             return self._failed(exc)
         _report_messages(self, report)
+        state.set_last_report(report)
         return {"FINISHED"}
 
     def _end(self, context) -> None:
+        state.set_running(None)
         wm = context.window_manager
         if getattr(self, "_timer", None) is not None:
             wm.event_timer_remove(self._timer)

@@ -1,44 +1,80 @@
-"""The Render properties panel: settings plus Bake and Clear buttons (kept simple for now)."""
+"""The Render properties panel: Bake and Clear buttons, the running bake's progress, what the
+last bake did, and the settings in sub-panels (Output, Quality, Device, Advanced).
+
+Sub-panels come from one mixin (`bl_parent_id`), every property is drawn with
+`use_property_split`, and settings that do not apply are greyed out rather than hidden.
+"""
 
 from __future__ import annotations
 
 import bpy
 
-from . import properties
+from . import properties, state
 
 
-class PBGI_PT_bake(bpy.types.Panel):
-    """pbgi settings and buttons in Properties > Render, under every render engine."""
-
-    bl_idname = "PBGI_PT_bake"
-    bl_label = "PBGI Bake"
+class _PBGIPanel:
     bl_space_type = "PROPERTIES"
     bl_region_type = "WINDOW"
     bl_context = "render"
-    bl_options = {"DEFAULT_CLOSED"}
 
     @classmethod
     def poll(cls, context) -> bool:
         return context.scene is not None and hasattr(context.scene, "pbgi")
 
-    def draw(self, context) -> None:
+    def _layout(self):
         layout = self.layout
         layout.use_property_split = True
         layout.use_property_decorate = False
-        settings = context.scene.pbgi
+        return layout
 
+
+class PBGI_PT_bake(_PBGIPanel, bpy.types.Panel):
+    """pbgi in Properties > Render, under every render engine."""
+
+    bl_idname = "PBGI_PT_bake"
+    bl_label = "PBGI Bake"
+
+    def draw(self, context) -> None:
+        layout = self._layout()
         problem = properties.opencl_problem()
         if problem:
             box = layout.box()
             box.label(text="No OpenCL device: pbgi cannot bake here", icon="ERROR")
             box.label(text=problem)
 
+        running = state.running_bake()
         row = layout.row(align=True)
         row.scale_y = 1.4
-        row.enabled = problem is None
+        row.enabled = problem is None and running is None
         row.operator("pbgi.bake", icon="RENDER_STILL")
-        layout.operator("pbgi.clear", icon="TRASH")
+        row = layout.row()
+        row.enabled = running is None
+        row.operator("pbgi.clear", icon="TRASH")
+        if running is not None:
+            layout.progress(factor=running.fraction, type="BAR", text=running.status_text())
 
+        report = state.last_report()
+        if report is not None:
+            box = layout.box()
+            col = box.column(align=True)
+            stats = report.stats
+            col.label(text=f"Last bake: {len(report.baked)} object(s) in "
+                           f"{report.seconds:.1f} s", icon="INFO")
+            col.label(text=f"Device: {stats.get('device', '?')}")
+            col.label(text=f"{stats.get('surfels', 0)} surfels, "
+                           f"{stats.get('receivers', 0)} receivers")
+            for stage, seconds in stats.get("seconds", {}).items():
+                col.label(text=f"{stage}: {seconds:.2f} s")
+
+
+class PBGI_PT_output(_PBGIPanel, bpy.types.Panel):
+    bl_idname = "PBGI_PT_output"
+    bl_label = "Output"
+    bl_parent_id = "PBGI_PT_bake"
+
+    def draw(self, context) -> None:
+        layout = self._layout()
+        settings = context.scene.pbgi
         layout.prop(settings, "target")
         col = layout.column(heading="Passes", align=True)
         col.prop(settings, "use_pass_direct")
@@ -48,32 +84,70 @@ class PBGI_PT_bake(bpy.types.Panel):
         sub.active = settings.use_pass_indirect
         sub.prop(settings, "bounces")
 
+        vertex = settings.target == "VERTEX_COLORS"
         col = layout.column()
-        if settings.target == "VERTEX_COLORS":
-            col.prop(settings, "attribute_name")
-            col.prop(settings, "attribute_domain")
-        else:
-            col.prop(settings, "image_size")
-            col.prop(settings, "margin")
-            col.prop(settings, "uv_layer")
-        col.prop(settings, "selected_only")
-        col.prop(settings, "overwrite")
+        col.active = vertex
+        col.prop(settings, "attribute_name")
+        col.prop(settings, "attribute_domain")
+        col = layout.column()
+        col.active = not vertex
+        col.prop(settings, "image_size")
+        col.prop(settings, "margin")
+        col.prop(settings, "uv_layer")
+        layout.prop(settings, "selected_only")
 
+
+class PBGI_PT_quality(_PBGIPanel, bpy.types.Panel):
+    bl_idname = "PBGI_PT_quality"
+    bl_label = "Quality"
+    bl_parent_id = "PBGI_PT_bake"
+
+    def draw(self, context) -> None:
+        layout = self._layout()
+        settings = context.scene.pbgi
+        layout.prop(settings, "max_solid_angle")
+        layout.prop(settings, "surfel_size")
+        sub = layout.column()
+        sub.active = settings.surfel_size == 0.0
+        sub.prop(settings, "surfel_budget")
+        layout.prop(settings, "raster_resolution")
         col = layout.column()
-        col.prop(settings, "max_solid_angle")
-        col.prop(settings, "device")
-        col.separator()
-        col.label(text="Advanced")
-        col.prop(settings, "surfel_budget")
-        col.prop(settings, "surfel_size")
-        col.prop(settings, "raster_resolution")
+        col.active = settings.use_pass_direct or settings.use_pass_indirect
         col.prop(settings, "light_samples")
         col.prop(settings, "world_samples")
-        col.prop(settings, "traversal")
-        col.prop(settings, "use_reorder")
-        sub = col.column()
+
+
+class PBGI_PT_device(_PBGIPanel, bpy.types.Panel):
+    bl_idname = "PBGI_PT_device"
+    bl_label = "Device"
+    bl_parent_id = "PBGI_PT_bake"
+
+    def draw(self, context) -> None:
+        layout = self._layout()
+        settings = context.scene.pbgi
+        layout.prop(settings, "device")
+        report = state.last_report()
+        if report is not None:
+            layout.label(text=f"Last used: {report.stats.get('device', '?')}")
+            for failure in report.stats.get("failed_devices", []):
+                layout.label(text=f"Failed: {failure.splitlines()[0]}", icon="ERROR")
+
+
+class PBGI_PT_advanced(_PBGIPanel, bpy.types.Panel):
+    bl_idname = "PBGI_PT_advanced"
+    bl_label = "Advanced"
+    bl_parent_id = "PBGI_PT_bake"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context) -> None:
+        layout = self._layout()
+        settings = context.scene.pbgi
+        layout.prop(settings, "overwrite")
+        layout.prop(settings, "traversal")
+        layout.prop(settings, "use_reorder")
+        sub = layout.column()
         sub.active = settings.use_reorder
         sub.prop(settings, "reorder_method")
 
 
-classes = (PBGI_PT_bake,)
+classes = (PBGI_PT_bake, PBGI_PT_output, PBGI_PT_quality, PBGI_PT_device, PBGI_PT_advanced)

@@ -279,6 +279,10 @@ class _RecordingLayout:
     def label(self, **_kwargs):
         pass
 
+    def progress(self, factor=0.0, **_kwargs):
+        assert 0.0 <= factor <= 1.0
+        self.log.append("progress")
+
     def separator(self, **_kwargs):
         pass
 
@@ -289,17 +293,43 @@ class _RecordingLayout:
 
 
 @pytest.mark.parametrize("target", ["VERTEX_COLORS", "IMAGE_TEXTURES"])
-def test_panel_draws(pbgi_registered, target):
-    from addon.blender.panel import PBGI_PT_bake
+@pytest.mark.parametrize("indirect", [True, False])
+@pytest.mark.parametrize("reorder", [True, False])
+@pytest.mark.parametrize("running", [False, True])
+def test_panel_draws(pbgi_registered, target, indirect, reorder, running):
+    """Every panel and sub-panel draws for every combination of the settings that change what
+    they show, with and without a bake running and a last report."""
+    from addon.blender import panel, state
+    from addon.blender.bake_scene import BakeReport
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
-    bpy.context.scene.pbgi.target = target
+    settings = bpy.context.scene.pbgi
+    settings.target = target
+    settings.use_pass_indirect = indirect
+    settings.use_pass_direct = not indirect
+    settings.use_reorder = reorder
+    fake_thread = type("Running", (), {"fraction": 0.4, "status_text": lambda self: "x"})()
+    state.set_running(fake_thread if running else None)
+    state.set_last_report(BakeReport(baked=["Floor"], messages=[], seconds=1.0, stats={
+        "device": "dev", "surfels": 10, "receivers": 5, "seconds": {"tree": 0.1},
+        "failed_devices": ["gpu: gone"]}) if running else None)
     log = []
-    panel = type("PanelStandIn", (), {"layout": _RecordingLayout(log)})()
-    PBGI_PT_bake.draw(panel, bpy.context)
+    try:
+        for cls in panel.classes:
+            stand_in = type("PanelStandIn", (), {"layout": _RecordingLayout(log),
+                                                 "_layout": cls._layout})()
+            assert cls.poll(bpy.context)
+            cls.draw(stand_in, bpy.context)
+    finally:
+        state.set_running(None)
+        state.set_last_report(None)
     assert "pbgi.bake" in log and "pbgi.clear" in log
-    assert ("attribute_name" in log) == (target == "VERTEX_COLORS")
-    assert ("image_size" in log) == (target == "IMAGE_TEXTURES")
+    assert "attribute_name" in log and "image_size" in log  # both shown, one greyed out
+    assert ("progress" in log) == running
+    drawn = set(log)
+    from addon.blender.properties import SETTING_NAMES
+
+    assert set(SETTING_NAMES) <= drawn, set(SETTING_NAMES) - drawn
 
 
 def test_nan_vertices_are_not_baked(red_box_scene):
