@@ -18,6 +18,13 @@ def _cli_command(argv: list[str]) -> int:
     return cli.main(argv, prog="blender -b -c pbgi_bake")
 
 
+def _render_menu(self, context) -> None:
+    """Render menu entries: also what makes the operators findable with F3 search."""
+    self.layout.separator()
+    self.layout.operator("pbgi.bake", icon="RENDER_STILL")
+    self.layout.operator("pbgi.clear", icon="TRASH")
+
+
 def register() -> None:
     """Register classes and `Scene.pbgi`, and the `pbgi_bake` command (`blender -c`)."""
     global _REGISTERED
@@ -26,6 +33,9 @@ def register() -> None:
     properties.register()
     for cls in operators.classes + panel.classes:
         bpy.utils.register_class(cls)
+    menu = getattr(bpy.types, "TOPBAR_MT_render", None)
+    if menu is not None:
+        menu.append(_render_menu)
     register_cli = getattr(bpy.utils, "register_cli_command", None)
     if register_cli is not None:
         try:
@@ -45,6 +55,9 @@ def unregister() -> None:
         handle = _CLI_HANDLES.pop()
         if unregister_cli is not None:
             unregister_cli(handle)
+    menu = getattr(bpy.types, "TOPBAR_MT_render", None)
+    if menu is not None:
+        menu.remove(_render_menu)
     for cls in reversed(operators.classes + panel.classes):
         bpy.utils.unregister_class(cls)
     properties.unregister()

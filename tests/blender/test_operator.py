@@ -339,3 +339,14 @@ def test_nan_vertices_are_not_baked(red_box_scene):
     assert report.baked == ["Floor"]
     assert any("'RedCube'" in m and "NaN" in m for m in report.messages)
     assert "PBGI" not in cube.data.color_attributes
+
+
+def test_render_menu_lists_the_operators(pbgi_registered):
+    """The Render menu holds Bake and Clear, which also puts them in F3 search."""
+    from addon.blender import _render_menu
+
+    log = []
+    stand_in = type("MenuStandIn", (), {"layout": _RecordingLayout(log)})()
+    _render_menu(stand_in, bpy.context)
+    assert log == ["pbgi.bake", "pbgi.clear"]
+    assert _render_menu in getattr(bpy.types.TOPBAR_MT_render, "_dyn_ui_initialize")()
