@@ -349,4 +349,4 @@ def test_render_menu_lists_the_operators(pbgi_registered):
     stand_in = type("MenuStandIn", (), {"layout": _RecordingLayout(log)})()
     _render_menu(stand_in, bpy.context)
     assert log == ["pbgi.bake", "pbgi.clear"]
-    assert _render_menu in getattr(bpy.types.TOPBAR_MT_render, "_dyn_ui_initialize")()
+    assert _render_menu in bpy.types.TOPBAR_MT_render._dyn_ui_initialize()
