@@ -113,3 +113,37 @@ def test_clear_removes_exactly_pbgi_attributes(cube):
     assert before - after == {"Ours", "Ours2"}
     assert "Theirs" in after
     assert writeback.OWNED_PROPERTY not in mesh
+
+
+def test_saved_and_reopened_bake_keeps_its_values(tmp_path, pbgi_registered):
+    """Data safety: the baked attribute is saved with the .blend and reads back bit for bit,
+    still marked as pbgi's (so a later bake may replace it and `pbgi.clear` removes it)."""
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.ops.mesh.primitive_plane_add(size=4.0)
+    bpy.ops.mesh.primitive_cube_add(size=1.0, location=(0.0, 0.0, 0.5))
+    bpy.ops.object.light_add(type="POINT", location=(1.0, -1.0, 3.0))
+    bpy.context.scene.pbgi.surfel_budget = 2000
+    assert bpy.ops.pbgi.bake() == {"FINISHED"}
+
+    def values():
+        out = {}
+        for obj in bpy.context.scene.objects:
+            if obj.type == "MESH":
+                attr = obj.data.color_attributes["PBGI"]
+                v = np.zeros(len(attr.data) * 4, np.float32)
+                attr.data.foreach_get("color", v)
+                out[obj.name] = v
+        return out
+
+    before = values()
+    path = str(tmp_path / "baked.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    after = values()
+    assert before.keys() == after.keys()
+    for name in before:
+        np.testing.assert_array_equal(after[name], before[name])
+    assert bpy.ops.pbgi.clear() == {"FINISHED"}
+    assert all("PBGI" not in o.data.color_attributes
+               for o in bpy.context.scene.objects if o.type == "MESH")
