@@ -122,18 +122,19 @@ def box(name, size, location, angle_deg, material, quads=BOX_QUADS):
                        rotation=(0, 0, math.radians(angle_deg)), merge=True)
 
 
-def black_world(scene):
+def black_world(scene, color=(0.0, 0.0, 0.0), strength=1.0):
+    """World = one Background node of the given color (black by default) and strength."""
     world = bpy.data.worlds.new("World")
     use_nodes(world)
     nodes = world.node_tree.nodes
     nodes.clear()
     bg = nodes.new("ShaderNodeBackground")
-    bg.inputs["Color"].default_value = (0.0, 0.0, 0.0, 1.0)
-    bg.inputs["Strength"].default_value = 1.0
+    bg.inputs["Color"].default_value = (*color, 1.0)
+    bg.inputs["Strength"].default_value = strength
     out = nodes.new("ShaderNodeOutputWorld")
     out.location = (300, 0)
     world.node_tree.links.new(bg.outputs["Background"], out.inputs["Surface"])
-    world.color = (0.0, 0.0, 0.0)
+    world.color = color
     scene.world = world
     return world
 

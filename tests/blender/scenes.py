@@ -24,16 +24,24 @@ Run this file directly to build one scene and save it for a look:
 import importlib.util
 import math
 import sys
-import warnings
 from pathlib import Path
 
 import bpy  # first: with the bpy module, bmesh and mathutils exist only after it
-import bmesh
 from mathutils import Vector
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 CORNELL_BLEND = REPO_ROOT / "sample_blends" / "cornell_box.blend"
 CORNELL_SCRIPT = REPO_ROOT / "sample_blends" / "make_cornell_box.py"
+
+# The sample scene's script also provides the basic builders every scene here shares.
+_spec = importlib.util.spec_from_file_location("make_cornell_box", CORNELL_SCRIPT)
+cornell_script = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(cornell_script)
+use_nodes = cornell_script.use_nodes
+black_world = cornell_script.black_world
+diffuse_material = cornell_script.diffuse_material
+grid_verts_faces = cornell_script.grid_verts_faces
+mesh_object = cornell_script.mesh_object
 
 CORNELL_OBJECTS = ("BackWall", "Ceiling", "Floor", "LeftWall", "RightWall", "ShortBox", "TallBox")
 
@@ -63,29 +71,6 @@ LIGHT_SCENES = {
 # Session, materials, meshes
 
 
-def _use_nodes(id_block):
-    """Turn on node shading (always on from Blender 5.0, where the flag is deprecated)."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", DeprecationWarning)
-        id_block.use_nodes = True
-
-
-def black_world(scene, color=(0.0, 0.0, 0.0), strength=1.0):
-    """World = one Background node of the given color and strength."""
-    world = bpy.data.worlds.new("World")
-    _use_nodes(world)
-    nodes = world.node_tree.nodes
-    nodes.clear()
-    bg = nodes.new("ShaderNodeBackground")
-    bg.inputs["Color"].default_value = (*color, 1.0)
-    bg.inputs["Strength"].default_value = strength
-    out = nodes.new("ShaderNodeOutputWorld")
-    world.node_tree.links.new(bg.outputs["Background"], out.inputs["Surface"])
-    world.color = color
-    scene.world = world
-    return world
-
-
 def reset_session():
     """Empty factory session with Cycles, a black world and modest default sampling."""
     bpy.ops.wm.read_factory_settings(use_empty=True)
@@ -98,23 +83,11 @@ def reset_session():
 
 def _material(name, shader_builder):
     mat = bpy.data.materials.new(name)
-    _use_nodes(mat)
+    use_nodes(mat)
     tree = mat.node_tree
     tree.nodes.clear()
     out = tree.nodes.new("ShaderNodeOutputMaterial")
     tree.links.new(shader_builder(tree), out.inputs["Surface"])
-    return mat
-
-
-def diffuse_material(name, color):
-    """Diffuse BSDF of constant color (roughness 0) -> Material Output."""
-    def build(tree):
-        bsdf = tree.nodes.new("ShaderNodeBsdfDiffuse")
-        bsdf.inputs["Color"].default_value = (*color, 1.0)
-        bsdf.inputs["Roughness"].default_value = 0.0
-        return bsdf.outputs["BSDF"]
-    mat = _material(name, build)
-    mat.diffuse_color = (*color, 1.0)
     return mat
 
 
@@ -183,19 +156,6 @@ def principled_material(name, **inputs):
     return _material(name, build)
 
 
-def grid_verts_faces(origin, u, v, nu, nv):
-    """Vertices and quads of the parallelogram grid origin + s*u + t*v (s, t in [0, 1]); quads
-    wind so that their normal is u x v."""
-    origin, u, v = Vector(origin), Vector(u), Vector(v)
-    verts = [origin + u * (i / nu) + v * (j / nv) for j in range(nv + 1) for i in range(nu + 1)]
-    faces = []
-    for j in range(nv):
-        for i in range(nu):
-            a = j * (nu + 1) + i
-            faces.append((a, a + 1, a + nu + 2, a + nu + 1))
-    return verts, faces
-
-
 def disk_verts_faces(radius, segments, rings):
     """A disk in the local XY plane facing +z: a center vertex, `rings` equally spaced rings of
     `segments` vertices, a triangle fan around the center and quads outside."""
@@ -214,27 +174,6 @@ def disk_verts_faces(radius, segments, rings):
         for s in range(segments):
             faces.append((idx(r, s), idx(r + 1, s), idx(r + 1, s + 1), idx(r, s + 1)))
     return verts, faces
-
-
-def mesh_object(name, verts, faces, material, location=(0.0, 0.0, 0.0),
-                rotation=(0.0, 0.0, 0.0), merge=False):
-    """Link a flat-shaded mesh object built from local-space verts/faces with one material."""
-    mesh = bpy.data.meshes.new(name)
-    mesh.from_pydata([tuple(p) for p in verts], [], faces)
-    if merge:
-        bm = bmesh.new()
-        bm.from_mesh(mesh)
-        bmesh.ops.remove_doubles(bm, verts=bm.verts, dist=1e-6)
-        bm.to_mesh(mesh)
-        bm.free()
-    mesh.shade_flat()
-    mesh.materials.append(material)
-    mesh.validate()
-    obj = bpy.data.objects.new(name, mesh)
-    obj.location = location
-    obj.rotation_euler = rotation
-    bpy.context.scene.collection.objects.link(obj)
-    return obj
 
 
 def receiver_plane(name="Plane", size=2.0, subdivisions=16, albedo=0.8, material=None):
@@ -298,10 +237,7 @@ def cornell_box():
     if CORNELL_BLEND.exists():
         bpy.ops.wm.open_mainfile(filepath=str(CORNELL_BLEND), load_ui=False)
     else:
-        spec = importlib.util.spec_from_file_location("make_cornell_box", CORNELL_SCRIPT)
-        module = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(module)
-        module.build()
+        cornell_script.build()
     return mesh_objects(CORNELL_OBJECTS)
 
 
