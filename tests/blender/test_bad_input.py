@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from addon.blender import operators, writeback
+from scenes import diffuse_material
 
 OFFSET = (6.0e5, -8.0e5, 0.0)  # 1e6 from the origin; float32-exact to 1/16 at this size
 
@@ -35,23 +36,12 @@ def reports(monkeypatch):
     return seen
 
 
-def _material(name, color):
-    mat = bpy.data.materials.new(name)
-    nodes, links = mat.node_tree.nodes, mat.node_tree.links
-    nodes.clear()
-    diffuse = nodes.new("ShaderNodeBsdfDiffuse")
-    diffuse.inputs["Color"].default_value = (*color, 1.0)
-    out = nodes.new("ShaderNodeOutputMaterial")
-    links.new(diffuse.outputs[0], out.inputs["Surface"])
-    return mat
-
-
 def _floor(name="Floor", location=(0.0, 0.0, 0.0)):
     bpy.ops.mesh.primitive_grid_add(x_subdivisions=8, y_subdivisions=8, size=4.0,
                                     location=location)
     obj = bpy.context.object
     obj.name = name
-    obj.data.materials.append(_material("White", (0.8, 0.8, 0.8)))
+    obj.data.materials.append(diffuse_material("White", (0.8, 0.8, 0.8)))
     return obj
 
 
@@ -59,7 +49,7 @@ def _cube(name, location, size=1.0, color=(0.9, 0.05, 0.05)):
     bpy.ops.mesh.primitive_cube_add(size=size, location=location)
     obj = bpy.context.object
     obj.name = name
-    obj.data.materials.append(_material(name + "Mat", color))
+    obj.data.materials.append(diffuse_material(name + "Mat", color))
     return obj
 
 

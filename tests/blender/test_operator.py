@@ -10,17 +10,7 @@ from addon.blender import writeback
 from addon.blender.bake_scene import bake_scene
 from addon.core import bake as core_bake
 from addon.core.errors import BakeCancelled, DeviceError, PbgiError
-
-
-def _material(name, color):
-    mat = bpy.data.materials.new(name)
-    nodes, links = mat.node_tree.nodes, mat.node_tree.links
-    nodes.clear()
-    diffuse = nodes.new("ShaderNodeBsdfDiffuse")
-    diffuse.inputs["Color"].default_value = (*color, 1.0)
-    out = nodes.new("ShaderNodeOutputMaterial")
-    links.new(diffuse.outputs[0], out.inputs["Surface"])
-    return mat
+from scenes import diffuse_material
 
 
 @pytest.fixture
@@ -29,11 +19,11 @@ def red_box_scene(fresh_scene):
     bpy.ops.mesh.primitive_grid_add(x_subdivisions=8, y_subdivisions=8, size=4.0)
     floor = bpy.context.object
     floor.name = "Floor"
-    floor.data.materials.append(_material("White", (0.8, 0.8, 0.8)))
+    floor.data.materials.append(diffuse_material("White", (0.8, 0.8, 0.8)))
     bpy.ops.mesh.primitive_cube_add(size=1.0, location=(0.0, 0.0, 0.5))
     cube = bpy.context.object
     cube.name = "RedCube"
-    cube.data.materials.append(_material("Red", (0.9, 0.05, 0.05)))
+    cube.data.materials.append(diffuse_material("Red", (0.9, 0.05, 0.05)))
     bpy.ops.object.light_add(type="POINT", location=(1.5, -1.0, 3.0))
     bpy.context.object.data.energy = 500.0
     return fresh_scene
