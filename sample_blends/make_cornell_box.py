@@ -72,6 +72,17 @@ def grid_verts_faces(origin, u, v, nu, nv):
     return verts, faces
 
 
+def grids_verts_faces(spec, quads):
+    """One vertex/face list from several quads x quads grids, each (origin, u, v)."""
+    verts, faces = [], []
+    for origin, u, v in spec:
+        fv, ff = grid_verts_faces(origin, u, v, quads, quads)
+        base = len(verts)
+        verts += fv
+        faces += [tuple(base + k for k in f) for f in ff]
+    return verts, faces
+
+
 def mesh_object(name, verts, faces, material, location=(0, 0, 0), rotation=(0, 0, 0),
                 merge=False, collection=None):
     """A mesh object from local-space verts/faces, flat shaded, with one material."""
@@ -112,12 +123,7 @@ def box(name, size, location, angle_deg, material, quads=BOX_QUADS):
         ((x0, y0, 0), (sx, 0, 0), (0, 0, sz)),     # -y
         ((x0, y1, 0), (0, 0, sz), (sx, 0, 0)),     # +y
     ]
-    verts, faces = [], []
-    for origin, u, v in faces_spec:
-        fv, ff = grid_verts_faces(origin, u, v, quads, quads)
-        base = len(verts)
-        verts += fv
-        faces += [tuple(base + k for k in f) for f in ff]
+    verts, faces = grids_verts_faces(faces_spec, quads)
     return mesh_object(name, verts, faces, material, location=location,
                        rotation=(0, 0, math.radians(angle_deg)), merge=True)
 

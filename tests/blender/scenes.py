@@ -41,6 +41,7 @@ use_nodes = cornell_script.use_nodes
 black_world = cornell_script.black_world
 diffuse_material = cornell_script.diffuse_material
 grid_verts_faces = cornell_script.grid_verts_faces
+grids_verts_faces = cornell_script.grids_verts_faces
 mesh_object = cornell_script.mesh_object
 
 CORNELL_OBJECTS = ("BackWall", "Ceiling", "Floor", "LeftWall", "RightWall", "ShortBox", "TallBox")
@@ -329,12 +330,7 @@ def furnace_box(size=2.0, quads=8, albedo=0.5, emission=1.0):
         ((-h, -h, -h), (0, s, 0), (0, 0, s)),   # x = -h, normal +x
         ((h, -h, -h), (0, 0, s), (0, s, 0)),    # x = +h, normal -x
     ]
-    verts, faces = [], []
-    for origin, u, v in faces_spec:
-        fv, ff = grid_verts_faces(origin, u, v, quads, quads)
-        base = len(verts)
-        verts += fv
-        faces += [tuple(base + k for k in f) for f in ff]
+    verts, faces = grids_verts_faces(faces_spec, quads)
     mat = diffuse_emission_material("Furnace", (albedo, albedo, albedo), strength=emission)
     return [mesh_object("Furnace", verts, faces, mat, merge=True)]
 
