@@ -135,18 +135,7 @@ inline int node_test(const pbgi_node *nd, float3 x, float3 N, float max_solid_an
     *dist = sqrt(dist2);
     *w = -dv / *dist;
     sh_basis(*w, y);
-    /* The sh_area coefficients are read from the private copy. */
-    float e = nd->sh_area[0] * y[0];
-    for (int k = 4; k < 9; ++k)
-        e += nd->sh_area[k] * y[k];
-    e *= 2.0f;
-    float3 v = vload3(0, nd->area_vector);
-    float m = length(v);
-    if (m > 0.0f) {
-        float u = dot(v, *w);
-        e += fabs(u) - 2.0f * (0.25f * m + 0.15625f * (3.0f * u * u / m - m));
-    }
-    *area = e; /* two-sided projected area, as sh_eval_two_sided */
+    *area = sh_eval_two_sided(y, nd->sh_area, vload3(0, nd->area_vector), *w);
 #if PBGI_COMPLETENESS
     *area = fmax(*area, 1e-30f);
 #endif
@@ -161,27 +150,15 @@ inline int node_test(const pbgi_node *nd, float3 x, float3 N, float max_solid_an
     return NODE_OPEN;
 }
 
-/* The lobe-corrected SH of one channel of node power (9 SH + 3 vector), any source. */
-inline float power_eval(const float *y, const float *pw, float3 w)
-{
-    float e = 0.0f;
-    for (int k = 0; k < 9; ++k)
-        e += pw[k] * y[k];
-    float3 v = (float3)(pw[9], pw[10], pw[11]);
-    float m = length(v);
-    if (m > 0.0f) {
-        float u = dot(v, w);
-        e += fmax(u, 0.0f) - (0.25f * m + 0.5f * u + 0.15625f * (3.0f * u * u / m - m));
-    }
-    return e;
-}
-
 inline void node_splat(raster_cube *rc, const float *power, const float *y, float3 w, float area,
                        float omega, float dist, float3 he, float3 T, float3 B, float3 N,
                        __constant const float *pixel_solid_angle)
 {
-    float3 pc = (float3)(power_eval(y, power, w), power_eval(y, power + PBGI_POWER_TERMS, w),
-                         power_eval(y, power + 2 * PBGI_POWER_TERMS, w));
+    /* Per channel: 9 SH coefficients of power, then its power vector (records.h). */
+    const float *r = power, *g = power + PBGI_POWER_TERMS, *b = power + 2 * PBGI_POWER_TERMS;
+    float3 pc = (float3)(sh_eval_lobe(y, r, vload3(0, r + 9), w),
+                         sh_eval_lobe(y, g, vload3(0, g + 9), w),
+                         sh_eval_lobe(y, b, vload3(0, b + 9), w));
     float3 u = (float3)(-dot(w, T), -dot(w, B), -dot(w, N));
     if (u.z > 0.0f)
         splat_square(rc, u, omega, fmax(pc, 0.0f) / area, dist, dot(fabs(w), he),

@@ -21,7 +21,7 @@ inline void sh_basis(float3 d, float *y)
  * band-0..2 projection of the clamped cosine lobe |v| max(0, v^ . w). For a flat cluster the SH
  * terms equal band2 and the result is the exact max(0, v . w), without the +6% ringing of a
  * band-2 clamped cosine at its peak; for a closed cluster (v = 0) it is plain SH. */
-inline float sh_eval_lobe(const float *y, __global const float *c, float3 v, float3 w)
+inline float sh_eval_lobe(const float *y, const float *c, float3 v, float3 w)
 {
     float e = 0.0f;
     for (int k = 0; k < 9; ++k)
@@ -38,7 +38,7 @@ inline float sh_eval_lobe(const float *y, __global const float *c, float3 v, flo
  * the SH of |x| has only even bands and that of x only band 1, so doubling bands 0 and 2 gives
  * the two-sided SH; the dominant lobe is corrected exactly as in sh_eval_lobe. Back faces do not
  * shine toward the viewer but they do hide what lies behind them: coverage uses this area. */
-inline float sh_eval_two_sided(const float *y, __global const float *c, float3 v, float3 w)
+inline float sh_eval_two_sided(const float *y, const float *c, float3 v, float3 w)
 {
     float e = c[0] * y[0];
     for (int k = 4; k < 9; ++k)
