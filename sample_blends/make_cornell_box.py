@@ -9,7 +9,8 @@ Layout (metres, Z up): x in [-1, 1] (red wall at x = -1, green wall at x = +1), 
 is its own mesh object, a 16 x 16 quad grid whose normal faces into the box; the two boxes have
 4 x 4 quads per face (no bottom face) with merged vertices and flat shading. One square area
 light of 0.5 m points down from just below the ceiling. Every material is a single Diffuse BSDF
-with a constant color; the world is black. Cycles is the render engine and the camera looks into
+with a constant color; the world is black. Every mesh has a UV map "UVMap": a wall's grid
+fills the unit square, a box's five faces are five islands of a 3 x 2 atlas. Cycles is the render engine and the camera looks into
 the open front.
 """
 
@@ -72,6 +73,35 @@ def grid_verts_faces(origin, u, v, nu, nv):
     return verts, faces
 
 
+def grid_face_uvs(nu, nv, cell=(0.0, 0.0, 1.0, 1.0)):
+    """Per-face corner UVs of a grid from `grid_verts_faces`, mapped onto the UV rectangle
+    `cell` = (u0, v0, u1, v1): the grid's (s, t) parameters become (u, v)."""
+    u0, v0, u1, v1 = cell
+    uvs = []
+    for j in range(nv):
+        for i in range(nu):
+            corners = [(i, j), (i + 1, j), (i + 1, j + 1), (i, j + 1)]
+            uvs.append([(u0 + (u1 - u0) * a / nu, v0 + (v1 - v0) * b / nv) for a, b in corners])
+    return uvs
+
+
+def atlas_cells(count, columns=3, padding=0.02):
+    """`count` UV rectangles laid out row by row in a `columns`-wide atlas, each shrunk by
+    `padding` on every side so islands do not touch (texture bakes need a gap for margin)."""
+    rows = (count + columns - 1) // columns
+    w, h = 1.0 / columns, 1.0 / rows
+    return [(c * w + padding, r * h + padding, (c + 1) * w - padding, (r + 1) * h - padding)
+            for r, c in ((k // columns, k % columns) for k in range(count))]
+
+
+def grids_face_uvs(count, quads):
+    """Per-face corner UVs for `grids_verts_faces` of `count` grids: one atlas island each."""
+    uvs = []
+    for cell in atlas_cells(count):
+        uvs += grid_face_uvs(quads, quads, cell)
+    return uvs
+
+
 def grids_verts_faces(spec, quads):
     """One vertex/face list from several quads x quads grids, each (origin, u, v)."""
     verts, faces = [], []
@@ -84,10 +114,15 @@ def grids_verts_faces(spec, quads):
 
 
 def mesh_object(name, verts, faces, material, location=(0, 0, 0), rotation=(0, 0, 0),
-                merge=False, collection=None):
-    """A mesh object from local-space verts/faces, flat shaded, with one material."""
+                merge=False, collection=None, uvs=None):
+    """A mesh object from local-space verts/faces, flat shaded, with one material; `uvs`
+    (per face, one (u, v) per corner) becomes its UV map "UVMap"."""
     mesh = bpy.data.meshes.new(name)
     mesh.from_pydata([tuple(p) for p in verts], [], faces)
+    if uvs is not None:
+        layer = mesh.uv_layers.new(name="UVMap")
+        flat = [c for face in uvs for uv in face for c in uv]
+        layer.data.foreach_set("uv", flat)
     if merge:
         bm = bmesh.new()
         bm.from_mesh(mesh)
@@ -108,7 +143,8 @@ def wall(name, origin, u, v, material, quads=WALL_QUADS):
     """A wall whose object origin is its center (so the object has a real transform)."""
     verts, faces = grid_verts_faces(origin, u, v, quads, quads)
     center = Vector(origin) + Vector(u) / 2 + Vector(v) / 2
-    return mesh_object(name, [p - center for p in verts], faces, material, location=center)
+    return mesh_object(name, [p - center for p in verts], faces, material, location=center,
+                       uvs=grid_face_uvs(quads, quads))
 
 
 def box(name, size, location, angle_deg, material, quads=BOX_QUADS):
@@ -125,7 +161,8 @@ def box(name, size, location, angle_deg, material, quads=BOX_QUADS):
     ]
     verts, faces = grids_verts_faces(faces_spec, quads)
     return mesh_object(name, verts, faces, material, location=location,
-                       rotation=(0, 0, math.radians(angle_deg)), merge=True)
+                       rotation=(0, 0, math.radians(angle_deg)), merge=True,
+                       uvs=grids_face_uvs(len(faces_spec), quads))
 
 
 def black_world(scene, color=(0.0, 0.0, 0.0), strength=1.0):

@@ -15,6 +15,8 @@ Builders
   radiance 1, z = 1, facing -z), both radius 1, 64 segments x 16 rings.
 - `furnace_box()`: a closed 2 m cube "Furnace" with inward normals, Add(Diffuse 0.5, Emission 1).
 - `principled_plane(**inputs)`: a plane "Plane" with one Principled BSDF.
+- `cornell_checker()`: the Cornell box whose left wall's Diffuse color comes from an Image
+  Texture of a packed 64 x 64 sRGB checker (`checker_image`), linear interpolation.
 - `set_cycles(scene, samples, seed, bounces)`: the Cycles settings every reference bake uses.
 
 Run this file directly to build one scene and save it for a look:
@@ -242,6 +244,49 @@ def cornell_box():
     return mesh_objects(CORNELL_OBJECTS)
 
 
+CHECKER_COLORS = ((0.85, 0.2, 0.1), (0.95, 0.9, 0.35))  # sRGB-encoded, as an artist paints
+
+
+def checker_image(name="Checker", size=64, squares=8, colors=CHECKER_COLORS):
+    """A packed byte image (sRGB color space) of `squares` x `squares` checker cells."""
+    import numpy as np
+
+    image = bpy.data.images.new(name, size, size, alpha=False, float_buffer=False)
+    image.colorspace_settings.name = "sRGB"  # first: changing it later drops the pixels
+    cell = (np.arange(size) * squares) // size
+    parity = (cell[:, None] + cell[None, :]) % 2  # [row y, column x]
+    rgba = np.ones((size, size, 4), np.float32)
+    rgba[..., :3] = np.where(parity[..., None] == 0, colors[0], colors[1])
+    image.pixels.foreach_set(rgba.ravel())
+    image.update()  # without it, pack() has no pixels to pack and leaves the image generated
+    image.pack()
+    return image
+
+
+def image_material(name, image, interpolation="Linear", extension="REPEAT"):
+    """Diffuse BSDF whose Color is an Image Texture node of `image` (default UV map)."""
+
+    def build(tree):
+        tex = tree.nodes.new("ShaderNodeTexImage")
+        tex.image = image
+        tex.interpolation = interpolation
+        tex.extension = extension
+        bsdf = tree.nodes.new("ShaderNodeBsdfDiffuse")
+        bsdf.inputs["Roughness"].default_value = 0.0
+        tree.links.new(tex.outputs["Color"], bsdf.inputs["Color"])
+        return bsdf.outputs["BSDF"]
+
+    return _material(name, build)
+
+
+def cornell_checker():
+    """The Cornell box with a checker image texture on the left wall (see `checker_image`)."""
+    objects = cornell_box()
+    wall = bpy.data.objects["LeftWall"]
+    wall.data.materials[0] = image_material("Checker", checker_image())
+    return objects
+
+
 def add_light(kind, name="Light", location=(0.0, 0.0, 1.0), rotation=(0.0, 0.0, 0.0),
               color=(1.0, 1.0, 1.0), **props):
     """Link a light object; `props` are set on the light datablock (energy, size, ...)."""
@@ -350,6 +395,7 @@ BUILDERS = {
     "coaxial_disks": coaxial_disks,
     "furnace_box": furnace_box,
     "principled_plane": principled_plane,
+    "cornell_checker": cornell_checker,
 }
 
 

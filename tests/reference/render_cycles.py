@@ -100,6 +100,55 @@ def bake_diffuse(objects, pass_filter, attribute=BAKE_ATTRIBUTE):
     return out, seconds
 
 
+def bake_diffuse_texture(objects, pass_filter, size, image_prefix="CyclesBake"):
+    """Cycles Diffuse bake of each of `objects` into a float image of `size` x `size` in its
+    active UV map, margin 0, one bake per object (materials are shared between objects, and
+    Cycles writes into the active Image Texture node of each material).
+
+    Returns ({object name: float32 (size, size, 4)}, seconds): rows bottom-up (row y holds
+    texel centers v = (y + 0.5) / size), alpha 1 where Cycles baked a texel (its center is
+    covered by a UV triangle), 0 elsewhere. Material node trees get a temporary Image Texture
+    node, removed again."""
+    view_layer = bpy.context.view_layer
+    bake = bpy.context.scene.render.bake
+    bake.target = "IMAGE_TEXTURES"
+    bake.use_selected_to_active = False
+    bake.use_clear = False
+    bake.margin = 0
+    out, seconds = {}, 0.0
+    for obj in objects:
+        image = bpy.data.images.new(f"{image_prefix}_{obj.name}", size, size, alpha=True,
+                                    float_buffer=True)
+        image.generated_color = (0.0, 0.0, 0.0, 0.0)
+        added = []
+        for slot in obj.material_slots:
+            tree = slot.material.node_tree
+            node = tree.nodes.new("ShaderNodeTexImage")
+            node.image = image
+            tree.nodes.active = node
+            added.append((tree, node))
+        for other in view_layer.objects:
+            other.select_set(False)
+        obj.select_set(True)
+        view_layer.objects.active = obj
+        start = time.perf_counter()
+        try:
+            result = bpy.ops.object.bake(type="DIFFUSE", pass_filter=set(pass_filter),
+                                         target="IMAGE_TEXTURES", margin=0, use_clear=False,
+                                         use_selected_to_active=False)
+        finally:
+            for tree, node in added:
+                tree.nodes.remove(node)
+        seconds += time.perf_counter() - start
+        if result != {"FINISHED"}:
+            raise RuntimeError(f"Cycles bake of {obj.name} returned {result}")
+        buf = np.empty(size * size * 4, np.float32)
+        image.pixels.foreach_get(buf)
+        out[obj.name] = buf.reshape(size, size, 4).copy()
+        bpy.data.images.remove(image)
+    return out, seconds
+
+
 def corner_geometry(obj):
     """World-space corner positions P (n, 3), unit corner normals N (n, 3) and corner area
     weights A (n,) (a third of each triangle's world area to each of its corners), float32, in
@@ -223,6 +272,8 @@ class Ref:
     params: dict = field(default_factory=dict)
     note: str = ""
     seeds: tuple = SEEDS          # Cycles seeds of half a and half b
+    image_size: int = 0           # > 0: a texture bake (see bake_diffuse_texture)
+    objects: tuple = ()           # texture bakes: only these objects (default: all built)
 
 
 def _references():
@@ -251,6 +302,13 @@ def _references():
         add(f"furnace_b{b}", scenes.furnace_box, ("INDIRECT",), b, 2048, "furnace_box",
             note=f"expected sum_k=1..{b} 0.5^k = {sum(0.5 ** k for k in range(1, b + 1))}")
     add("principled_color", None, ("COLOR",), 1, 16, "principled_plane")
+    # Texture bakes: 256 x 256 per object, two halves of 2048 samples (4096 together).
+    add("cornell_texture_b1", scenes.cornell_box, ("INDIRECT",), 1, 2048, "cornell_box",
+        image_size=256, note="every object into its own 256 x 256 image, margin 0")
+    add("checker_color", scenes.cornell_checker, ("COLOR",), 1, 16, "cornell_checker",
+        image_size=256, objects=("LeftWall",), note="COLOR pass of the checker-textured wall")
+    add("checker_floor_b1", scenes.cornell_checker, ("INDIRECT",), 1, 2048, "cornell_checker",
+        image_size=256, objects=("Floor",), note="floor lit by the checker wall's bleeding")
     return {r.name: r for r in refs}
 
 
@@ -264,7 +322,10 @@ def render_halves(ref, objects):
     seconds = []
     for label, seed in zip("ab", ref.seeds):
         scenes.set_cycles(scene, ref.samples, seed, ref.bounces)
-        values, dt = bake_diffuse(objects, ref.pass_filter)
+        if ref.image_size:
+            values, dt = bake_diffuse_texture(objects, ref.pass_filter, ref.image_size)
+        else:
+            values, dt = bake_diffuse(objects, ref.pass_filter)
         seconds.append(dt)
         for name, v in values.items():
             halves[name][label] = v
@@ -287,7 +348,30 @@ def base_meta(ref, seconds):
     }
 
 
+def render_texture_reference(ref):
+    """A texture bake: per object `<obj>/a`, `<obj>/b` float16 (size, size, 3) and
+    `<obj>/mask` bool (size, size), the texels Cycles baked (the same in both halves)."""
+    objects = ref.build()
+    if ref.objects:
+        objects = [o for o in objects if o.name in ref.objects]
+    scene = bpy.context.scene
+    halves, seconds = render_halves(ref, objects)
+    arrays = {}
+    for obj in objects:
+        a, b = halves[obj.name]["a"], halves[obj.name]["b"]
+        arrays[f"{obj.name}/a"] = a[..., :3].astype(np.float16)
+        arrays[f"{obj.name}/b"] = b[..., :3].astype(np.float16)
+        arrays[f"{obj.name}/mask"] = (a[..., 3] > 0) & (b[..., 3] > 0)
+    meta = base_meta(ref, seconds)
+    meta.update(scene_meta(scene, objects))
+    meta["cycles"] = cycles_meta(scene)
+    meta["image_size"] = ref.image_size
+    return arrays, meta
+
+
 def render_reference(ref):
+    if ref.image_size:
+        return render_texture_reference(ref)
     objects = ref.build()
     scene = bpy.context.scene
     halves, seconds = render_halves(ref, objects)
@@ -370,8 +454,13 @@ def save(name, arrays, meta):
 
 def summarize(arrays, meta):
     objs = meta["objects"]
-    a = np.concatenate([arrays[f"{o}/a"] for o in objs])
-    b = np.concatenate([arrays[f"{o}/b"] for o in objs])
+    if meta.get("image_size"):
+        a = np.concatenate([arrays[f"{o}/a"][arrays[f"{o}/mask"]] for o in objs])
+        b = np.concatenate([arrays[f"{o}/b"][arrays[f"{o}/mask"]] for o in objs])
+    else:
+        a = np.concatenate([arrays[f"{o}/a"] for o in objs])
+        b = np.concatenate([arrays[f"{o}/b"] for o in objs])
+    a, b = a.astype(np.float64), b.astype(np.float64)
     ref = 0.5 * (a + b)
     norm = np.linalg.norm(ref)
     floor = np.linalg.norm(a - b) / norm / 2.0 if norm > 0 else math.inf
