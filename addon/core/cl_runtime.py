@@ -105,6 +105,24 @@ def _pick(device: str | None):
     raise DeviceError(f"OpenCL device {device!r} not found; available: {names}")
 
 
+_KERNEL_CACHE_DIR: str | None = None
+
+
+def set_kernel_cache_dir(path: str | os.PathLike | None) -> None:
+    """Where pyopencl keeps built program binaries (None: pyopencl's default folder).
+
+    The Blender add-on passes its preference here (core reads no Blender settings). Drivers
+    that cache builds themselves (PoCL, NVIDIA) skip pyopencl's cache.
+    """
+    global _KERNEL_CACHE_DIR
+    _KERNEL_CACHE_DIR = os.fspath(path) if path else None
+
+
+def kernel_cache_dir() -> str | None:
+    """The folder set by `set_kernel_cache_dir`, or None."""
+    return _KERNEL_CACHE_DIR
+
+
 _INCLUDE = re.compile(r'^[ \t]*#[ \t]*include[ \t]*"([^"]+)"[ \t]*$', re.MULTILINE)
 
 
@@ -181,7 +199,8 @@ class Runtime:
                     if injected_fault("build", self.info):
                         raise RuntimeError("clBuildProgram failed: BUILD_PROGRAM_FAILURE "
                                            f"(injected by {FAULT_ENV})")
-                    prg = cl.Program(self.context, source).build(options=list(options))
+                    prg = cl.Program(self.context, source).build(
+                        options=list(options), cache_dir=_KERNEL_CACHE_DIR)
                 except Exception as exc:
                     raise DeviceError(
                         f"Building kernels/{filename} for {self.info.label} failed with options "
