@@ -166,6 +166,9 @@ class SceneArrays:
     - `world_color`: float32 (3,), constant background radiance.
     - `object_names`: tuple of str, for messages.
     - `material_names`: tuple of str, for messages.
+    - `albedo_maps`: `textures.AlbedoMaps` or None: materials whose albedo comes from an image
+      texture or a color attribute (their `material_albedo` row is then a mean, for messages
+      and summaries; surfels and receivers sample the map).
     """
 
     triangle_vertices: np.ndarray
@@ -178,6 +181,7 @@ class SceneArrays:
     triangle_object: np.ndarray | None = None
     object_names: tuple[str, ...] = ()
     material_names: tuple[str, ...] = ()
+    albedo_maps: object = None  # textures.AlbedoMaps (imported late: it imports this module)
 
     def __post_init__(self) -> None:
         tv = _as("triangle_vertices", self.triangle_vertices, np.float32, (-1, 3, 3))
@@ -209,6 +213,16 @@ class SceneArrays:
         mnames = tuple(self.material_names) or tuple(f"material{i}" for i in range(m))
         if not isinstance(self.lights, Lights):
             raise ValueError(f"lights: expected a Lights table, got {type(self.lights).__name__}")
+        if self.albedo_maps is not None:
+            from .textures import AlbedoMaps
+
+            maps = self.albedo_maps
+            if not isinstance(maps, AlbedoMaps):
+                raise ValueError(f"albedo_maps: expected AlbedoMaps, got {type(maps).__name__}")
+            if maps.triangle_uv.shape[0] != t or maps.material_source.shape[0] != m:
+                raise ValueError(f"albedo_maps: expected {t} triangles and {m} materials, got "
+                                 f"{maps.triangle_uv.shape[0]} and "
+                                 f"{maps.material_source.shape[0]}")
         for key, val in [("triangle_vertices", tv), ("triangle_normals", tn),
                          ("triangle_material", tm), ("material_albedo", albedo),
                          ("material_emission", emission), ("world_color", world),
@@ -232,19 +246,32 @@ class SceneArrays:
         v = self.triangle_vertices.reshape(-1, 3).astype(np.float64)
         return v.min(axis=0), v.max(axis=0)
 
+    def albedo_at(self, triangle, bary) -> np.ndarray:
+        """Diffuse albedo at barycentric points `bary` (float (N, 3)) of triangles `triangle`
+        (int (N,)), textures sampled. float32 (N, 3)."""
+        triangle = np.asarray(triangle, np.int64).reshape(-1)
+        if self.albedo_maps is None:
+            return self.material_albedo[self.triangle_material[triangle]]
+        return self.albedo_maps.albedo_at(triangle, bary, self.triangle_material,
+                                          self.material_albedo)
+
     def save_npz(self, path) -> None:
         """Write every array to one .npz (the GPU machine has no bpy: it bakes from these)."""
-        lights = {f"lights_{k}": getattr(self.lights, k) for k in LIGHT_ARRAYS}
+        extra = {f"lights_{k}": getattr(self.lights, k) for k in LIGHT_ARRAYS}
+        if self.albedo_maps is not None:
+            extra.update(self.albedo_maps.save_arrays())
         np.savez_compressed(
             path, triangle_vertices=self.triangle_vertices, triangle_normals=self.triangle_normals,
             triangle_material=self.triangle_material, material_albedo=self.material_albedo,
             material_emission=self.material_emission, world_color=self.world_color,
             triangle_object=self.triangle_object, object_names=np.array(self.object_names),
             material_names=np.array(self.material_names),
-            lights_name=np.array(self.lights.name), **lights)
+            lights_name=np.array(self.lights.name), **extra)
 
     @classmethod
     def load_npz(cls, path) -> SceneArrays:
+        from .textures import AlbedoMaps
+
         with np.load(path, allow_pickle=False) as f:
             lights = Lights(**{k[len("lights_"):]: f[k] for k in f.files
                                if k.startswith("lights_") and k != "lights_name"},
@@ -255,7 +282,8 @@ class SceneArrays:
                 material_emission=f["material_emission"], lights=lights,
                 world_color=f["world_color"], triangle_object=f["triangle_object"],
                 object_names=tuple(str(s) for s in f["object_names"]),
-                material_names=tuple(str(s) for s in f["material_names"]))
+                material_names=tuple(str(s) for s in f["material_names"]),
+                albedo_maps=AlbedoMaps.load_arrays(f))
 
 
 @dataclass(frozen=True)

@@ -9,7 +9,10 @@ one surfel at its centroid with area `A / k^2`. Triangles smaller than `a0 / 2` 
 are grouped (by cell, normal direction, object and material, then in equal-area runs along a
 Morton curve; see `_merge_small`) and each group becomes one surfel whose area is the group's
 total, placed at the area-weighted centroid. Either way every surfel's area is an exact share
-of the surface: the areas of the surfels of a mesh sum to the mesh's area (tested).
+of the surface: the areas of the surfels of a mesh sum to the mesh's area (tested). With
+textured materials (`SceneArrays.albedo_maps`), a surfel's albedo is the mean of the texture
+over what it stands for (four points per piece; area-weighted over a merged group), so the
+light it bounces has the color the surface has on average there.
 """
 
 from __future__ import annotations
@@ -91,7 +94,9 @@ def make_surfels(scene: SceneArrays, settings: BakeSettings) -> Surfels:
     big = np.flatnonzero(keep & (area >= 0.5 * a0))
     small = np.flatnonzero(keep & (area < 0.5 * a0))
 
+    textured = scene.albedo_maps is not None and scene.albedo_maps.textured
     pos_parts, nrm_parts, area_parts, tri_parts, piece_parts = [], [], [], [], []
+    albedo_parts: list[np.ndarray] = []
     if big.size:
         # Pieces between a0 / 2 and 2 a0: a triangle just above a0 stays one surfel instead of
         # four quarters, so the count stays within [B / 2, 2 B] whatever the tessellation.
@@ -108,13 +113,17 @@ def make_surfels(scene: SceneArrays, settings: BakeSettings) -> Surfels:
             nrm_parts.append(n)
             area_parts.append(np.repeat(area[tris] / (k * k), w.shape[0]))
             tri_parts.append(np.repeat(tris, w.shape[0]))
+            if textured:
+                albedo_parts.append(_piece_albedo(scene, tris, wc))
     if small.size:
-        p, n, a, t = _merge_small(scene, small, area[small], tv[small], tn[small], a0)
+        p, n, a, t, group = _merge_small(scene, small, area[small], tv[small], tn[small], a0)
         pos_parts += [p]
         nrm_parts += [n]
         area_parts += [a]
         tri_parts += [t]
         piece_parts += [np.full((len(a), 3, 3), np.nan)]
+        if textured:
+            albedo_parts.append(_group_albedo(scene, small, area[small], group, len(a)))
     if not pos_parts:
         z3 = np.zeros((0, 3), np.float32)
         return Surfels(z3, z3, np.zeros(0, np.float32), z3, z3, np.zeros(0, np.int32),
@@ -123,15 +132,44 @@ def make_surfels(scene: SceneArrays, settings: BakeSettings) -> Surfels:
     normal = _normalize(np.concatenate(nrm_parts))
     triangle = np.concatenate(tri_parts).astype(np.int32)
     material = scene.triangle_material[triangle]
+    albedo = (np.concatenate(albedo_parts).astype(np.float32) if textured
+              else scene.material_albedo[material])
     return Surfels(
         position=position.astype(np.float32),
         normal=normal.astype(np.float32),
         area=np.concatenate(area_parts).astype(np.float32),
-        albedo=scene.material_albedo[material],
+        albedo=albedo,
         emission=scene.material_emission[material],
         triangle=triangle,
         piece=np.concatenate(piece_parts).astype(np.float32),
     )
+
+
+# Barycentric points (inside a triangle) whose mean stands for the triangle's mean albedo: the
+# centroid and the midpoints between it and each corner (a box filter over the piece).
+_ALBEDO_POINTS = np.array([[1 / 3, 1 / 3, 1 / 3], [2 / 3, 1 / 6, 1 / 6], [1 / 6, 2 / 3, 1 / 6],
+                           [1 / 6, 1 / 6, 2 / 3]])
+
+
+def _piece_albedo(scene: SceneArrays, tris: np.ndarray, wc: np.ndarray) -> np.ndarray:
+    """Mean textured albedo over each piece of `tris` (pieces: barycentric corners `wc`,
+    (P, 3, 3)), in the order of `make_surfels` (triangle-major). float64 (len(tris) * P, 3)."""
+    points = np.einsum("qc,pcx->pqx", _ALBEDO_POINTS, wc)  # (P, Q, 3) barycentrics
+    p, q = points.shape[:2]
+    tri = np.repeat(tris, p * q)
+    bary = np.broadcast_to(points, (tris.shape[0], p, q, 3)).reshape(-1, 3)
+    return scene.albedo_at(tri, bary).reshape(-1, q, 3).mean(axis=1)
+
+
+def _group_albedo(scene: SceneArrays, tris: np.ndarray, area: np.ndarray, group: np.ndarray,
+                  groups: int) -> np.ndarray:
+    """Area-weighted mean textured albedo of the merged groups. float64 (groups, 3)."""
+    q = _ALBEDO_POINTS.shape[0]
+    per_tri = scene.albedo_at(np.repeat(tris, q), np.tile(_ALBEDO_POINTS, (tris.shape[0], 1)))
+    per_tri = per_tri.reshape(-1, q, 3).mean(axis=1)
+    total = np.bincount(group, weights=area, minlength=groups)
+    return np.column_stack([np.bincount(group, weights=area * per_tri[:, c], minlength=groups)
+                            for c in range(3)]) / total[:, None]
 
 
 def _merge_small(scene: SceneArrays, tris: np.ndarray, area: np.ndarray, tv: np.ndarray,
@@ -175,4 +213,4 @@ def _merge_small(scene: SceneArrays, tris: np.ndarray, area: np.ndarray, tv: np.
     # The representative triangle is the largest of the group (its material is the group's).
     order = np.lexsort((-area, group))
     first = order[np.searchsorted(group[order], np.arange(g))]
-    return pos, nrm, total, tris[first]
+    return pos, nrm, total, tris[first], group

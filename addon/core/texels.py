@@ -1,0 +1,288 @@
+"""Shading points for the image target: one receiver per covered texel, and the margin.
+
+How it works
+------------
+`rasterize_uv` finds, for every texel of a `size` x `size` image, the UV triangle it belongs
+to and the barycentric coordinates of its center, fully vectorized: triangles are processed in
+batches; each contributes the texels of its bounding box, which are tested with the three edge
+functions at the texel center (covered) and, with each edge pushed out by half a texel's extent
+along its normal, against the whole texel square (touched: conservative rasterization). A texel
+whose center a triangle covers takes that triangle; a texel only touched (island borders, thin
+slivers) takes the touching triangle whose center test fails least, at the point of the
+triangle nearest its center (so bilinear filtering never reads an unbaked, dark texel at a
+border). Texel centers strictly inside two triangles are UV overlaps, counted for a warning.
+UVs outside 0..1 wrap (REPEAT): each triangle is shifted by whole tiles so its centroid lies in
+the unit square, and texel indices wrap modulo the size.
+
+`texel_receivers` turns the texels into `Receivers` by interpolating world positions and
+corner normals (smooth or flat, as the mesh says) with those barycentrics. `extend_margin`
+grows the baked values outward from the covered texels, ring by ring (each new texel takes the
+mean of its already filled 8-neighbors, Cycles' "Extend" margin), touching no covered texel.
+Images are stored with rows bottom-up (row y: v = (y + 0.5) / size), Blender's layout.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .scene import Receivers, _as
+
+BATCH_CANDIDATES = 4_000_000  # texel tests per vectorized batch (about 300 MB of temporaries)
+OVERLAP_EPS = 1e-4            # barycentric margin for "strictly inside" (overlap detection)
+BORDER_INSET = 0.01           # touched texels sit this fraction toward the triangle's centroid
+
+
+@dataclass(frozen=True)
+class TexelCoverage:
+    """Which triangle each baked texel belongs to.
+
+    - `size`: image width = height.
+    - `texel`: int64 (R,), flat texel index y * size + x, ascending.
+    - `triangle`: int64 (R,), row of the input triangles.
+    - `bary`: float64 (R, 3), barycentric coordinates of the point baked for the texel.
+    - `center_covered`: bool (R,), the texel's center lies in the triangle (else: touched).
+    - `overlap_texels`: extra triangles over texel centers: a center strictly inside k > 1
+      triangles counts k - 1 (UV overlaps).
+    - `degenerate_triangles`: UV triangles of (almost) zero area, skipped.
+    - `wrapped_triangles`: triangles with UVs outside 0..1 (wrapped).
+    """
+
+    size: int
+    texel: np.ndarray
+    triangle: np.ndarray
+    bary: np.ndarray
+    center_covered: np.ndarray
+    overlap_texels: int = 0
+    degenerate_triangles: int = 0
+    wrapped_triangles: int = 0
+
+    @property
+    def count(self) -> int:
+        return int(self.texel.shape[0])
+
+    def mask(self) -> np.ndarray:
+        """bool (size, size): the texels that get a value."""
+        mask = np.zeros(self.size * self.size, bool)
+        mask[self.texel] = True
+        return mask.reshape(self.size, self.size)
+
+
+def check_image_size(size: int, name: str = "image_size") -> None:
+    """Raise ValueError unless 1 <= size <= 65536 (Blender's own image limit)."""
+    if isinstance(size, bool) or not isinstance(size, (int, np.integer)) or not 1 <= size <= 65536:
+        raise ValueError(f"{name}: expected an integer in [1, 65536], got {size!r}")
+
+
+def rasterize_uv(uv, size: int) -> TexelCoverage:
+    """The texels of a `size` x `size` image covered or touched by the UV triangles `uv`
+    (float (T, 3, 2)); see the module docstring."""
+    check_image_size(size, "size")
+    uv = _as("uv", uv, np.float64, (-1, 3, 2))
+    if not np.all(np.isfinite(uv)):
+        raise ValueError("uv: contains NaN or infinite values")
+    shift = np.floor(uv.mean(axis=1))  # whole tiles, so every triangle sits near [0, 1]^2
+    wrapped = int(np.count_nonzero(np.any((uv < 0) | (uv > 1), axis=(1, 2))))
+    q = (uv - shift[:, None, :]) * size  # texel space: texel (x, y) spans [x, x+1] x [y, y+1]
+    a, b, c = q[:, 0], q[:, 1], q[:, 2]
+    area2 = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
+    good = np.abs(area2) > 1e-12 * float(size) ** 2  # zero-area in UV: nothing to bake
+    degenerate = int(np.count_nonzero(~good))
+    lo = np.floor(q.min(axis=1)).astype(np.int64)
+    hi = np.ceil(q.max(axis=1)).astype(np.int64)  # exclusive
+    nx = np.where(good, np.maximum(hi[:, 0] - lo[:, 0], 0), 0)
+    ny = np.where(good, np.maximum(hi[:, 1] - lo[:, 1], 0), 0)
+    # (T, 4, 3): A, B, C, reach per corner, in each triangle's box frame (small numbers)
+    coef32 = _edge_coefficients(q - lo[:, None, :]).astype(np.float32)
+
+    n_texels = size * size
+    owner = np.full(n_texels, -1, np.int32)   # triangle whose center test passed (last wins)
+    bary12 = np.zeros((n_texels, 2), np.float32)  # its barycentrics 1 and 2 at the center
+    strict_seen = np.zeros(n_texels, bool)
+    strict_hits = [0]
+    border: list[tuple[np.ndarray, ...]] = []
+    key = nx * (int(ny.max(initial=0)) + 1) + ny
+    live = np.flatnonzero(nx * ny > 0)
+    for group_key in np.unique(key[live]):
+        tris = live[key[live] == group_key]
+        bx, by = int(nx[tris[0]]), int(ny[tris[0]])
+        rows = max(1, min(by, BATCH_CANDIDATES // bx))
+        per_batch = max(1, BATCH_CANDIDATES // (bx * rows))
+        for t0 in range(0, tris.size, per_batch):
+            batch = tris[t0:t0 + per_batch]
+            for y0 in range(0, by, rows):
+                _test_block(batch, y0, min(rows, by - y0), bx, lo, coef32, size, owner,
+                            bary12, strict_seen, strict_hits, border)
+    # Texel centers strictly inside a second (third...) triangle: UV overlaps.
+    overlap = int(strict_hits[0] - np.count_nonzero(strict_seen))
+    del strict_seen
+    texel = np.flatnonzero(owner >= 0)
+    tri = owner[texel].astype(np.int64)
+    b12 = bary12[texel].astype(np.float64)
+    del bary12
+    inside = np.ones(texel.shape[0], bool)
+    if border:
+        bt = np.concatenate([b[0] for b in border])
+        free = owner[bt] < 0
+        bt = bt[free]
+        btri = np.concatenate([b[1] for b in border])[free]
+        bscore = np.concatenate([b[2] for b in border])[free]
+        bb12 = np.concatenate([b[3] for b in border])[free]
+        # Per touched-only texel, the triangle it misses least (ties: lowest index).
+        pick = np.lexsort((btri, -bscore, bt))
+        first = np.ones(pick.shape[0], bool)
+        first[1:] = bt[pick][1:] != bt[pick][:-1]
+        pick = pick[first]
+        texel = np.concatenate([texel, bt[pick]])
+        tri = np.concatenate([tri, btri[pick].astype(np.int64)])
+        b12 = np.concatenate([b12, bb12[pick].astype(np.float64)])
+        inside = np.concatenate([inside, np.zeros(pick.shape[0], bool)])
+        sort = np.argsort(texel, kind="stable")
+        texel, tri, b12, inside = texel[sort], tri[sort], b12[sort], inside[sort]
+    bary = np.column_stack([1.0 - b12[:, 0] - b12[:, 1], b12[:, 0], b12[:, 1]])
+    # Touched-only texels: the nearest point of the triangle, nudged a little inside.
+    outside = ~inside
+    if np.any(outside):
+        clamped = np.clip(bary[outside], 0.0, None)
+        clamped /= np.maximum(clamped.sum(axis=1, keepdims=True), 1e-30)
+        bary[outside] = (1 - BORDER_INSET) * clamped + BORDER_INSET / 3.0
+    return TexelCoverage(size, texel.astype(np.int64), tri, bary, inside, overlap, degenerate,
+                         wrapped)
+
+
+def _edge_coefficients(q: np.ndarray) -> np.ndarray:
+    """Per triangle (T, 3, 2) of either winding, float64 (T, 4, 3): barycentric coordinate i
+    of a point p is A_i p_x + B_i p_y + C_i (rows 0, 1, 2); row 3 is how far (in the same
+    units) coordinate i drops over half a texel square: the conservative test's allowance."""
+    a, b, c = q[:, 0], q[:, 1], q[:, 2]
+    area2 = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
+    inv = 1.0 / np.where(area2 != 0, area2, 1.0)
+    out = np.empty((q.shape[0], 4, 3))
+    for i in range(3):  # coordinate i: signed area of the opposite edge and the point
+        e0, e1 = q[:, (i + 1) % 3], q[:, (i + 2) % 3]
+        ex, ey = e1[:, 0] - e0[:, 0], e1[:, 1] - e0[:, 1]
+        out[:, 0, i] = -ey * inv
+        out[:, 1, i] = ex * inv
+        out[:, 2, i] = (ey * e0[:, 0] - ex * e0[:, 1]) * inv
+        out[:, 3, i] = 0.5 * (np.abs(ex) + np.abs(ey)) * np.abs(inv)
+    return out
+
+
+def _test_block(tris: np.ndarray, y0: int, rows: int, width: int, lo: np.ndarray,
+                coef: np.ndarray, size: int, owner: np.ndarray, bary12: np.ndarray,
+                strict_seen: np.ndarray, strict_hits: list, border: list) -> None:
+    """Test rows y0 .. y0 + rows of the (equal-sized) boxes of `tris` by broadcasting (no
+    per-texel index arithmetic): covered texels get their triangle in `owner` and barycentrics
+    in `bary12`; strictly covered ones are marked in `strict_seen` and counted in
+    `strict_hits[0]`; touched-only candidates are appended to `border`."""
+    px = np.arange(width, dtype=np.float32) + 0.5
+    py = np.arange(y0, y0 + rows, dtype=np.float32) + 0.5
+    c = coef[tris]  # (n, 4, 3)
+    weights, touched = [], None
+    for i in range(3):
+        w = (c[:, 0, i, None, None] * px[None, None, :]
+             + (c[:, 1, i, None, None] * py[None, :, None] + c[:, 2, i, None, None]))
+        t = w >= -c[:, 3, i, None, None]
+        touched = t if touched is None else touched & t
+        weights.append(w)
+    score = np.minimum(np.minimum(weights[0], weights[1]), weights[2])
+    row = np.mod(lo[tris, 1, None] + np.arange(y0, y0 + rows), size) * size  # (n, rows)
+    col = np.mod(lo[tris, 0, None] + np.arange(width), size)                  # (n, width)
+    texel = row[:, :, None] + col[:, None, :]
+    inside = score >= 0.0
+    hit = texel[inside]
+    owner[hit] = np.repeat(tris, np.count_nonzero(inside, axis=(1, 2)))
+    bary12[hit, 0] = weights[1][inside]
+    bary12[hit, 1] = weights[2][inside]
+    strict = texel[score > OVERLAP_EPS]
+    strict_seen[strict] = True
+    strict_hits[0] += strict.size
+    edge = touched & ~inside
+    if np.any(edge):
+        border.append((texel[edge], np.repeat(tris, np.count_nonzero(edge, axis=(1, 2))),
+                       score[edge], np.column_stack([weights[1][edge], weights[2][edge]])))
+
+
+def texel_receivers(coverage: TexelCoverage, triangle_position, triangle_normal,
+                    albedo=None) -> Receivers:
+    """One receiver per texel of `coverage`, in its order.
+
+    `triangle_position` float (T, 3, 3) and `triangle_normal` (T, 3, 3): the triangles that
+    were rasterized (same rows as their UVs), world space, corner normals as the mesh shades
+    them. `albedo`: float (R, 3) per texel for the COLOR pass (default white).
+    """
+    tp = _as("triangle_position", triangle_position, np.float64, (-1, 3, 3))
+    tn = _as("triangle_normal", triangle_normal, np.float64, (tp.shape[0], 3, 3))
+    if coverage.count and coverage.triangle.max() >= tp.shape[0]:
+        raise ValueError("coverage: triangle index outside triangle_position")
+    w = coverage.bary
+    position = np.einsum("nc,ncx->nx", w, tp[coverage.triangle])
+    normal = np.einsum("nc,ncx->nx", w, tn[coverage.triangle])
+    length = np.linalg.norm(normal, axis=1, keepdims=True)
+    geometric = np.cross(tp[coverage.triangle, 1] - tp[coverage.triangle, 0],
+                         tp[coverage.triangle, 2] - tp[coverage.triangle, 0])
+    geometric /= np.maximum(np.linalg.norm(geometric, axis=1, keepdims=True), 1e-30)
+    normal = np.where(length > 1e-12, normal / np.maximum(length, 1e-30), geometric)
+    if albedo is None:
+        albedo = np.ones((coverage.count, 3), np.float32)
+    return Receivers(position=position, normal=normal, albedo=albedo)
+
+
+_NEIGHBORS = ((-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1))
+
+
+def extend_margin(values, filled, margin: int) -> np.ndarray:
+    """`values` (H, W, C) with the texels outside `filled` (bool (H, W)) within `margin`
+    rings of it set to the mean of their filled 8-neighbors, ring by ring (a breadth-first
+    walk: each ring costs only its own texels). Filled texels are returned unchanged; texels
+    farther out keep their input value. float32 (H, W, C)."""
+    values = np.array(values, np.float32, copy=True)
+    h, w = values.shape[:2]
+    channels = values.shape[2] if values.ndim == 3 else 1
+    flat = values.reshape(h * w, channels)
+    done = np.array(filled, bool).reshape(h * w).copy()
+    if margin <= 0 or not done.any() or done.all():
+        return values
+    frontier = _first_ring(done.reshape(h, w))
+    for _ in range(int(margin)):
+        if frontier.size == 0:
+            break
+        y, x = np.divmod(frontier, w)
+        total = np.zeros((frontier.size, channels), np.float64)
+        count = np.zeros(frontier.size, np.float64)
+        for dy, dx in _NEIGHBORS:
+            ny, nx = y + dy, x + dx
+            ok = (ny >= 0) & (ny < h) & (nx >= 0) & (nx < w)
+            idx = np.where(ok, ny * w + nx, 0)
+            use = ok & done[idx]
+            total += np.where(use[:, None], flat[idx], 0.0)
+            count += use
+        flat[frontier] = (total / np.maximum(count, 1.0)[:, None]).astype(np.float32)
+        done[frontier] = True
+        frontier = _ring(frontier, done, h, w)
+    return values
+
+
+def _first_ring(filled: np.ndarray) -> np.ndarray:
+    """Flat indices of the unfilled texels with a filled 8-neighbor (whole-image shifts of a
+    boolean mask: cheap even when millions of texels are filled)."""
+    h, w = filled.shape
+    padded = np.zeros((h + 2, w + 2), bool)
+    padded[1:-1, 1:-1] = filled
+    near = np.zeros((h, w), bool)
+    for dy, dx in _NEIGHBORS:
+        near |= padded[1 + dy:h + 1 + dy, 1 + dx:w + 1 + dx]
+    return np.flatnonzero(near & ~filled)
+
+
+def _ring(cells: np.ndarray, done: np.ndarray, h: int, w: int) -> np.ndarray:
+    """The not-yet-filled 8-neighbors of `cells` (flat indices), unique, ascending."""
+    y, x = np.divmod(cells, w)
+    parts = []
+    for dy, dx in _NEIGHBORS:
+        ny, nx = y + dy, x + dx
+        ok = (ny >= 0) & (ny < h) & (nx >= 0) & (nx < w)
+        idx = ny[ok] * w + nx[ok]
+        parts.append(idx[~done[idx]])
+    return np.unique(np.concatenate(parts)) if parts else np.zeros(0, np.int64)
