@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import bpy
 
-from . import operators, panel, properties
+from . import operators, panel, preferences, preview, properties
 
 _CLI_HANDLES: list = []
 _REGISTERED = False
@@ -25,14 +25,22 @@ def _render_menu(self, context) -> None:
     self.layout.operator("pbgi.clear", icon="TRASH")
 
 
+def _classes() -> tuple:
+    # The preferences first: their result list type must exist before the preferences class.
+    return preferences.classes + operators.classes + panel.classes
+
+
 def register() -> None:
     """Register classes and `Scene.pbgi`, and the `pbgi_bake` command (`blender -c`)."""
     global _REGISTERED
     if _REGISTERED:
         return
+    preferences.apply_kernel_cache()  # before the first OpenCL query: PoCL reads it once
     properties.register()
-    for cls in operators.classes + panel.classes:
+    for cls in _classes():
         bpy.utils.register_class(cls)
+    if preview.forget not in bpy.app.handlers.load_post:
+        bpy.app.handlers.load_post.append(preview.forget)
     menu = getattr(bpy.types, "TOPBAR_MT_render", None)
     if menu is not None:
         menu.append(_render_menu)
@@ -58,7 +66,9 @@ def unregister() -> None:
     menu = getattr(bpy.types, "TOPBAR_MT_render", None)
     if menu is not None:
         menu.remove(_render_menu)
-    for cls in reversed(operators.classes + panel.classes):
+    if preview.forget in bpy.app.handlers.load_post:
+        bpy.app.handlers.load_post.remove(preview.forget)
+    for cls in reversed(_classes()):
         bpy.utils.unregister_class(cls)
     properties.unregister()
     _REGISTERED = False

@@ -8,7 +8,7 @@ import traceback
 import bpy
 
 from ..core.errors import BakeCancelled, PbgiError
-from . import state, writeback
+from . import preferences, preflight, preview, state, writeback
 from .bake_scene import BakeReport, bake_scene, console_progress, finish_bake, prepare_bake
 from .bake_thread import BakeThread
 
@@ -17,6 +17,16 @@ def _report_messages(op: bpy.types.Operator, report: BakeReport) -> None:
     for msg in report.messages:
         op.report({"WARNING"}, msg)
     op.report({"INFO"}, report.summary())
+
+
+def _finished(op: bpy.types.Operator, context, report: BakeReport) -> set[str]:
+    """A bake's end: its report, the panel's last-bake box, and the preview when it is on."""
+    _report_messages(op, report)
+    state.set_last_report(report)
+    settings = context.scene.pbgi
+    if settings.show_preview:
+        preview.apply(context, settings)  # the new result, as the user asked to see it
+    return {"FINISHED"}
 
 
 class PBGI_OT_bake(bpy.types.Operator):
@@ -28,20 +38,35 @@ class PBGI_OT_bake(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context) -> bool:
-        return context.scene is not None and hasattr(context.scene, "pbgi")
+        """Pre-flight checks (cheap: no depsgraph); the reason shows on the greyed button and
+        in the error a script gets."""
+        problem = preflight.bake_problem(context.scene, context.view_layer)
+        if problem:
+            cls.poll_message_set(problem)
+            return False
+        return True
+
+    def _preflight(self, context) -> bool:
+        """The checks of `poll()` again right before starting, and the preferences applied."""
+        problem = preflight.bake_problem(context.scene, context.view_layer)
+        if problem:
+            self.report({"ERROR"}, f"pbgi: {problem}")
+            return False
+        preferences.apply_kernel_cache()
+        return True
 
     def execute(self, context):
+        if not self._preflight(context):
+            return {"CANCELLED"}
         depsgraph = context.evaluated_depsgraph_get()
         progress = console_progress() if bpy.app.background else None
         try:
             report = bake_scene(context.scene, depsgraph, progress=progress)
         except Exception as exc:
             return self._failed(exc)
-        _report_messages(self, report)
-        state.set_last_report(report)
         if bpy.app.background:
             print(report.summary(), flush=True)
-        return {"FINISHED"}
+        return _finished(self, context, report)
 
     def _failed(self, exc: BaseException) -> set[str]:
         """Every failure ends here: a report that says what happened, and nothing changed."""
@@ -61,6 +86,8 @@ class PBGI_OT_bake(bpy.types.Operator):
         Without a window (background mode, scripts) this is `execute()`."""
         if bpy.app.background or context.window is None:
             return self.execute(context)
+        if not self._preflight(context):
+            return {"CANCELLED"}
         try:
             job = prepare_bake(context.scene, context.evaluated_depsgraph_get())
         except Exception as exc:
@@ -97,9 +124,7 @@ class PBGI_OT_bake(bpy.types.Operator):
             report = finish_bake(thread.job)
         except Exception as exc:
             return self._failed(exc)
-        _report_messages(self, report)
-        state.set_last_report(report)
-        return {"FINISHED"}
+        return _finished(self, context, report)
 
     def _end(self, context) -> None:
         state.set_running(None)

@@ -6,6 +6,7 @@ user's settings; `to_bake_settings()` maps a snapshot onto the engine's `BakeSet
 
 from __future__ import annotations
 
+import zlib
 from typing import Any
 
 import bpy
@@ -18,22 +19,57 @@ from ..core.settings import BakeSettings
 # Blender keeps only pointers to the strings an enum callback returns, so the item list must
 # outlive the call: it lives here and is rebuilt only by `refresh_devices()`, and the items it
 # replaces are kept alive too (Blender may still hold pointers into them; freeing them crashes).
-_DEVICE_ITEMS: list[tuple[str, str, str]] = []
-_RETIRED_ITEMS: list[tuple[str, str, str]] = []
+# Each item carries a stable number (from its id), because Blender stores a dynamic enum as
+# that number: with list positions, a saved scene would switch devices when the list changes.
+DeviceItem = tuple[str, str, str, str, int]
+_DEVICE_ITEMS: list[DeviceItem] = []
+_RETIRED_ITEMS: list[DeviceItem] = []
 _DEVICE_PROBLEM: str | None = None
+AUTO_ITEM: DeviceItem = (
+    "AUTO", "Automatic", "The default device of the pbgi preferences; when that is Automatic "
+    "too, the best device: a GPU first, the CPU (PoCL) last, the next one when one fails", "", 0)
 
 
-def refresh_devices() -> list[tuple[str, str, str]]:
+def device_label(info) -> str:
+    """What the device menu shows: name, platform and global memory, e.g.
+    "NVIDIA H100 (NVIDIA CUDA, 80 GB)"."""
+    gib = info.global_mem_bytes / 2**30
+    memory = f"{gib:.0f} GB" if gib >= 10 else f"{gib:.1f} GB"
+    return f"{info.name} ({info.platform}, {memory})"
+
+
+def device_number(device_id: str, taken: set[int] = frozenset()) -> int:
+    """The enum number stored for `device_id`: the same on every machine and in every list
+    order (0 is AUTO); `taken` numbers are skipped."""
+    number = zlib.crc32(device_id.encode("utf-8")) & 0x3FFFFFFF or 1
+    while number in taken:
+        number += 1
+    return number
+
+
+def device_items(devices) -> list[DeviceItem]:
+    """The `device` enum items for `devices` (cl_runtime.DeviceInfo), AUTO first."""
+    items, taken = [AUTO_ITEM], {0}
+    for info in devices:
+        number = device_number(info.id, taken)
+        taken.add(number)
+        kind = "GPU" if info.is_gpu else "CPU"
+        items.append((info.id, device_label(info),
+                      f"{kind}, {info.compute_units} compute units, largest buffer "
+                      f"{info.max_alloc_bytes / 2**30:.1f} GB (id {info.id})", "", number))
+    return items
+
+
+def refresh_devices() -> list[DeviceItem]:
     """Query OpenCL again and rebuild the `device` enum items; never raises."""
     global _DEVICE_PROBLEM
-    items = [("AUTO", "Automatic", "Prefer a GPU, fall back to the CPU (PoCL) last")]
+    items = [AUTO_ITEM]
     problem = None
     try:
         from ..core import cl_runtime
 
         devices = cl_runtime.list_devices()
-        for info in devices:
-            items.append((info.id, info.name, info.label))
+        items = device_items(devices)
         if not devices:
             why = getattr(cl_runtime, "_IMPORT_ERROR", None)
             problem = ("No OpenCL device found" + (f" (pyopencl: {why})" if why else "")
@@ -62,6 +98,13 @@ def _keep_even(self, _context) -> None:
     if self.raster_resolution % 2:
         self.raster_resolution += 1
 
+
+
+def _preview_update(settings, context) -> None:
+    # Turning the preview on or off applies it to the viewports at once (preview.py).
+    from . import preview
+
+    preview.apply(context, settings)
 
 # The settings ---------------------------------------------------------------------------------
 class PBGI_SceneSettings(bpy.types.PropertyGroup):
@@ -143,7 +186,8 @@ class PBGI_SceneSettings(bpy.types.PropertyGroup):
     )
     device: EnumProperty(
         name="Device",
-        description="OpenCL device that runs the bake; Automatic prefers a GPU",
+        description="OpenCL device that runs the bake (name, platform, memory); Automatic "
+                    "uses the default device of the pbgi preferences, or else prefers a GPU",
         items=_device_items,
         default=0,
     )
@@ -206,6 +250,15 @@ class PBGI_SceneSettings(bpy.types.PropertyGroup):
                     "make (off: such a name is an error and nothing is written)",
         default=False,
     )
+    # Viewport preview (issue 5): keep these together, after every other setting -----------
+    show_preview: BoolProperty(
+        name="Preview in Viewport",
+        description="Show the baked result without changing any material: color attributes "
+                    "in Solid shading (Attribute color), images in the open Image Editors; "
+                    "off restores the previous viewport color setting",
+        default=False,
+        update=_preview_update,
+    )
 
     def snapshot(self) -> dict[str, Any]:
         """Every setting as a plain value (see `snapshot`)."""
@@ -260,9 +313,15 @@ def to_bake_settings(values: dict[str, Any]) -> BakeSettings:
 
 
 def device_argument(values: dict[str, Any]) -> str | None:
-    """The engine's `device` argument: None for AUTO."""
+    """The engine's `device` argument: None for AUTO (every device, best first). AUTO means the
+    preferences' default device when that names a device present here."""
     device = values.get("device") or "AUTO"
+    if device == "AUTO":
+        from . import preferences
+
+        device = preferences.default_device()
     return None if device == "AUTO" else str(device)
+
 
 
 classes = (PBGI_SceneSettings,)

@@ -27,3 +27,15 @@ def last_report():
 def set_last_report(report) -> None:
     global _last_report
     _last_report = report
+
+
+_self_test: list = []  # preferences.SelfTestResult of the last self-test, one per device
+
+
+def self_test() -> list:
+    """The last self-test's results (also shown where the preferences are unavailable)."""
+    return list(_self_test)
+
+
+def set_self_test(results) -> None:
+    _self_test[:] = list(results)

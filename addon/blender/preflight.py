@@ -1,0 +1,102 @@
+"""Pre-flight checks of the Bake button: why a bake cannot start, said before it starts.
+
+`bake_problem()` runs in `PBGI_OT_bake.poll()` (on every redraw of the panel), so it reads only
+original data: objects, their flags, mesh UV maps and face counts; no depsgraph evaluation. It
+is conservative: it reports only what is certainly a problem, and `prepare_bake` still checks
+everything on the evaluated scene (faces made by modifiers, for instance).
+"""
+
+from __future__ import annotations
+
+from . import properties, state
+
+
+def _render_visible_collections(view_layer) -> set[str]:
+    """Names of the collections of `view_layer` whose objects render (not excluded, not hidden
+    from render, nor under such a collection): the objects pbgi bakes."""
+    visible: set[str] = set()
+
+    def walk(layer_collection, hidden: bool) -> None:
+        coll = layer_collection.collection
+        hidden = hidden or layer_collection.exclude or coll.hide_render
+        if not hidden:
+            visible.add(coll.name_full)
+        for child in layer_collection.children:
+            walk(child, hidden)
+
+    walk(view_layer.layer_collection, False)
+    return visible
+
+
+def bake_targets(view_layer, selected_only: bool) -> list:
+    """The mesh objects a bake would write to, as far as the original data tells: meshes of
+    `view_layer` that render, show in the viewport, have faces (or modifiers that may make
+    some) and, with `selected_only`, are selected."""
+    visible = _render_visible_collections(view_layer)
+    found = []
+    for obj in view_layer.objects:
+        if obj.type != "MESH" or obj.data is None or obj.hide_render:
+            continue
+        if not obj.visible_get(view_layer=view_layer):
+            continue
+        if not any(c.name_full in visible for c in obj.users_collection):
+            continue
+        if selected_only and not obj.select_get(view_layer=view_layer):
+            continue
+        if len(obj.data.polygons) == 0 and len(obj.modifiers) == 0:
+            continue
+        found.append(obj)
+    return found
+
+
+def _names(objects: list) -> str:
+    """'A' or 'A' (and 3 more)."""
+    more = f" (and {len(objects) - 1} more)" if len(objects) > 1 else ""
+    return f"'{objects[0].name}'{more}"
+
+
+def uv_problem(objects: list, uv_layer: str) -> str | None:
+    """The Image Textures target bakes into a UV map: the objects of `objects` that have none
+    (or not the one the UV Map setting names), as one message with the fix."""
+    if uv_layer:
+        missing = [o for o in objects if uv_layer not in o.data.uv_layers]
+        if missing:
+            return (f"Object {_names(missing)} has no UV map named '{uv_layer}' (UV Map "
+                    f"setting): add that UV map, or clear UV Map to bake into each object's "
+                    f"active one")
+        return None
+    missing = [o for o in objects if len(o.data.uv_layers) == 0]
+    if missing:
+        return (f"Object {_names(missing)} has no UV map, and the Image Textures target bakes "
+                f"into one: add a UV map (UV > Unwrap in Edit Mode, or Object Data > UV Maps), "
+                f"or set Target to Color Attribute")
+    return None
+
+
+def bake_problem(scene, view_layer) -> str | None:
+    """Why `scene` cannot be baked now, as a message that names the object or setting and the
+    fix; None when nothing is known to stop the bake."""
+    if scene is None or not hasattr(scene, "pbgi"):
+        return "No scene with pbgi settings"
+    if state.running_bake() is not None:
+        return "A pbgi bake is running: wait for it to finish, or press Esc to cancel it"
+    problem = properties.opencl_problem()
+    if problem:
+        return problem
+    if view_layer is None:
+        return None
+    settings = scene.pbgi
+    targets = bake_targets(view_layer, bool(settings.selected_only))
+    if not targets:
+        if settings.selected_only:
+            return ("Nothing to bake: no selected visible mesh objects with faces. Select the "
+                    "meshes to bake, or turn off Selected Only (Output panel)")
+        return ("Nothing to bake: no visible mesh objects with faces. Add a mesh object with "
+                "faces (objects hidden from render or in the viewport do not count)")
+    editing = [o for o in targets if o.mode == "EDIT"]
+    if editing:
+        return (f"Object {_names(editing)} is in Edit Mode; switch to Object Mode before "
+                f"baking")
+    if settings.target == "IMAGE_TEXTURES":
+        return uv_problem(targets, str(settings.uv_layer))
+    return None
