@@ -7,9 +7,31 @@ Sub-panels come from one mixin (`bl_parent_id`), every property is drawn with
 
 from __future__ import annotations
 
+import textwrap
+
 import bpy
 
-from . import properties, state
+from . import preferences, preflight, preview, properties, state
+
+WRAP = 56  # characters per line of a long message (labels do not wrap by themselves)
+
+
+def wrapped_label(layout, text: str, icon: str = "NONE") -> None:
+    """`text` as labels of at most WRAP characters, the icon on the first."""
+    col = layout.column(align=True)
+    for i, line in enumerate(textwrap.wrap(text, WRAP) or [""]):
+        col.label(text=line, icon=icon if i == 0 else "BLANK1")
+
+
+def auto_device_text() -> str:
+    """What Automatic stands for now: the preferences' default device, or the best one."""
+    default = preferences.default_device()
+    for item in properties._DEVICE_ITEMS[1:]:
+        if item[0] == default:
+            return f"Automatic uses {item[1]} (preferences)"
+    if len(properties._DEVICE_ITEMS) > 1:
+        return f"Automatic tries {properties._DEVICE_ITEMS[1][1]} first"
+    return "Automatic: no OpenCL device found"
 
 
 class _PBGIPanel:
@@ -40,9 +62,13 @@ class PBGI_PT_bake(_PBGIPanel, bpy.types.Panel):
         if problem:
             box = layout.box()
             box.label(text="No OpenCL device: pbgi cannot bake here", icon="ERROR")
-            box.label(text=problem)
+            wrapped_label(box, problem)
 
         running = state.running_bake()
+        blocker = None if problem or running else preflight.bake_problem(context.scene,
+                                                                          context.view_layer)
+        if blocker:  # what the greyed Bake button's tooltip says, in plain sight
+            wrapped_label(layout.box(), blocker, icon="ERROR")
         row = layout.row(align=True)
         row.scale_y = 1.4
         row.enabled = problem is None and running is None
@@ -53,18 +79,35 @@ class PBGI_PT_bake(_PBGIPanel, bpy.types.Panel):
         if running is not None:
             layout.progress(factor=running.fraction, type="BAR", text=running.status_text())
 
+        settings = context.scene.pbgi
+        layout.prop(settings, "show_preview", icon="HIDE_OFF")
+        for note in preview.notes(context, settings):
+            layout.label(text=note)
+
         report = state.last_report()
         if report is not None:
-            box = layout.box()
-            col = box.column(align=True)
-            stats = report.stats
-            col.label(text=f"Last bake: {len(report.baked)} object(s) in "
-                           f"{report.seconds:.1f} s", icon="INFO")
-            col.label(text=f"Device: {stats.get('device', '?')}")
-            col.label(text=f"{stats.get('surfels', 0)} surfels, "
-                           f"{stats.get('receivers', 0)} receivers")
-            for stage, seconds in stats.get("seconds", {}).items():
-                col.label(text=f"{stage}: {seconds:.2f} s")
+            draw_report(layout.box(), report)
+
+
+def draw_report(layout, report) -> None:
+    """The last bake: objects and time, device (and any that failed), counts, stage times."""
+    col = layout.column(align=True)
+    stats = report.stats
+    col.label(text=f"Last bake: {len(report.baked)} object(s) in {report.seconds:.1f} s",
+              icon="INFO")
+    col.label(text=f"Device: {stats.get('device', '?')}")
+    failed = stats.get("failed_devices", [])
+    if failed:
+        col.label(text=f"{len(failed)} device(s) failed first (see Device)", icon="ERROR")
+    counts = f"{stats.get('surfels', 0)} surfels, {stats.get('receivers', 0)} receivers"
+    if stats.get("nodes"):
+        counts += f", {stats['nodes']} tree nodes"
+    col.label(text=counts)
+    for stage, seconds in stats.get("seconds", {}).items():
+        col.label(text=f"{stage}: {seconds:.2f} s")
+    if report.messages:
+        col.label(text=f"{len(report.messages)} note(s), first:", icon="INFO")
+        wrapped_label(col, report.messages[0])
 
 
 class PBGI_PT_output(_PBGIPanel, bpy.types.Panel):
@@ -125,12 +168,23 @@ class PBGI_PT_device(_PBGIPanel, bpy.types.Panel):
     def draw(self, context) -> None:
         layout = self._layout()
         settings = context.scene.pbgi
-        layout.prop(settings, "device")
+        row = layout.row(align=True)
+        row.prop(settings, "device")
+        row.operator("pbgi.refresh_devices", text="", icon="FILE_REFRESH")
+        if settings.device in ("AUTO", ""):
+            layout.label(text=auto_device_text())
         report = state.last_report()
         if report is not None:
             layout.label(text=f"Last used: {report.stats.get('device', '?')}")
             for failure in report.stats.get("failed_devices", []):
-                layout.label(text=f"Failed: {failure.splitlines()[0]}", icon="ERROR")
+                wrapped_label(layout, f"Failed, retried on the next: "
+                                      f"{failure.splitlines()[0]}", icon="ERROR")
+        row = layout.row()
+        row.enabled = state.running_bake() is None
+        row.operator("pbgi.self_test", icon="PLAY")
+        prefs = preferences.get(context)
+        results = list(prefs.self_test_results) if prefs is not None else state.self_test()
+        preferences.draw_self_test(layout, results)
 
 
 class PBGI_PT_advanced(_PBGIPanel, bpy.types.Panel):

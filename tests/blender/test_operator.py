@@ -6,6 +6,7 @@ import bpy  # noqa: I001
 import numpy as np
 import pytest
 
+import ui_stand_ins
 from addon.blender import writeback
 from addon.blender.bake_scene import bake_scene
 from addon.core import bake as core_bake
@@ -250,76 +251,77 @@ def test_settings_names_defaults_and_descriptions(pbgi_registered):
     assert settings.raster_resolution == 10  # kept even
 
 
-class _RecordingLayout:
-    """A stand-in for `UILayout` in background mode: records the properties drawn."""
-
-    def __init__(self, log):
-        self.log = log
-        self.use_property_split = self.use_property_decorate = False
-        self.enabled = self.active = True
-        self.scale_y = 1.0
-
-    def prop(self, data, name, **_kwargs):
-        assert hasattr(data, name), name
-        self.log.append(name)
-
-    def operator(self, idname, **_kwargs):
-        self.log.append(idname)
-
-    def label(self, **_kwargs):
-        pass
-
-    def progress(self, factor=0.0, **_kwargs):
-        assert 0.0 <= factor <= 1.0
-        self.log.append("progress")
-
-    def separator(self, **_kwargs):
-        pass
-
-    def row(self, **_kwargs):
-        return self
-
-    column = box = row
-
-
 @pytest.mark.parametrize("target", ["VERTEX_COLORS", "IMAGE_TEXTURES"])
 @pytest.mark.parametrize("indirect", [True, False])
 @pytest.mark.parametrize("reorder", [True, False])
 @pytest.mark.parametrize("running", [False, True])
-def test_panel_draws(pbgi_registered, target, indirect, reorder, running):
+@pytest.mark.parametrize("preview", [False, True])
+@pytest.mark.parametrize("with_mesh", [False, True])
+def test_panel_draws(pbgi_registered, target, indirect, reorder, running, preview, with_mesh):
     """Every panel and sub-panel draws for every combination of the settings that change what
-    they show, with and without a bake running and a last report."""
-    from addon.blender import panel, state
+    they show, with and without a bake running, a last report, a mesh to bake (else the
+    pre-flight message shows), the preview on, and self-test results."""
+    from addon.blender import panel, preferences, state
     from addon.blender.bake_scene import BakeReport
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
+    if with_mesh:
+        bpy.ops.mesh.primitive_cube_add()
     settings = bpy.context.scene.pbgi
     settings.target = target
     settings.use_pass_indirect = indirect
     settings.use_pass_direct = not indirect
     settings.use_reorder = reorder
+    settings.show_preview = preview
     fake_thread = type("Running", (), {"fraction": 0.4, "status_text": lambda self: "x"})()
     state.set_running(fake_thread if running else None)
-    state.set_last_report(BakeReport(baked=["Floor"], messages=[], seconds=1.0, stats={
-        "device": "dev", "surfels": 10, "receivers": 5, "seconds": {"tree": 0.1},
+    state.set_last_report(BakeReport(baked=["Floor"], messages=["a note"], seconds=1.0, stats={
+        "device": "dev", "surfels": 10, "receivers": 5, "nodes": 7, "seconds": {"tree": 0.1},
         "failed_devices": ["gpu: gone"]}) if running else None)
-    log = []
+    state.set_self_test([preferences.SelfTestResult("dev A", True, 0.25, 2.0)] if reorder
+                        else [])
+    log, labels = [], []
     try:
         for cls in panel.classes:
-            stand_in = type("PanelStandIn", (), {"layout": _RecordingLayout(log),
-                                                 "_layout": cls._layout})()
             assert cls.poll(bpy.context)
-            cls.draw(stand_in, bpy.context)
+            ui_stand_ins.draw(cls, bpy.context, log, labels)
     finally:
         state.set_running(None)
         state.set_last_report(None)
+        state.set_self_test([])
+        settings.show_preview = False
     assert "pbgi.bake" in log and "pbgi.clear" in log
+    assert "pbgi.self_test" in log and "pbgi.refresh_devices" in log
     assert "attribute_name" in log and "image_size" in log  # both shown, one greyed out
     assert ("progress" in log) == running
     drawn = set(log)
     from addon.blender.properties import SETTING_NAMES
 
-    assert set(SETTING_NAMES) <= drawn, set(SETTING_NAMES) - drawn
+    assert set(SETTING_NAMES) | {"show_preview"} <= drawn, set(SETTING_NAMES) - drawn
+    text = "\n".join(labels)
+    blocked = not with_mesh and not running
+    assert ("Nothing to bake" in text) == blocked
+    if with_mesh and target == "IMAGE_TEXTURES" and not running:
+        assert "UV map" not in text  # the primitive cube has one
+    assert ("Bake first" in text) == preview  # nothing baked in this scene
+    from addon.blender.properties import _DEVICE_ITEMS
+
+    assert f"Automatic tries {_DEVICE_ITEMS[1][1]} first" in text  # no preferences here
+    assert ("dev A: 250 ms" in text) == reorder
+    if running:
+        for expected in ("Last bake: 1 object(s)", "Device: dev", "Last used: dev",
+                         "10 surfels, 5 receivers, 7 tree nodes", "tree: 0.10 s",
+                         "Failed, retried on the next: gpu: gone", "a note"):
+            assert expected in text, expected
+
+
+def test_panel_wraps_long_messages():
+    from addon.blender import panel
+
+    log, labels = [], []
+    panel.wrapped_label(ui_stand_ins.RecordingLayout(log, labels), "word " * 40, icon="ERROR")
+    assert len(labels) > 2 and all(len(t) <= panel.WRAP for t in labels)
+    assert " ".join(labels).split() == ["word"] * 40
 
 
 def test_nan_vertices_are_not_baked(red_box_scene):
@@ -336,7 +338,7 @@ def test_render_menu_lists_the_operators(pbgi_registered):
     from addon.blender import _render_menu
 
     log = []
-    stand_in = type("MenuStandIn", (), {"layout": _RecordingLayout(log)})()
+    stand_in = type("MenuStandIn", (), {"layout": ui_stand_ins.RecordingLayout(log)})()
     _render_menu(stand_in, bpy.context)
     assert log == ["pbgi.bake", "pbgi.clear"]
     assert _render_menu in bpy.types.TOPBAR_MT_render._dyn_ui_initialize()
