@@ -35,7 +35,10 @@ def register() -> None:
     global _REGISTERED
     if _REGISTERED:
         return
-    preferences.apply_kernel_cache()  # before the first OpenCL query: PoCL reads it once
+    try:  # before the first OpenCL query: PoCL reads its cache folder once
+        preferences.apply_kernel_cache()
+    except Exception as exc:  # the cache is an optimization: never a reason not to register
+        print(f"pbgi: kernel cache folder not set: {exc}")
     properties.register()
     for cls in _classes():
         bpy.utils.register_class(cls)
