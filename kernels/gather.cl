@@ -68,7 +68,7 @@ inline void tangent_frame(float3 n, float3 *t, float3 *b)
 }
 
 /* Draws one surfel; returns 1 for a square splat, 2 for an exact disk, 0 for nothing. */
-inline int draw_surfel(raster_cube *rc, __global const pbgi_surfel *s, float3 radiance,
+inline int draw_surfel(RASTER_SPACE raster_cube *rc, __global const pbgi_surfel *s, float3 radiance,
                        float3 x, float3 T, float3 B, float3 N,
                        __constant const float *pixel_solid_angle)
 {
@@ -150,7 +150,7 @@ inline int node_test(const pbgi_node *nd, float3 x, float3 N, float max_solid_an
     return NODE_OPEN;
 }
 
-inline void node_splat(raster_cube *rc, const float *power, const float *y, float3 w, float area,
+inline void node_splat(RASTER_SPACE raster_cube *rc, const float *power, const float *y, float3 w, float area,
                        float omega, float dist, float3 he, float3 T, float3 B, float3 N,
                        __constant const float *pixel_solid_angle)
 {
@@ -167,7 +167,7 @@ inline void node_splat(raster_cube *rc, const float *power, const float *y, floa
 
 /* A node accepted as one splat, shared by both traversals (power: the node's terms, copied
  * from wherever the traversal keeps them); in test mode its area is counted instead. */
-inline void splat_counted(raster_cube *rc, const pbgi_node *nd, const float *power,
+inline void splat_counted(RASTER_SPACE raster_cube *rc, const pbgi_node *nd, const float *power,
                           const float *y, float3 w, float area, float omega, float dist,
                           float3 he, float3 T, float3 B, float3 N,
                           __constant const float *pixel_solid_angle, int *counters,
@@ -184,7 +184,7 @@ inline void splat_counted(raster_cube *rc, const pbgi_node *nd, const float *pow
 }
 
 /* The surfels of a leaf; counts square and disk splats. */
-inline void draw_leaf(raster_cube *rc, const pbgi_node *nd, __global const pbgi_surfel *surfels,
+inline void draw_leaf(RASTER_SPACE raster_cube *rc, const pbgi_node *nd, __global const pbgi_surfel *surfels,
                       __global const float *surfel_radiance, float3 x, float3 T, float3 B,
                       float3 N, __constant const float *pixel_solid_angle, int *counters,
                       float *completeness)
@@ -213,7 +213,7 @@ inline void receiver_frame(int r, __global const float *receiver_position,
     tangent_frame(*N, T, B);
 }
 
-inline void finish_receiver(const raster_cube *rc, float completeness, const int *counters,
+inline void finish_receiver(const RASTER_SPACE raster_cube *rc, float completeness, const int *counters,
                             int gid, __constant const float *pixel_weight, __global float *out,
                             __global int *counters_out)
 {
@@ -268,6 +268,7 @@ inline void finish_receiver(const raster_cube *rc, float completeness, const int
 #define UNION_END()
 #endif
 
+#ifndef CONSTANT_CHUNKS /* that build draws into __global cubes (RASTER_SPACE) */
 __kernel void gather(GATHER_ARGS)
 {
     int gid = get_global_id(0);
@@ -318,6 +319,8 @@ __kernel void gather(GATHER_ARGS)
     if (active)
         finish_receiver(&rc, completeness, counters, gid, pixel_weight, out, counters_out);
 }
+
+#endif
 
 #ifdef CHUNK_MAX
 /* The seed's chunked traversal with each chunk in __local memory (see the header). */
@@ -435,5 +438,183 @@ __kernel void gather_chunked_local(GATHER_ARGS,
     UNION_END();
     if (active)
         finish_receiver(&rc, completeness, counters, gid, pixel_weight, out, counters_out);
+}
+#endif
+
+#ifdef CONSTANT_CHUNKS
+/* The seed's chunked traversal with each chunk bound as a __constant buffer (section 3.2):
+ * one launch per chunk that a receiver of the batch needs, in chunk order (the host skips the
+ * others, reading each chunk's range of receivers that deferred a node into it). Between
+ * launches a receiver keeps in global memory its queue of deferred nodes (PENDING_SIZE
+ * entries) and its raster cube, which it draws into where it lies (this build has
+ * RASTER_SPACE=__global): copying the whole cube in and out at every chunk moved 1.5 TB at
+ * 500k receivers (BENCHMARKS.md). Queues and counters are receiver-minor on GPUs
+ * (STATE_INTERLEAVED: index f * stride + r, coalesced across a work-group) and receiver-major
+ * on CPUs. A receiver whose queue would overflow stops (queue length -1) and is gathered again
+ * by the host with the stack traversal. */
+#ifndef STATE_INTERLEAVED
+#define STATE_INTERLEAVED 1
+#endif
+/* Field f of receiver r in a per-receiver array of `width` fields (stride: batch capacity). */
+#if STATE_INTERLEAVED
+#define SIDX(f, r, width) ((size_t)(f) * stride + (r))
+#else
+#define SIDX(f, r, width) ((size_t)(r) * (width) + (f))
+#endif
+
+/* Starts a batch: cleared cubes, queues holding the root, counters zero. */
+__kernel void constant_init(const int count, const int stride, __global raster_cube *cubes,
+                            __global int *queue, __global int *qlen, __global int *next_chunk,
+                            __global int *counters)
+{
+    int r = get_global_id(0);
+    if (r >= count)
+        return;
+    raster_clear(cubes + r);
+#if PBGI_COMPLETENESS
+    cubes[r].front_z[0] = 0.0f; /* test mode: the area sum */
+#endif
+    queue[SIDX(0, r, PENDING_SIZE)] = 0;
+    qlen[r] = 1;
+    next_chunk[r] = 0;
+#if PBGI_COUNTERS
+    for (int k = 0; k < COUNTERS + 1; ++k)
+        counters[SIDX(k, r, COUNTERS + 1)] = 0;
+#endif
+}
+
+/* One chunk c (nodes c0 .. c0 + c_count - 1, in chunk_nodes / chunk_power) for the receivers
+ * lo + global id of the batch whose earliest deferred chunk is c. */
+__kernel void gather_chunked_constant(
+    const int first, const int count, const int lo, const int stride,
+    __global const float *receiver_position, __global const float *receiver_normal,
+    __constant const pbgi_node *chunk_nodes, __constant const float *chunk_power,
+    const int c, const int c0, const int c_count,
+    __global const int *node_chunk,          /* K: chunk of each node */
+    __global const pbgi_surfel *surfels, __global const float *surfel_radiance,
+    __constant const float *pixel_weight, const float max_solid_angle, const float offset,
+    __global raster_cube *cubes, __global int *queue, __global int *qlen,
+    __global int *next_chunk,
+    __global int *chunk_range,               /* 2 * C: lowest, highest receiver needing it */
+    __global int *counters_state,            /* (COUNTERS + 1) * stride, with PBGI_COUNTERS */
+    __global uint *union_bits,               /* UNION_WORDS per work-group, with counters */
+    const int group_size, __global int *error)
+{
+    int r = lo + get_global_id(0);
+    if (r >= count || next_chunk[r] != c)
+        return;
+    float3 x, T, B, N;
+    receiver_frame(first + r, receiver_position, receiver_normal, offset, &x, &T, &B, &N);
+    __global raster_cube *rc = cubes + r;
+    bool drew = false;
+    int counters[COUNTERS] = {0, 0, 0, 0, 0, 0};
+    float completeness = 0.0f;
+#if PBGI_COUNTERS
+    __global uint *bits = union_bits + (size_t)(r / group_size) * UNION_WORDS;
+#endif
+    int len = qlen[r], tail = len, keep = 0, last = -1;
+    bool overflow = false;
+    for (int i = 0; i < len && !overflow; ++i) {
+        int e = queue[SIDX(i, r, PENDING_SIZE)];
+        if (e < c0 || e >= c0 + c_count) {
+            queue[SIDX(keep++, r, PENDING_SIZE)] = e;
+            continue;
+        }
+        int stack[STACK_SIZE];
+        int sp = 0;
+        stack[sp++] = e;
+        while (sp > 0) {
+            int ni = stack[--sp];
+            pbgi_node nd = chunk_nodes[ni - c0];
+#if PBGI_COUNTERS
+            counters[0] += 1;
+            atomic_or(&bits[(ni & 0xFFFF) >> 5], 1u << (ni & 31));
+#endif
+            float3 w, he;
+            float y[PBGI_SH_COEFFS], area, omega, dist;
+            int what = node_test(&nd, x, N, max_solid_angle, &w, y, &area, &omega, &dist, &he);
+            if (what == NODE_SKIP)
+                continue;
+            if (what == NODE_OPEN && nd.first_child >= 0) {
+                for (int k = 1; k >= 0; --k) {
+                    int child = nd.first_child + k;
+                    if (child >= c0 && child < c0 + c_count) {
+                        if (sp < STACK_SIZE)
+                            stack[sp++] = child;
+                        else
+                            atomic_or(error, ERROR_STACK_OVERFLOW);
+                    } else if (tail < PENDING_SIZE) {
+                        queue[SIDX(tail++, r, PENDING_SIZE)] = child;
+                        int cc = node_chunk[child];
+                        if (cc != last) { /* siblings mostly share a chunk */
+                            atomic_min(&chunk_range[2 * cc], r);
+                            atomic_max(&chunk_range[2 * cc + 1], r);
+                            last = cc;
+                        }
+                    } else {
+                        overflow = true;
+                    }
+                }
+                continue;
+            }
+            drew = true;
+            if (what == NODE_SPLAT) {
+                float power[POWER_FLOATS];
+                for (int k = 0; k < POWER_FLOATS; ++k)
+                    power[k] = chunk_power[POWER_FLOATS * (ni - c0) + k];
+                splat_counted(rc, &nd, power, y, w, area, omega, dist, he, T, B, N,
+                              pixel_weight + NPIX, counters, &completeness);
+            } else {
+                draw_leaf(rc, &nd, surfels, surfel_radiance, x, T, B, N, pixel_weight + NPIX,
+                          counters, &completeness);
+            }
+        }
+    }
+    if (overflow) { /* the host redoes this receiver with the stack traversal */
+        qlen[r] = -1;
+        next_chunk[r] = INT_MAX;
+        atomic_or(error, ERROR_PENDING_OVERFLOW);
+        return;
+    }
+    /* Close the gap between the kept entries and the ones deferred by this chunk. */
+    int nxt = INT_MAX;
+    for (int i = 0; i < keep; ++i)
+        nxt = min(nxt, node_chunk[queue[SIDX(i, r, PENDING_SIZE)]]);
+    for (int i = len; i < tail; ++i) {
+        int e = queue[SIDX(i, r, PENDING_SIZE)];
+        queue[SIDX(keep++, r, PENDING_SIZE)] = e;
+        nxt = min(nxt, node_chunk[e]);
+    }
+    qlen[r] = keep;
+    next_chunk[r] = nxt;
+#if PBGI_COUNTERS
+    for (int k = 0; k < 4; ++k)
+        counters_state[SIDX(k, r, COUNTERS + 1)] += counters[k];
+    counters_state[SIDX(4, r, COUNTERS + 1)] += 1;          /* chunks it worked in */
+    counters_state[SIDX(COUNTERS, r, COUNTERS + 1)] += drew; /* chunks it drew in */
+#endif
+#if PBGI_COMPLETENESS
+    rc->front_z[0] += completeness;
+#endif
+}
+
+/* Ends a batch: E / pi from each receiver's cube (or the area sum in test mode), counters. */
+__kernel void constant_finish(const int count, const int stride,
+                              __global const raster_cube *cubes,
+                              __constant const float *pixel_weight, __global float *out,
+                              __global const int *counters_state, __global int *counters_out)
+{
+    int r = get_global_id(0);
+    if (r >= count)
+        return;
+#if PBGI_COUNTERS
+    for (int k = 0; k < COUNTERS; ++k)
+        counters_out[COUNTERS * r + k] = counters_state[SIDX(k, r, COUNTERS + 1)];
+#endif
+#if PBGI_COMPLETENESS
+    vstore3((float3)(cubes[r].front_z[0]), r, out);
+#else
+    vstore3(raster_integrate(cubes + r, pixel_weight) * M_1_PI_F, r, out);
+#endif
 }
 #endif

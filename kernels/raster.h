@@ -20,6 +20,13 @@
 #ifndef PBGI_RASTER_H
 #define PBGI_RASTER_H
 
+/* Address space of the cubes the functions below draw into: private (empty) by default;
+ * the __constant-chunk gather keeps every receiver's cube in __global memory between launches
+ * and builds with RASTER_SPACE=__global (OpenCL C 1.2 has no generic address space). */
+#ifndef RASTER_SPACE
+#define RASTER_SPACE
+#endif
+
 #ifndef RES
 #define RES 8
 #endif
@@ -46,7 +53,7 @@ typedef struct {
     float back_rgb[3 * NPIX];
 } raster_cube;
 
-inline void raster_clear(raster_cube *rc)
+inline void raster_clear(RASTER_SPACE raster_cube *rc)
 {
     for (int p = 0; p < NPIX; ++p) {
         rc->front_z[p] = INFINITY;
@@ -60,7 +67,7 @@ inline void raster_clear(raster_cube *rc)
     }
 }
 
-inline void raster_add(raster_cube *rc, int p, float cov, float3 col, float z, float extent)
+inline void raster_add(RASTER_SPACE raster_cube *rc, int p, float cov, float3 col, float z, float extent)
 {
     if (!(cov > 0.0f))
         return;
@@ -92,7 +99,7 @@ inline void raster_add(raster_cube *rc, int p, float cov, float3 col, float z, f
 }
 
 /* Sum over pixels of the composited radiance times the pixel's cosine-weighted solid angle. */
-inline float3 raster_integrate(const raster_cube *rc, __constant const float *pixel_weight)
+inline float3 raster_integrate(const RASTER_SPACE raster_cube *rc, __constant const float *pixel_weight)
 {
     float3 e = (float3)(0.0f);
     for (int p = 0; p < NPIX; ++p) {
@@ -159,7 +166,7 @@ inline float overlap1(float lo0, float hi0, float lo1, float hi1)
  * over the pixel's solid angle, where the square's solid angle is shared among faces in proportion
  * to its area on each (whole faces, so the part below the horizon is dropped, not moved): the
  * coverages of one splat integrate to omega exactly, at face edges and corners too. */
-inline void splat_square(raster_cube *rc, float3 u, float omega, float3 col, float z,
+inline void splat_square(RASTER_SPACE raster_cube *rc, float3 u, float omega, float3 col, float z,
                          float extent, __constant const float *pixel_solid_angle)
 {
     float fa[5], fb[5], fh[5], share = 0.0f;
@@ -241,7 +248,7 @@ inline float exact_hit(bool is_triangle, float3 ws, float3 p, float3 v1, float3 
  *   disks of a surface overlap and leave gaps, and up close the gaps would let light through,
  *   so each is drawn DISK_SPREAD times wider at 1 / DISK_SPREAD^2 the coverage (same solid
  *   angle, evenly covered surface). */
-inline void splat_exact(raster_cube *rc, bool is_triangle, float3 p, float3 v1, float3 v2,
+inline void splat_exact(RASTER_SPACE raster_cube *rc, bool is_triangle, float3 p, float3 v1, float3 v2,
                         float r, float3 col)
 {
     float3 c = p;

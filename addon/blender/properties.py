@@ -228,7 +228,10 @@ class PBGI_SceneSettings(bpy.types.PropertyGroup):
                ("STACK", "Stack", "A private stack per receiver over the whole tree"),
                ("CHUNKED_LOCAL", "Chunked (local memory)", "The tree cut into chunks of 64 "
                 "nodes that each work-group loads into local memory in turn (the seed's "
-                "chunking)")],
+                "chunking)"),
+               ("CHUNKED_CONSTANT", "Chunked (constant memory)", "The seed's own variant: one "
+                "launch per chunk, bound as constant memory, receivers' state kept in global "
+                "memory between launches (slower than local memory: BENCHMARKS.md)")],
         default="AUTO",
     )
     use_reorder: BoolProperty(

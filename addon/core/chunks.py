@@ -100,3 +100,49 @@ def chunk_layout(nodes: np.ndarray, node_level: np.ndarray, chunk_size: int = 12
     assert np.all(new_index[first_child[inner] + 1] == new_index[first_child[inner]] + 1)
     return ChunkLayout(nodes=out.astype(NODE_DTYPE), node_order=order, node_chunk=node_chunk,
                        chunk_begin=chunk_begin)
+
+
+def chunk_waves(layout: ChunkLayout) -> np.ndarray:
+    """Wave of each chunk: the longest chain of chunks above it (a node in chunk a with a child
+    in chunk b != a makes b at least one wave after a). int64 (C,)."""
+    nodes = layout.nodes
+    inner = np.flatnonzero(nodes["first_child"] >= 0)
+    src = np.r_[inner, inner].astype(np.int64)
+    dst = np.r_[nodes["first_child"][inner], nodes["first_child"][inner] + 1].astype(np.int64)
+    a, b = layout.node_chunk[src], layout.node_chunk[dst]
+    cross = a != b
+    a, b = np.unique(np.stack([a[cross], b[cross]], 1), axis=0).T if cross.any() else (a[:0],
+                                                                                        b[:0])
+    wave = np.zeros(layout.chunk_count, np.int64)
+    for _ in range(layout.chunk_count):  # one round per wave: about tree depth / treelet depth
+        new = wave.copy()
+        np.maximum.at(new, b, wave[a] + 1)
+        if np.array_equal(new, wave):
+            break
+        wave = new
+    return wave
+
+
+def wave_layout(layout: ChunkLayout) -> tuple[ChunkLayout, np.ndarray]:
+    """The same chunks reordered by wave (then by their order), and each wave's first chunk
+    (int64 (W + 1,), then C). Every chunk a chunk's nodes defer to is in a later wave, so once a
+    wave is done the next wave's chunks know every receiver that needs them."""
+    wave = chunk_waves(layout)
+    corder = np.lexsort((np.arange(layout.chunk_count), wave))
+    sizes = np.diff(layout.chunk_begin)
+    # Nodes chunk by chunk in the new chunk order; inside a chunk they keep their order.
+    order = np.concatenate([np.arange(layout.chunk_begin[c], layout.chunk_begin[c + 1])
+                            for c in corder]) if len(corder) else np.zeros(0, np.int64)
+    k = layout.nodes.shape[0]
+    new_index = np.empty(k, np.int64)
+    new_index[order] = np.arange(k)
+    out = layout.nodes[order].copy()
+    fc = out["first_child"]
+    out["first_child"] = np.where(fc >= 0, new_index[np.maximum(fc, 0)], -1)
+    chunk_begin = np.r_[0, np.cumsum(sizes[corder])].astype(np.int32)
+    node_chunk = np.repeat(np.arange(len(corder)), sizes[corder]).astype(np.int32)
+    wave_sorted = wave[corder]
+    wave_begin = np.r_[np.searchsorted(wave_sorted, np.arange(wave_sorted.max() + 1)),
+                       len(corder)].astype(np.int64)
+    return ChunkLayout(nodes=out.astype(NODE_DTYPE), node_order=layout.node_order[order],
+                       node_chunk=node_chunk, chunk_begin=chunk_begin), wave_begin

@@ -20,15 +20,18 @@ from collections.abc import Callable
 
 import numpy as np
 
-from .chunks import chunk_layout
+from .chunks import chunk_layout, wave_layout
 from .cl_runtime import FAULT_ENV, Runtime, cl, injected_fault
 from .cluster_tree import ClusterTree
 from .errors import BakeCancelled, DeviceError
+from .records import NODE_DTYPE
 from .reorder import METHODS, receiver_order
 from .settings import TRAVERSALS
 
 ERROR_STACK_OVERFLOW = 1
 ERROR_PENDING_OVERFLOW = 2
+POWER_FLOATS = 36  # per node: 3 channels x (9 SH coefficients + power vector), records.h
+INT_MAX = 2**31 - 1
 
 
 def _top_cos_integral(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -103,11 +106,16 @@ class Gatherer:
 
     | option | meaning | default |
     |---|---|---|
-    | `traversal` | `auto`, `stack` (private stack) or `chunked_local` (seed's chunks) | `auto` |
+    | `traversal` | `auto`, `stack`, `chunked_local`, `chunked_constant` (below) | `auto` |
     | `reorder` | receiver dispatch order: `none`, `kdtree`, `morton` (reorder.py) | `morton` |
-    | `chunk_size` | nodes per chunk for the chunked traversal | 64 |
+    | `chunk_size` | nodes per chunk for the chunked traversals | 64 |
+    | `pending_size` | deferred nodes per receiver: 384 `chunked_local`, 1024 constant | None |
     | `local_size` | work-group size | 8 on CPUs; on GPUs 128 chunked, 64 stack |
     | `counters` | also return per-receiver counters (COUNTER_NAMES) | False |
+
+    `chunked_constant` is the seed's variant: one launch per chunk, the chunk's nodes and power
+    bound as `__constant` buffers, the receivers' raster cubes and deferred-node queues kept in
+    global memory between launches (`_gather_constant`).
     """
 
     def __init__(self, rt: Runtime, tree: ClusterTree, *, res: int = 8,
@@ -115,7 +123,7 @@ class Gatherer:
                  batch_size: int | None = None, local_size: int | None = None,
                  stack_size: int | None = None, completeness_test: bool = False,
                  traversal: str = "auto", reorder: str = "morton", chunk_size: int = 64,
-                 pending_size: int = 384, chunk_order: str = "depth_first",
+                 pending_size: int | None = None, chunk_order: str = "depth_first",
                  counters: bool = False, fallback_to_stack: bool = True):
         if traversal not in TRAVERSALS:
             raise ValueError(f"traversal: expected one of {TRAVERSALS}, got {traversal!r}")
@@ -132,6 +140,9 @@ class Gatherer:
         self.reorder = reorder
         self.counters = bool(counters)
         self.fallback_to_stack = bool(fallback_to_stack)
+        if pending_size is None:
+            pending_size = 1024 if traversal == "chunked_constant" else 384
+        self.pending_size = int(pending_size)
         # Work-group sizes measured fastest (BENCHMARKS.md): 128 chunked / 64 stack on GPUs.
         gpu_local = 128 if traversal == "chunked_local" else 64
         self.local_size = int(local_size or (gpu_local if rt.info.is_gpu else 8))
@@ -160,7 +171,11 @@ class Gatherer:
                            CHUNK_ORDER_SWEEP=int(chunk_order == "sweep"))
             self.chunk_bufs = (rt.to_device(self.layout.node_chunk),
                                rt.to_device(self.layout.chunk_begin))
-        name = "gather" if traversal == "stack" else "gather_chunked_local"
+        if traversal == "chunked_constant":
+            self._init_constant(defines, chunk_size, batch_size)
+            nodes = self.layout.nodes
+        name = {"stack": "gather", "chunked_local": "gather_chunked_local",
+                "chunked_constant": "gather_chunked_constant"}[traversal]
         self.kernel = rt.kernel("gather.cl", name, defines)
         self.nodes_buf = rt.to_device(nodes)
         self.surfels_buf = rt.to_device(tree.surfels)
@@ -170,6 +185,8 @@ class Gatherer:
         self.last_counters: np.ndarray | None = None
         self.last_order_seconds = 0.0
         self.last_kernel_seconds = 0.0
+        self.last_launches = 0  # chunk launches of the last gather (chunked_constant)
+        self.last_draw_chunks = 0  # (receiver, chunk) pairs that drew (constant, counters)
         self._order_key: tuple | None = None
         self._order = np.zeros(0, np.int64)
         self._fallback: Gatherer | None = None
@@ -206,10 +223,13 @@ class Gatherer:
             power = power[self.layout.node_order]
         radiance_tree = np.ascontiguousarray(
             np.asarray(surfel_radiance, np.float32)[self.tree.surfel_order])
-        power_buf = rt.to_device(power)
         radiance_buf = rt.to_device(radiance_tree)
         pos_buf = rt.to_device(np.asarray(position, np.float32)[order])
         nrm_buf = rt.to_device(np.asarray(normal, np.float32)[order])
+        if self.traversal == "chunked_constant":
+            return self._gather_constant(position, normal, surfel_radiance, order, power,
+                                         radiance_buf, pos_buf, nrm_buf, cancel, progress)
+        power_buf = rt.to_device(power)
         error = np.zeros(1, np.int32)
         error_buf = rt.to_device(error)
         out_buf = rt.empty(self.batch_size * 3 * 4)
@@ -265,3 +285,203 @@ class Gatherer:
             self.last_counters = np.empty_like(counters)
             self.last_counters[order] = counters
         return out
+
+    # The seed's __constant chunks ---------------------------------------------------------
+    def _init_constant(self, defines: dict, chunk_size: int, batch_size: int | None) -> None:
+        """Chunks sorted into waves, each chunk's nodes (and, per gather, power) padded to an
+        aligned block that is bound as a `__constant` sub-buffer; batch size from memory."""
+        rt, tree = self.rt, self.tree
+        self.layout, self.wave_begin = wave_layout(
+            chunk_layout(tree.nodes, tree.topology.node_level, chunk_size))
+        layout = self.layout
+        dev = rt.device
+        align = max(1, int(dev.mem_base_addr_align) // 8)  # bytes
+        cmax = max(1, layout.max_chunk_nodes)
+
+        def slots(itemsize: int) -> int:  # records per chunk block: a multiple of the alignment
+            step = align // np.gcd(align, itemsize)
+            return -(-cmax // step) * step
+
+        self._node_slots, self._power_slots = slots(NODE_DTYPE.itemsize), slots(4 * POWER_FLOATS)
+        limit = int(dev.max_constant_buffer_size)
+        for what, nbytes in (("node", self._node_slots * NODE_DTYPE.itemsize),
+                             ("power", self._power_slots * 4 * POWER_FLOATS)):
+            if nbytes > limit:
+                raise ValueError(f"chunk_size: a chunk's {what} records ({nbytes} bytes) exceed "
+                                 f"the {limit}-byte constant buffers of {rt.info.label}")
+        chunks = layout.chunk_count
+        local = np.arange(layout.nodes.shape[0]) - layout.chunk_begin[layout.node_chunk]
+        self._node_slot = layout.node_chunk.astype(np.int64) * self._node_slots + local
+        self._power_slot = layout.node_chunk.astype(np.int64) * self._power_slots + local
+        padded = np.zeros(chunks * self._node_slots, NODE_DTYPE)
+        padded[self._node_slot] = layout.nodes
+        self.const_nodes_buf = rt.to_device(padded)
+        self.const_power_buf = rt.empty(chunks * self._power_slots * 4 * POWER_FLOATS)
+        nb, pb = self._node_slots * NODE_DTYPE.itemsize, self._power_slots * 4 * POWER_FLOATS
+        self._node_subs = [self.const_nodes_buf.get_sub_region(c * nb, nb) for c in range(chunks)]
+        self._power_subs = [self.const_power_buf.get_sub_region(c * pb, pb)
+                            for c in range(chunks)]
+        self.node_chunk_buf = rt.to_device(layout.node_chunk)
+        self.chunk_range_buf = rt.empty(chunks * 8)
+        # Receiver state coalesced across a work-group on GPUs, contiguous per receiver on CPUs.
+        self._interleaved = bool(rt.info.is_gpu)
+        defines.update(CONSTANT_CHUNKS=1, PENDING_SIZE=self.pending_size,
+                       STATE_INTERLEAVED=int(self._interleaved), RASTER_SPACE="__global")
+        kernel_defines = dict(defines)
+        self._init_kernel = rt.kernel("gather.cl", "constant_init", kernel_defines)
+        self._finish_kernel = rt.kernel("gather.cl", "constant_finish", kernel_defines)
+        # Per receiver between launches: raster cube, queue, its length and next chunk, the
+        # result, counters. A batch fits max_mem_alloc_size per buffer and a share of the
+        # device's memory (half on GPUs; an eighth on CPUs, whose memory is the host's).
+        cube_bytes = 40 * 3 * self.res * self.res
+        per_receiver = cube_bytes + 4 * self.pending_size + 20 + 28 * self.counters
+        share = rt.info.global_mem_bytes // (2 if rt.info.is_gpu else 8)
+        fit = min(rt.info.max_alloc_bytes // cube_bytes,
+                  rt.info.max_alloc_bytes // (4 * self.pending_size), share // per_receiver)
+        self.batch_size = int(batch_size or max(self.local_size,
+                                                fit // self.local_size * self.local_size))
+        self._cube_bytes = cube_bytes
+        self._state: dict | None = None
+        self._state_capacity = 0
+
+    def _constant_state(self, n: int) -> dict:
+        """Per-receiver buffers for batches of min(n, batch_size) receivers (kept, grown)."""
+        cap = min(self.batch_size, -(-n // self.local_size) * self.local_size)
+        if self._state is None or self._state_capacity < cap:
+            rt = self.rt
+            groups = -(-cap // self.local_size)
+            self._state = dict(
+                cube=rt.empty(cap * self._cube_bytes), queue=rt.empty(cap * 4 * self.pending_size),
+                qlen=rt.empty(cap * 4), next=rt.empty(cap * 4), out=rt.empty(cap * 12),
+                counters_state=rt.empty(cap * 4 * (len(COUNTER_NAMES) + 1) if self.counters
+                                        else 4),
+                counters_out=rt.empty(cap * 4 * len(COUNTER_NAMES) if self.counters else 4),
+                union=rt.empty(groups * (UNION_BITS // 8) if self.counters else 4))
+            self._state_capacity = cap
+        return self._state
+
+    def _gather_constant(self, position, normal, surfel_radiance, order, power, radiance_buf,
+                         pos_buf, nrm_buf, cancel, progress) -> np.ndarray:
+        """Batches of receivers, each swept over the chunks it needs, one launch per chunk."""
+        rt, queue = self.rt, self.rt.queue
+        n = int(position.shape[0])
+        padded = np.zeros((self.layout.chunk_count * self._power_slots, POWER_FLOATS),
+                          np.float32)
+        padded[self._power_slot] = power.reshape(power.shape[0], -1)
+        cl.enqueue_copy(queue, self.const_power_buf, padded)
+        st = self._constant_state(n)
+        stride = self._state_capacity
+        error = np.zeros(1, np.int32)
+        error_buf = rt.to_device(error)
+        ncounters = len(COUNTER_NAMES)
+        counters = np.zeros((n, ncounters), np.int32) if self.counters else None
+        result = np.empty((n, 3), np.float32)
+        self.device_bytes = (self.const_nodes_buf.size + self.const_power_buf.size
+                             + self.surfels_buf.size + radiance_buf.size + pos_buf.size
+                             + nrm_buf.size + sum(b.size for b in st.values()))
+        ls = self.local_size
+        k = self.kernel
+        k.set_args(np.int32(0), np.int32(0), np.int32(0), np.int32(stride), pos_buf, nrm_buf,
+                   self._node_subs[0], self._power_subs[0], np.int32(0), np.int32(0),
+                   np.int32(0), self.node_chunk_buf, self.surfels_buf, radiance_buf,
+                   self.weights_buf, np.float32(self.max_solid_angle), np.float32(self.offset),
+                   st["cube"], st["queue"], st["qlen"], st["next"], self.chunk_range_buf,
+                   st["counters_state"], st["union"], np.int32(ls), error_buf)
+        begin = self.layout.chunk_begin
+        waves = self.wave_begin
+        empty_range = np.array([INT_MAX, -1], np.int32)
+        overflowed: list[np.ndarray] = []
+        launches = loads = 0
+        rt.queue.finish()
+        t_kernel = time.perf_counter()
+        done = 0
+        try:
+            while done < n:
+                if cancel is not None and cancel():
+                    raise BakeCancelled("Bake cancelled")
+                count = min(self.batch_size, n - done)
+                rounded = -(-count // ls) * ls
+                if injected_fault("launch", rt.info):
+                    raise cl.Error(f"OUT_OF_RESOURCES (injected by {FAULT_ENV})")
+                self._init_kernel(queue, (rounded,), (ls,), np.int32(count), np.int32(stride),
+                                  st["cube"], st["queue"], st["qlen"], st["next"],
+                                  st["counters_state"])
+                cl.enqueue_fill_buffer(queue, self.chunk_range_buf, empty_range, 0,
+                                       self.chunk_range_buf.size)
+                cl.enqueue_copy(queue, self.chunk_range_buf, np.array([0, count - 1], np.int32))
+                if self.counters:
+                    cl.enqueue_fill_buffer(queue, st["union"], np.zeros(1, np.uint32), 0,
+                                           st["union"].size)
+                k.set_arg(0, np.int32(done))
+                k.set_arg(1, np.int32(count))
+                for w in range(len(waves) - 1):
+                    cb, ce = int(waves[w]), int(waves[w + 1])
+                    ranges = np.empty((ce - cb, 2), np.int32)
+                    # Blocks until the earlier waves are done: their deferrals are all in.
+                    cl.enqueue_copy(queue, ranges, self.chunk_range_buf, src_offset=8 * cb)
+                    for j in np.flatnonzero(ranges[:, 0] <= ranges[:, 1]):
+                        c = cb + int(j)
+                        lo = int(ranges[j, 0]) // ls * ls
+                        size = -(-(int(ranges[j, 1]) + 1 - lo) // ls) * ls
+                        k.set_arg(2, np.int32(lo))
+                        k.set_arg(6, self._node_subs[c])
+                        k.set_arg(7, self._power_subs[c])
+                        k.set_arg(8, np.int32(c))
+                        k.set_arg(9, np.int32(begin[c]))
+                        k.set_arg(10, np.int32(begin[c + 1] - begin[c]))
+                        cl.enqueue_nd_range_kernel(queue, k, (size,), (ls,))
+                        launches += 1
+                self._finish_kernel(queue, (rounded,), (ls,), np.int32(count), np.int32(stride),
+                                    st["cube"], self.weights_buf, st["out"],
+                                    st["counters_state"], st["counters_out"])
+                cl.enqueue_copy(queue, result[done:done + count], st["out"])
+                if counters is not None:
+                    cl.enqueue_copy(queue, counters[done:done + count], st["counters_out"])
+                    self._group_union(counters[done:done + count], st, count)
+                    state = np.empty(stride * (ncounters + 1), np.int32)
+                    cl.enqueue_copy(queue, state, st["counters_state"])
+                    state = (state.reshape(ncounters + 1, stride) if self._interleaved
+                             else state.reshape(stride, ncounters + 1).T)
+                    loads += int(state[ncounters, :count].sum())
+                cl.enqueue_copy(queue, error, error_buf)
+                if error[0] & ERROR_PENDING_OVERFLOW:
+                    qlen = np.empty(count, np.int32)
+                    cl.enqueue_copy(queue, qlen, st["qlen"])
+                    overflowed.append(done + np.flatnonzero(qlen < 0))
+                done += count
+                if progress is not None:
+                    progress(done / n)
+        except cl.Error as exc:
+            raise DeviceError(f"Gather kernel failed on {rt.info.label}: {exc}") from exc
+        self.last_kernel_seconds = time.perf_counter() - t_kernel
+        self.last_launches, self.last_draw_chunks = launches, loads
+        if error[0] & ERROR_STACK_OVERFLOW:
+            raise DeviceError(f"Gather traversal stack overflowed ({self.stack_size} entries)")
+        redo = np.concatenate(overflowed) if overflowed else np.zeros(0, np.int64)
+        if redo.size:
+            if not self.fallback_to_stack:
+                raise DeviceError("Chunked gather: a receiver's pending list overflowed; use "
+                                  "the stack traversal or a larger pending_size")
+            # Those receivers alone are gathered again with the stack traversal (same light).
+            if self._fallback is None:
+                self._fallback = Gatherer(self.rt, self.tree, traversal="stack",
+                                          **self._options)
+            pts = order[redo]
+            result[redo] = self._fallback.gather(position[pts], normal[pts], surfel_radiance,
+                                                 cancel=cancel)
+            if counters is not None:
+                counters[redo] = self._fallback.last_counters
+        out = np.empty((n, 3), np.float32)
+        out[order] = result
+        if counters is not None:
+            self.last_counters = np.empty_like(counters)
+            self.last_counters[order] = counters
+        return out
+
+    def _group_union(self, counters: np.ndarray, st: dict, count: int) -> None:
+        """Column 5: set bits of each work-group's visited-node map, read from the device."""
+        groups = -(-count // self.local_size)
+        bits = np.empty((groups, UNION_BITS // 32), np.uint32)
+        cl.enqueue_copy(self.rt.queue, bits, st["union"])
+        ones = np.unpackbits(bits.view(np.uint8), axis=1).sum(axis=1)
+        counters[:, 5] = ones[np.arange(count) // self.local_size]

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-TRAVERSALS = ("auto", "stack", "chunked_local")
+TRAVERSALS = ("auto", "stack", "chunked_local", "chunked_constant")
 REORDER_METHODS = ("none", "kdtree", "morton")
 
 
@@ -33,7 +33,7 @@ class BakeSettings:
     | `raster_resolution` | pixels per raster-cube face edge (even) | 8 |
     | `light_samples` | shadow rays per lamp with an extent (area, soft point/spot, sun) | 16 |
     | `world_samples` | occlusion rays for the world color | 64 |
-    | `traversal` | gather traversal: `auto`, `stack` or `chunked_local` (gather.py) | `auto` |
+    | `traversal` | `auto`, `stack`, `chunked_local`, `chunked_constant` (gather.py) | `auto` |
     | `reorder` | receiver dispatch order: `none`, `kdtree` or `morton` (reorder.py) | `morton` |
 
     The defaults are the fastest measured (BENCHMARKS.md): `auto` is `chunked_local` on GPUs

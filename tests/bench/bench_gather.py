@@ -8,12 +8,16 @@ For each scene size (surfel budget; the receivers are the surfels themselves, as
 it builds surfels, the tree and one bounce of real radiance (albedo x direct light), then times
 one gather per variant (kernel time from first launch to last read-back; the receiver sort and
 the node power sums are timed apart): the stack traversal unordered, kd-tree reordered and
-Morton reordered, and the chunked __local traversal (several chunk sizes, both chunk orders)
-unordered and reordered, at several work-group sizes. It prints, per variant, seconds per
-bounce, receivers per second, the speedup over the unordered stack baseline of the same size
-and card, the counters (mean nodes visited, far/mid/near splats, chunks loaded per work-group,
-work-group divergence = union of visited nodes over mean visited), the reordering time, the
-peak host memory, and a log-log fit of time per receiver against surfel count. All ratios
+Morton reordered, the chunked __local traversal (several chunk sizes, both chunk orders) and
+the seed's __constant chunks (one launch per needed chunk, receiver state in global memory),
+unordered and reordered, at several work-group sizes (with --quick, sizes over 1M surfels
+(--reduced-above) run only the baseline and the best of each family). It prints, per variant,
+seconds per bounce, receivers per second, the speedup over the unordered stack baseline of the
+same size and card, the counters (mean nodes visited, far/mid/near splats, chunks loaded per
+work-group, work-group divergence = union of visited nodes over mean visited; for __constant
+chunks the launches and the chunks a receiver drew in), the reordering
+time, the peak host memory, a log-log fit of time per receiver against surfel count, and the
+best variant's time per bounce scaled to 1M receivers. All ratios
 come from one run on one device.
 """
 
@@ -41,7 +45,21 @@ from addon.core.settings import BakeSettings  # noqa: E402
 from addon.core.surfels import make_surfels, target_surfel_area  # noqa: E402
 
 
-def variants(quick: bool, is_gpu: bool) -> list[dict]:
+def variants(quick: bool, is_gpu: bool, big: bool = False) -> list[dict]:
+    """The variants for one size; `big` (--quick, over --reduced-above surfels): the baseline and
+    the best of each family only, so that the 2M size fits one 10-minute run on the GPU."""
+    if quick and big:
+        ls = 64 if is_gpu else 8
+        out = [dict(traversal="stack", reorder="none", local_size=ls),
+               dict(traversal="stack", reorder="morton", local_size=ls),
+               dict(traversal="chunked_local", reorder="none", local_size=ls, chunk_size=64,
+                    chunk_order="depth_first", pending_size=384),
+               dict(traversal="chunked_local", reorder="morton", local_size=2 * ls,
+                    chunk_size=64, chunk_order="depth_first", pending_size=384)]
+        for chunk_size in (64, 128):
+            out.append(dict(traversal="chunked_constant", reorder="morton", local_size=ls,
+                            chunk_size=chunk_size, pending_size=1024))
+        return out
     if is_gpu:
         local = [64, 128] if quick else [32, 64, 128]
     else:
@@ -56,12 +74,19 @@ def variants(quick: bool, is_gpu: bool) -> list[dict]:
                     out.append(dict(traversal="chunked_local", reorder=reorder, local_size=ls,
                                     chunk_size=chunk_size, chunk_order=order,
                                     pending_size=384))
+        # The seed's __constant chunks (one launch per chunk; 256 nodes fill 60 of the 64 KiB).
+        for chunk_size in ([64, 128] if quick else [64, 128, 256]):
+            for reorder in ("none", "morton") if quick else ("none", "kdtree", "morton"):
+                out.append(dict(traversal="chunked_constant", reorder=reorder, local_size=ls,
+                                chunk_size=chunk_size, pending_size=1024))
     return out
 
 
 def label(v: dict) -> str:
     if v["traversal"] == "stack":
         return f"stack/{v['reorder']}/wg{v['local_size']}"
+    if v["traversal"] == "chunked_constant":
+        return f"chunked_constant/{v['reorder']}/c{v['chunk_size']}/wg{v['local_size']}"
     return (f"chunked_local/{v['reorder']}/c{v['chunk_size']}/{v['chunk_order']}"
             f"/wg{v['local_size']}")
 
@@ -92,7 +117,9 @@ def run(args) -> dict:
               f"surfels+tree {t_build:.2f}s, direct {t_direct:.2f}s", flush=True)
         base_time = None
         reference = None
-        for v in variants(args.quick, rt.info.is_gpu):
+        t_size = time.perf_counter()
+        big = surfels.count > args.reduced_above
+        for v in variants(args.quick, rt.info.is_gpu, big=big):
             try:
                 g = Gatherer(rt, tree, offset=offset, counters=False, fallback_to_stack=False, **v)
                 g.gather(pos[:4096], nrm[:4096], radiance)  # build + warm up
@@ -126,6 +153,8 @@ def run(args) -> dict:
                        **{f"mean_{k}": float(c[:, i].mean())
                           for i, k in enumerate(COUNTER_NAMES[:5])},
                        divergence=float(np.mean(union / np.maximum(visited, 1))),
+                       launches=g.last_launches,
+                       draw_chunks_per_receiver=gc.last_draw_chunks / c.shape[0],
                        peak_host_mib=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
                        device_mib=g.device_bytes / 2**20)
             rows.append(row)
@@ -134,19 +163,25 @@ def run(args) -> dict:
                   f"far {row['mean_far_splats']:6.0f} mid {row['mean_mid_splats']:6.0f} "
                   f"near {row['mean_near_splats']:5.0f} chunks {row['mean_chunks_loaded']:6.0f}"
                   f" div {row['divergence']:5.2f} reorder {row['reorder_seconds']:.2f}s"
-                  f" host {row['peak_host_mib']:.0f} MiB dev {row['device_mib']:.0f} MiB",
-                  flush=True)
-    # Scaling: time per receiver against surfel count, for the baseline and the best variant.
-    fits = {}
+                  f" host {row['peak_host_mib']:.0f} MiB dev {row['device_mib']:.0f} MiB"
+                  + (f" launches {g.last_launches} drew in "
+                     f"{row['draw_chunks_per_receiver']:.0f} chunks/recv"
+                     if v["traversal"] == "chunked_constant" else ""), flush=True)
+        print(f"  (size done in {time.perf_counter() - t_size:.0f}s)", flush=True)
+    # Scaling: time per receiver against surfel count, per variant measured at every size:
+    # t ~ surfels^k (log-log) and t = a + b ln(surfels) (logarithmic growth: b relative to a).
+    fits, log_fits = {}, {}
     for name in {r["variant"] for r in rows if "error" not in r}:
         pts = [(r["surfels"], r["seconds"] / r["receivers"]) for r in rows
                if r["variant"] == name and "error" not in r]
         if len(pts) >= 2:
-            s, t = np.log(np.array(pts)).T
-            fits[name] = float(np.polyfit(s, t, 1)[0])
+            s, t = np.array(pts).T
+            fits[name] = float(np.polyfit(np.log(s), np.log(t), 1)[0])
+            b, a = np.polyfit(np.log(s), t, 1)
+            log_fits[name] = dict(a=float(a), b=float(b))
     return dict(device=rt.info.label, is_gpu=rt.info.is_gpu, host=platform.node(),
                 date=time.strftime("%Y-%m-%d"), command=" ".join(sys.argv), rows=rows,
-                time_per_receiver_exponent=fits)
+                time_per_receiver_exponent=fits, time_per_receiver_log_fit=log_fits)
 
 
 def summarize(result: dict) -> None:
@@ -155,12 +190,29 @@ def summarize(result: dict) -> None:
     for size in sorted({r["surfels"] for r in result["rows"]}):
         rows = sorted((r for r in result["rows"] if r["surfels"] == size and "error" not in r),
                       key=lambda r: r["seconds"])
-        for r in rows[:6]:
+        show = rows[:6]
+        for family in ("stack/none/", "stack/", "chunked_local/", "chunked_constant/"):
+            best = next((r for r in rows if r["variant"].startswith(family)), None)
+            if best is not None and best not in show:
+                show.append(best)  # the baseline and the best of each family, always
+        for r in show:
             print(f"{size:>9} {r['variant']:<42} {r['seconds']:9.3f} "
                   f"{r['receivers_per_s']:12.0f} {r['speedup']:8.2f}")
-    print("time per receiver ~ surfels^k, k per variant (k near 0: logarithmic growth):")
-    for name, k in sorted(result["time_per_receiver_exponent"].items(), key=lambda p: p[1])[:6]:
-        print(f"  {name:<42} k = {k:.3f}")
+    print("time per receiver ~ surfels^k, k per variant (k <= 0: no growth with the cloud),"
+          " and t = a + b ln(surfels):")
+    log_fits = result.get("time_per_receiver_log_fit", {})
+    for name, k in sorted(result["time_per_receiver_exponent"].items(), key=lambda p: p[1])[:8]:
+        f = log_fits.get(name)
+        extra = f"  a = {f['a'] * 1e9:.1f} ns, b = {f['b'] * 1e9:+.1f} ns" if f else ""
+        print(f"  {name:<42} k = {k:+.3f}{extra}")
+    print("best variant per size, scaled to 1M receivers (target: < 1 s per bounce):")
+    for size in sorted({r["surfels"] for r in result["rows"]}):
+        ok = [r for r in result["rows"] if r["surfels"] == size and "error" not in r]
+        if ok:
+            r = min(ok, key=lambda r: r["seconds"])
+            per_m = r["seconds"] / r["receivers"] * 1e6
+            print(f"  {size:>9} surfels: {r['variant']:<42} {per_m:.3f} s per 1M receivers "
+                  f"({'under' if per_m < 1 else 'OVER'} 1 s)")
 
 
 def main() -> None:
@@ -172,6 +224,9 @@ def main() -> None:
     ap.add_argument("--device", default=None, help="device id or name part (default AUTO)")
     ap.add_argument("--json", default=None)
     ap.add_argument("--quick", action="store_true", help="fewer variants")
+    ap.add_argument("--reduced-above", type=int, default=1_000_000,
+                    help="with --quick, sizes of more surfels run the baseline and the best of "
+                         "each family only (0: every size)")
     args = ap.parse_args()
     result = run(args)
     summarize(result)

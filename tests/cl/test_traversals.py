@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from addon.core.chunks import chunk_layout, treelet_depth
+from addon.core.chunks import chunk_layout, chunk_waves, treelet_depth, wave_layout
 from addon.core.cluster_tree import build_cluster_tree
 from addon.core.gather import COUNTER_NAMES, Gatherer
 from addon.core.reorder import receiver_order
@@ -50,6 +50,28 @@ def test_chunk_layout_is_the_same_tree(room, chunk_size):
     assert 2 ** (d + 1) - 1 <= chunk_size  # the top treelet (root + d levels) fits too
 
 
+def test_wave_layout_is_the_same_tree_in_waves(room):
+    """Chunks sorted by wave: the same tree, and every chunk a node defers to is in a later
+    wave (so one pass over the waves, in chunk order, finishes every receiver)."""
+    tree = room[0]
+    base = chunk_layout(tree.nodes, tree.topology.node_level, 32)
+    layout, wave_begin = wave_layout(base)
+    assert wave_begin[0] == 0 and wave_begin[-1] == layout.chunk_count == base.chunk_count
+    assert np.all(np.diff(wave_begin) > 0) and np.all(np.diff(layout.node_chunk) >= 0)
+    wave = np.searchsorted(wave_begin, np.arange(layout.chunk_count), side="right") - 1
+    np.testing.assert_array_equal(wave, chunk_waves(layout))
+    nodes, orig = layout.nodes, tree.nodes
+    inner = np.flatnonzero(nodes["first_child"] >= 0)
+    for k in (0, 1):
+        child = nodes["first_child"][inner] + k
+        a, b = layout.node_chunk[inner], layout.node_chunk[child]
+        assert np.all((a == b) | (wave[b] > wave[a]))
+        assert np.all(child > inner)
+        np.testing.assert_array_equal(layout.node_order[child],
+                                      orig["first_child"][layout.node_order[inner]] + k)
+    np.testing.assert_array_equal(nodes["surfel_begin"], orig["surfel_begin"][layout.node_order])
+
+
 @pytest.mark.parametrize("reorder", ["kdtree", "morton"])
 def test_reordering_changes_nothing(runtime, room, reorder):
     """Dispatch order only changes which work-item does what: results equal (float rounding)."""
@@ -59,18 +81,25 @@ def test_reordering_changes_nothing(runtime, room, reorder):
     np.testing.assert_allclose(got, base, rtol=1e-5, atol=1e-7)
 
 
-@pytest.mark.parametrize("chunk_order", ["depth_first", "sweep"])
+CHUNKED = [("chunked_local", dict(chunk_order="depth_first")),
+           ("chunked_local", dict(chunk_order="sweep")),
+           # Batches of 128 of the 300 receivers: three batches, the last one partial.
+           ("chunked_constant", dict(batch_size=128))]
+
+
+@pytest.mark.parametrize("traversal,options", CHUNKED, ids=[
+    "local-depth_first", "local-sweep", "constant"])
 @pytest.mark.parametrize("chunk_size", [32, 128])
-def test_chunked_traversal_visits_what_the_stack_visits(runtime, room, chunk_size, chunk_order):
-    """The chunked traversal reaches exactly the stack's nodes and draws exactly its splats
+def test_chunked_traversal_visits_what_the_stack_visits(runtime, room, chunk_size, traversal,
+                                                        options):
+    """The chunked traversals reach exactly the stack's nodes and draw exactly its splats
     (counters equal, completeness equal); only the order of the fragments differs, which moves
     the depth-layer compositing of a pixel a little (raster.h), so radiance agrees closely but
     not bit for bit."""
     tree, radiance, pos, nrm = room
-    kw = dict(chunk_size=chunk_size, chunk_order=chunk_order, pending_size=512, local_size=16)
+    kw = dict(chunk_size=chunk_size, pending_size=512, local_size=16, **options)
     stack = Gatherer(runtime, tree, reorder="none", counters=True)
-    chunked = Gatherer(runtime, tree, traversal="chunked_local", reorder="none", counters=True,
-                       **kw)
+    chunked = Gatherer(runtime, tree, traversal=traversal, reorder="none", counters=True, **kw)
     base = stack.gather(pos, nrm, radiance)
     got = chunked.gather(pos, nrm, radiance)
     np.testing.assert_array_equal(chunked.last_counters[:, :4], stack.last_counters[:, :4])
@@ -78,8 +107,51 @@ def test_chunked_traversal_visits_what_the_stack_visits(runtime, room, chunk_siz
     assert np.abs(got - base).mean() < 0.005 * base.mean()
     area = [Gatherer(runtime, tree, traversal=t, completeness_test=True,
                      **(kw if t != "stack" else {})).gather(pos, nrm, radiance)[:, 0]
-            for t in ("stack", "chunked_local")]
+            for t in ("stack", traversal)]
     np.testing.assert_allclose(area[1], area[0], rtol=1e-4)  # float32 sums in another order
+
+
+def test_constant_chunks_match_the_numpy_twin(runtime):
+    """The __constant variant against gather_reference (the stack's order) in a small room,
+    within the order-dependence tolerance above. (Random soups of crossing triangles make the
+    compositing far more order-dependent: chunked_local differs from the twin by up to 8%
+    there.)"""
+    from addon.core.gather_reference import gather_reference
+
+    rng = np.random.default_rng(3)
+    parts = [(inward_box(1.0, 4), (0.6, 0.5, 0.4), (0, 0, 0)),
+             (quad((0.2, -0.1, -0.5), (0.3, 0, 0), (0, 0.3, 0.1), 3), (0.9,) * 3, (2, 1, 1))]
+    surfels = make_surfels(make_scene(parts), BakeSettings(surfel_budget=1500))
+    tree = build_cluster_tree(surfels)
+    radiance = rng.uniform(0, 1, (surfels.count, 3)).astype(np.float32)
+    pick = rng.choice(surfels.count, 8, replace=False)
+    pos, nrm = surfels.position[pick], surfels.normal[pick]
+    got = Gatherer(runtime, tree, traversal="chunked_constant", chunk_size=16).gather(
+        pos, nrm, radiance)
+    want = gather_reference(tree, pos, nrm, radiance)
+    assert np.abs(got - want).max() < 0.03 * want.max()
+    assert np.abs(got - want).mean() < 0.005 * want.mean()
+
+
+def test_constant_counters_and_launches(runtime, room):
+    """Group unions bound what the group's receivers visited; every receiver works in at least
+    the root chunk; chunks nobody needs are not launched."""
+    tree, radiance, pos, nrm = room
+    g = Gatherer(runtime, tree, counters=True, traversal="chunked_constant", chunk_size=32,
+                 local_size=16)
+    g.gather(pos, nrm, radiance)
+    visited, _, _, _, chunks, union_bits = g.last_counters.T
+    order = receiver_order(pos, nrm, g.reorder)
+    groups = np.arange(len(pos)) // g.local_size
+    for k in np.unique(groups):
+        members = order[groups == k]
+        assert visited[members].max() <= union_bits[members[0]] <= visited[members].sum()
+    assert np.all((chunks >= 1) & (chunks <= g.layout.chunk_count))
+    assert chunks.max() <= g.last_launches <= g.layout.chunk_count
+    assert 0 < g.last_draw_chunks <= chunks.sum()
+    # One receiver behind a wall of the room needs few chunks: most launches are skipped.
+    g.gather(pos[:1], nrm[:1], radiance)
+    assert g.last_launches == g.last_counters[0, 4] < g.layout.chunk_count
 
 
 def test_counters(runtime, room):
@@ -124,6 +196,28 @@ def test_pending_overflow_falls_back_to_the_stack(runtime, room):
     np.testing.assert_allclose(tiny.gather(pos, nrm, radiance), base, rtol=1e-5, atol=1e-7)
     strict = Gatherer(runtime, tree, traversal="chunked_local", chunk_size=16, pending_size=2,
                       fallback_to_stack=False)
+    with pytest.raises(DeviceError, match="pending"):
+        strict.gather(pos, nrm, radiance)
+
+
+def test_constant_queue_overflow_finishes_those_receivers_on_the_stack(runtime, room):
+    """Queues of 128 with chunks of 16 overflow for some receivers only: those are gathered
+    again by the stack traversal (its result and counters exactly), the others keep the chunked
+    result; without the fallback it is a clear DeviceError."""
+    from addon.core.errors import DeviceError
+
+    tree, radiance, pos, nrm = room
+    stack = Gatherer(runtime, tree, counters=True)
+    base = stack.gather(pos, nrm, radiance)
+    g = Gatherer(runtime, tree, traversal="chunked_constant", chunk_size=16, pending_size=128,
+                 counters=True)
+    got = g.gather(pos, nrm, radiance)
+    same = np.all(got == base, axis=1)
+    assert 0 < same.sum() < len(pos)  # some fell back, some did not (ties are unlikely)
+    np.testing.assert_array_equal(g.last_counters[:, :4], stack.last_counters[:, :4])
+    assert np.abs(got - base).max() < 0.03 * base.max()
+    strict = Gatherer(runtime, tree, traversal="chunked_constant", chunk_size=16,
+                      pending_size=128, fallback_to_stack=False)
     with pytest.raises(DeviceError, match="pending"):
         strict.gather(pos, nrm, radiance)
 
