@@ -10,8 +10,8 @@ is its own mesh object, a 16 x 16 quad grid whose normal faces into the box; the
 4 x 4 quads per face (no bottom face) with merged vertices and flat shading. One square area
 light of 0.5 m points down from just below the ceiling. Every material is a single Diffuse BSDF
 with a constant color; the world is black. Every mesh has a UV map "UVMap": a wall's grid
-fills the unit square, a box's five faces are five islands of a 3 x 2 atlas. Cycles is the render engine and the camera looks into
-the open front.
+fills the unit square, a box's five faces are five islands of a 3 x 2 atlas. Cycles is the
+render engine and the camera looks into the open front.
 """
 
 import math

@@ -3,9 +3,11 @@
 Three steps, so a later modal operator can run the middle one in a worker thread:
 
 - `prepare_bake()` (main thread, reads bpy only): settings snapshot, pre-flight checks, scene
-  extraction, one `vertex_receivers` set per target mesh, concatenated.
+  extraction, the receivers of every target mesh (one per vertex and corner normal for color
+  attributes, one per covered texel for images), concatenated.
 - `run_bake()` (any thread, no bpy): `addon.core.bake.bake` on those arrays.
-- `finish_bake()` (main thread): split the result per object and write the color attributes.
+- `finish_bake()` (main thread): split the result per object and write the color attributes,
+  or fill each object's image, extend its margin and save (or pack) it.
 
 Nothing in the scene changes before `finish_bake()`, and that first checks every target again,
 so a failed or cancelled bake leaves the scene as it was. `bake_scene()` runs all three.
@@ -25,6 +27,14 @@ from ..core.errors import DeviceError, PbgiError
 from ..core.receivers import vertex_receivers
 from ..core.scene import Receivers
 from ..core.settings import BakeSettings
+from ..core.texels import (
+    TexelCoverage,
+    available_host_memory,
+    extend_margin,
+    image_bake_bytes,
+    rasterize_uv,
+    texel_receivers,
+)
 from . import properties, writeback
 from .extract import BakeTarget, Extraction, extract_scene
 
@@ -36,13 +46,15 @@ CancelFn = Callable[[], bool]
 class BakeReport:
     """What a finished bake did.
 
-    - `baked`: names of the objects whose mesh got the attribute.
+    - `baked`: names of the objects whose mesh got the attribute (or whose image was made).
+    - `images`: names of the images written (image target).
     - `messages`: warnings and notes for the user (skipped objects, fallbacks), in order.
     - `stats`: the engine's stats ('surfels', 'receivers', 'nodes', 'device', 'seconds').
     - `seconds`: wall time of the whole bake, extraction and write-back included.
     """
 
     baked: list[str] = field(default_factory=list)
+    images: list[str] = field(default_factory=list)
     messages: list[str] = field(default_factory=list)
     stats: dict = field(default_factory=dict)
     seconds: float = 0.0
@@ -60,7 +72,8 @@ class _TargetSlice:
     target: BakeTarget
     start: int                  # first receiver of this target in the concatenated receivers
     stop: int
-    corner_receiver: np.ndarray  # int32 (C,), receiver (relative to start) of each corner
+    corner_receiver: np.ndarray | None  # int32 (C,), receiver (from start) of each corner
+    coverage: TexelCoverage | None = None  # image target: the texel of each receiver
 
 
 @dataclass
@@ -100,9 +113,9 @@ def prepare_bake(scene, depsgraph, settings_override: dict[str, Any] | None = No
     started = time.perf_counter()
     values = properties.snapshot(scene.pbgi, settings_override)
     settings = properties.to_bake_settings(values)
-    if values["target"] == "IMAGE_TEXTURES":
-        raise PbgiError("The Image Textures target is not available in this version of pbgi; "
-                        "set Target to Color Attribute")
+    images = values["target"] == "IMAGE_TEXTURES"
+    if images:
+        writeback.image_folder()  # a folder we cannot write is an error before any work
     problem = properties.opencl_problem()
     if problem:
         raise DeviceError(problem)
@@ -118,7 +131,10 @@ def prepare_bake(scene, depsgraph, settings_override: dict[str, Any] | None = No
                                needs_light=settings.use_direct or settings.use_indirect)
     messages = list(extraction.messages)
     targets = []
-    for target in _shared_mesh_filter(extraction.targets, messages):
+    # Objects sharing a mesh hold one color attribute, but each gets its own image.
+    candidates = (sorted(extraction.targets, key=lambda t: t.object_name) if images
+                  else _shared_mesh_filter(extraction.targets, messages))
+    for target in candidates:
         if np.all(np.isfinite(target.position[target.corner_point])):
             targets.append(target)
         else:
@@ -136,6 +152,11 @@ def prepare_bake(scene, depsgraph, settings_override: dict[str, Any] | None = No
         if obj is not None and obj.mode == "EDIT":
             raise PbgiError(f"Object '{target.object_name}' is in Edit Mode; switch to Object "
                             f"Mode before baking")
+        if images:
+            writeback.check_image_writable(writeback.image_name(target.object_name, name),
+                                           overwrite=bool(values["overwrite"]),
+                                           object_name=target.object_name)
+            continue
         writeback.check_writable(target.mesh, name, overwrite=bool(values["overwrite"]),
                                  object_name=target.object_name)
         if target.projected:
@@ -143,6 +164,12 @@ def prepare_bake(scene, depsgraph, settings_override: dict[str, Any] | None = No
                             f"the original mesh's corners are baked at their nearest points on "
                             f"the modified surface")
 
+    if images:
+        slices, parts = _texel_slices(extraction, targets, values, messages)
+        receivers = Receivers.concatenate(parts)
+        return BakeJob(values=values, settings=settings,
+                       device=properties.device_argument(values), extraction=extraction,
+                       receivers=receivers, slices=slices, messages=messages, started=started)
     slices, parts, start = [], [], 0
     for target in targets:
         # Receivers sit a little inside their faces (see `vertex_receivers`).
@@ -157,6 +184,66 @@ def prepare_bake(scene, depsgraph, settings_override: dict[str, Any] | None = No
     return BakeJob(values=values, settings=settings, device=properties.device_argument(values),
                    extraction=extraction, receivers=receivers, slices=slices,
                    messages=messages, started=started)
+
+
+def _texel_slices(extraction: Extraction, targets: list[BakeTarget], values: dict[str, Any],
+                  messages: list[str]) -> tuple[list[_TargetSlice], list[Receivers]]:
+    """One receiver per covered texel of each target's image (image target)."""
+    size = int(values["image_size"])
+    uv_name = str(values["uv_layer"])
+    with_uv = []
+    for target in targets:
+        found = target.triangle_uv(uv_name)
+        if found is None:
+            what = f"UV map named '{uv_name}'" if uv_name else "UV map"
+            messages.append(f"Object '{target.object_name}' has no {what}, which baking into "
+                            f"an image needs; it is not baked (add one: UV Editing > Unwrap"
+                            + (", or clear UV Map in pbgi's Output settings" if uv_name else "")
+                            + ")")
+            continue
+        with_uv.append((target, *found))
+    if not with_uv:
+        names = ", ".join(f"'{t.object_name}'" for t in targets)
+        raise PbgiError(f"Nothing to bake into images: no object has a UV map ({names}); add "
+                        f"UV maps (UV Editing > Unwrap) or set Target to Color Attribute")
+    need = image_bake_bytes(size, len(with_uv))
+    have = available_host_memory()
+    if have is not None and need > have:
+        raise PbgiError(f"Image Size {size} for {len(with_uv)} object(s) needs about "
+                        f"{need / 2**30:.1f} GiB of memory and {have / 2**30:.1f} GiB are "
+                        f"available; lower Image Size (Output) or bake fewer objects at once "
+                        f"(Selected Only)")
+    scene = extraction.scene
+    slices, parts, start = [], [], 0
+    for target, uv, used in with_uv:
+        coverage = rasterize_uv(uv, size)
+        who = f"Object '{target.object_name}' (UV map '{used}')"
+        if coverage.overlap_texels:
+            messages.append(f"{who}: UV islands overlap on {coverage.overlap_texels} texels; "
+                            f"those texels hold one of the overlapping faces (unwrap without "
+                            f"overlaps, e.g. UV > Pack Islands)")
+        if coverage.wrapped_triangles:
+            messages.append(f"{who}: {coverage.wrapped_triangles} triangles have UVs outside "
+                            f"0..1; they are wrapped into the image")
+        if coverage.degenerate_triangles:
+            messages.append(f"{who}: {coverage.degenerate_triangles} triangles have zero area "
+                            f"in UV space and get no texels")
+        if coverage.count == 0:
+            messages.append(f"{who} covers no texel of a {size} x {size} image; it is not "
+                            f"baked")
+            continue
+        rows = target.triangle_start + coverage.triangle
+        receivers = texel_receivers(
+            coverage, scene.triangle_vertices[target.triangle_start:target.triangle_stop],
+            scene.triangle_normals[target.triangle_start:target.triangle_stop],
+            albedo=scene.albedo_at(rows, coverage.bary))
+        slices.append(_TargetSlice(target, start, start + receivers.count, None, coverage))
+        parts.append(receivers)
+        start += receivers.count
+    if not slices:
+        raise PbgiError(f"Nothing to bake into images: no object's UV map covers a texel of a "
+                        f"{size} x {size} image; check the UV maps or raise Image Size")
+    return slices, parts
 
 
 def run_bake(job: BakeJob, progress: ProgressFn | None = None,
@@ -178,6 +265,8 @@ def finish_bake(job: BakeJob) -> BakeReport:
     if job.result is None:
         raise PbgiError("finish_bake() called before run_bake() finished")
     name = str(job.values["attribute_name"])
+    if job.values["target"] == "IMAGE_TEXTURES":
+        return _finish_images(job, name)
     domain = str(job.values["attribute_domain"])
     for sl in job.slices:  # again: the scene may have changed while a modal bake ran
         writeback.check_writable(sl.target.mesh, name, overwrite=bool(job.values["overwrite"]),
@@ -192,13 +281,42 @@ def finish_bake(job: BakeJob) -> BakeReport:
         writeback.write_color_attribute(sl.target.mesh, name, domain, corner_rgb,
                                         sl.target.corner_vertex)
         baked.append(sl.target.object_name)
+    return _report(job, baked, [], [])
+
+
+def _report(job: BakeJob, baked: list[str], images: list[str], notes: list[str]) -> BakeReport:
     stats = dict(getattr(job.result, "stats", {}) or {})
-    messages = list(job.messages)
+    messages = list(job.messages) + notes
     for failure in stats.get("failed_devices", []):
         messages.append(f"OpenCL device failed, so the bake ran on {stats.get('device', '?')} "
                         f"instead: {failure.splitlines()[0]}")
-    return BakeReport(baked=baked, messages=messages, stats=stats,
+    return BakeReport(baked=baked, images=images, messages=messages, stats=stats,
                       seconds=time.perf_counter() - job.started)
+
+
+def _finish_images(job: BakeJob, name: str) -> BakeReport:
+    """Fill each target's image with its texels' values, extend the margin, save or pack."""
+    overwrite = bool(job.values["overwrite"])
+    margin = int(job.values["margin"])
+    for sl in job.slices:  # again: the scene may have changed while a modal bake ran
+        writeback.check_image_writable(writeback.image_name(sl.target.object_name, name),
+                                       overwrite=overwrite, object_name=sl.target.object_name)
+    folder = writeback.image_folder()
+    rgb = np.asarray(job.result.rgb, np.float32)
+    images = []
+    for sl in job.slices:
+        cov = sl.coverage
+        pixels = np.zeros((cov.size * cov.size, 3), np.float32)
+        pixels[cov.texel] = rgb[sl.start:sl.stop]
+        filled = np.zeros(cov.size * cov.size, bool)
+        filled[cov.texel] = True
+        pixels = extend_margin(pixels.reshape(cov.size, cov.size, 3),
+                               filled.reshape(cov.size, cov.size), margin)
+        images.append((writeback.image_name(sl.target.object_name, name),
+                       sl.target.object_name, pixels))
+    notes = writeback.write_images(images, folder)
+    return _report(job, [sl.target.object_name for sl in job.slices],
+                   [n for n, _, _ in images], notes)
 
 
 def bake_scene(scene, depsgraph, settings_override: dict[str, Any] | None = None, *,

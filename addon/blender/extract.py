@@ -21,8 +21,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..core.scene import SceneArrays
+from ..core.textures import SOURCE_COLOR_ATTRIBUTE, SOURCE_CONSTANT, AlbedoMaps, Texture
 from . import lights as light_io
-from .materials import material_props
+from .materials import image_pixels, material_props
 
 GEOMETRY_TYPES = {"MESH", "CURVE", "SURFACE", "FONT", "META", "CURVES", "POINTCLOUD", "VOLUME"}
 _RELATIVE_AREA_EPS = 1e-12  # a triangle below this fraction of the object's diagonal^2 is empty
@@ -42,6 +43,11 @@ class BakeTarget:
       `Extraction.origin` (receivers move a little toward it: see `vertex_receivers`).
     - `vertex_count`: vertices of the original mesh.
     - `projected`: True when modifiers change the topology and corners were projected.
+    - `triangle_start`, `triangle_stop`: the rows of `Extraction.scene`'s triangles that are
+      this object's evaluated surface (the image target bakes those).
+    - `triangle_corners`: int64 (T, 3), evaluated-mesh corners of those triangles.
+    - `uv_layers`: evaluated mesh's UV maps, name -> float32 (corners, 2); `uv_active`: the
+      active map's name ("" when the mesh has none).
     """
 
     object_name: str
@@ -55,6 +61,20 @@ class BakeTarget:
     corner_face_center: np.ndarray
     vertex_count: int
     projected: bool = False
+    triangle_start: int = 0
+    triangle_stop: int = 0
+    triangle_corners: np.ndarray | None = None
+    uv_layers: dict = field(default_factory=dict)
+    uv_active: str = ""
+
+    def triangle_uv(self, name: str = "") -> tuple[np.ndarray, str] | None:
+        """(float32 (T, 3, 2) UVs of the baked triangles in UV map `name` ("" = the active
+        one), the map's name), or None when the mesh has no such map."""
+        name = name or self.uv_active
+        layer = self.uv_layers.get(name)
+        if layer is None or self.triangle_corners is None:
+            return None
+        return layer[self.triangle_corners], name
 
 
 @dataclass
@@ -83,6 +103,11 @@ class _MeshArrays:
     tri_corners: np.ndarray     # int64 (T, 3)
     tri_slot: np.ndarray        # int64 (T,)
     polygon_count: int
+    uv_layers: dict = field(default_factory=dict)  # name -> float32 (C, 2)
+    uv_active: str = ""
+    uv_render: str = ""
+    colors: dict = field(default_factory=dict)     # color attribute name -> float32 (C, 3)
+    color_render: str = ""
 
 
 @dataclass
@@ -94,6 +119,11 @@ class _Part:
     corner_material: np.ndarray  # int64 (C,), row of the scene's material table
     tri_corners: np.ndarray     # int64 (T, 3), winding fixed, degenerate ones removed
     tri_material: np.ndarray
+    corner_uv: np.ndarray       # float32 (C, 2), UV each corner's material texture reads
+    corner_color: np.ndarray    # float32 (C, 3), color attribute each corner's material reads
+    uv_layers: dict = field(default_factory=dict)
+    uv_active: str = ""
+    tri_offset: int = 0         # first row of this part's triangles in the scene arrays
 
 
 def _read_mesh(mesh) -> _MeshArrays:
@@ -115,6 +145,15 @@ def _read_mesh(mesh) -> _MeshArrays:
     tris.foreach_get("loops", tri_corners)
     tri_slot = np.empty(nt, np.int32)
     tris.foreach_get("material_index", tri_slot)
+    uv_layers = {}
+    for layer in mesh.uv_layers:
+        uv = np.empty(nc * 2, np.float32)
+        if nc:
+            layer.data.foreach_get("uv", uv)
+        uv_layers[layer.name] = uv.reshape(-1, 2)
+    active = mesh.uv_layers.active
+    render = next((la for la in mesh.uv_layers if la.active_render), active)
+    corner_vertex64 = corner_vertex.astype(np.int64)
     return _MeshArrays(
         co=co.reshape(-1, 3).astype(np.float64),
         corner_vertex=corner_vertex.astype(np.int64),
@@ -124,7 +163,34 @@ def _read_mesh(mesh) -> _MeshArrays:
         tri_corners=tri_corners.reshape(-1, 3).astype(np.int64),
         tri_slot=tri_slot.astype(np.int64),
         polygon_count=npoly,
+        uv_layers=uv_layers,
+        uv_active=active.name if active is not None else "",
+        uv_render=render.name if render is not None else "",
+        colors=_read_colors(mesh, corner_vertex64),
+        color_render=_render_color_name(mesh),
     )
+
+
+def _read_colors(mesh, corner_vertex: np.ndarray) -> dict:
+    """The mesh's color attributes per corner (POINT ones spread to corners), linear RGB."""
+    out = {}
+    for attr in mesh.color_attributes:
+        if attr.domain not in ("POINT", "CORNER"):
+            continue
+        rgba = np.empty(len(attr.data) * 4, np.float32)
+        if len(attr.data):
+            attr.data.foreach_get("color", rgba)  # linear, also for byte attributes
+        rgb = rgba.reshape(-1, 4)[:, :3]
+        out[attr.name] = rgb[corner_vertex] if attr.domain == "POINT" else rgb
+    return out
+
+
+def _render_color_name(mesh) -> str:
+    attrs = mesh.color_attributes
+    index = getattr(attrs, "render_color_index", -1)
+    if 0 <= index < len(attrs):
+        return attrs[index].name
+    return attrs.active_color.name if attrs.active_color is not None else ""
 
 
 def _unit(v: np.ndarray, fallback: np.ndarray | None = None) -> np.ndarray:
@@ -169,14 +235,37 @@ def _renders(obj, visible_collections: set[str] | None, is_instance: bool) -> bo
 
 
 class _MaterialTable:
-    """Rows of material albedo/emission, one per distinct material (row 0: no material)."""
+    """Rows of material albedo/emission, one per distinct material (row 0: no material), and
+    the color sources of textured ones (`maps`)."""
 
     def __init__(self, messages: list[str]):
         self.keys: dict[str, int] = {}
         self.names: list[str] = ["(no material)"]
         self.albedo: list[tuple[float, float, float]] = [material_props(None).albedo]
         self.emission: list[tuple[float, float, float]] = [(0.0, 0.0, 0.0)]
+        self.source: list[int] = [SOURCE_CONSTANT]
+        self.gain: list[tuple[float, float, float]] = [(0.0, 0.0, 0.0)]
+        self.bias: list[tuple[float, float, float]] = [material_props(None).albedo]
+        self.uv_map: list[str] = [""]      # "" = the mesh's default (active render) UV map
+        self.attribute: list[str] = [""]   # "" = the mesh's active render color attribute
+        self.textures: list[Texture] = []
+        self.texture_keys: dict[tuple, int] = {}
         self.messages = messages
+
+    def _texture(self, source) -> int:
+        """Row of `source`'s image in `textures`, reading its pixels once; SOURCE_CONSTANT
+        when it has none."""
+        key = (source.image.name_full, source.interpolation, source.extension)
+        if key not in self.texture_keys:
+            pixels, warnings = image_pixels(source.image)
+            self.messages.extend(warnings)
+            if pixels is None:
+                self.texture_keys[key] = SOURCE_CONSTANT
+            else:
+                self.texture_keys[key] = len(self.textures)
+                self.textures.append(Texture(pixels, source.interpolation, source.extension,
+                                             source.image.name))
+        return self.texture_keys[key]
 
     def row(self, material) -> int:
         if material is None:
@@ -192,7 +281,62 @@ class _MaterialTable:
             self.names.append(original.name)
             self.albedo.append(props.albedo)
             self.emission.append(props.emission)
+            src = props.source
+            kind = SOURCE_CONSTANT
+            if src is not None and src.kind == "IMAGE":
+                kind = self._texture(src)
+                if kind == SOURCE_CONSTANT:
+                    self.messages.append(f"Material '{original.name}': its image texture has "
+                                         f"no pixels; using a constant albedo")
+            elif src is not None:
+                kind = SOURCE_COLOR_ATTRIBUTE
+            self.source.append(kind)
+            self.gain.append(src.gain if src is not None else (0.0, 0.0, 0.0))
+            self.bias.append(src.bias if src is not None else props.albedo)
+            self.uv_map.append(src.uv_map if src is not None else "")
+            self.attribute.append(src.attribute if src is not None else "")
         return row
+
+    def maps(self, triangle_uv: np.ndarray, triangle_color: np.ndarray) -> AlbedoMaps | None:
+        """The scene's `AlbedoMaps`, or None when every material is constant."""
+        if all(s == SOURCE_CONSTANT for s in self.source):
+            return None
+        return AlbedoMaps(tuple(self.textures), np.array(self.source, np.int32),
+                          np.array(self.gain, np.float32), np.array(self.bias, np.float32),
+                          triangle_uv, triangle_color)
+
+    def corner_inputs(self, arrays: _MeshArrays, corner_material: np.ndarray, name: str,
+                      messages: list[str]) -> tuple[np.ndarray, np.ndarray]:
+        """Per corner, the UV and color-attribute value its material's source reads
+        (float32 (C, 2), (C, 3)); a missing UV map or attribute reads zeros, with a message."""
+        nc = corner_material.shape[0]
+        uv = np.zeros((nc, 2), np.float32)
+        color = np.zeros((nc, 3), np.float32)
+        for row in np.unique(corner_material):
+            src = self.source[row]
+            if src == SOURCE_CONSTANT:
+                continue
+            corners = corner_material == row
+            if src == SOURCE_COLOR_ATTRIBUTE:
+                want = self.attribute[row] or arrays.color_render
+                layer = arrays.colors.get(want)
+                if layer is None:
+                    messages.append(f"Object '{name}': material '{self.names[row]}' reads "
+                                    f"color attribute '{want}', which the mesh does not have; "
+                                    f"it reads black")
+                else:
+                    color[corners] = layer[corners]
+            else:
+                want = self.uv_map[row] or arrays.uv_render
+                layer = arrays.uv_layers.get(want)
+                if layer is None:
+                    messages.append(f"Object '{name}': material '{self.names[row]}' has an "
+                                    f"image texture but the mesh has no UV map"
+                                    + (f" '{want}'" if want else "")
+                                    + "; the texture is read at UV (0, 0)")
+                else:
+                    uv[corners] = layer[corners]
+        return uv, color
 
     def rows_for(self, obj, mesh) -> np.ndarray:
         slots = [s.material for s in obj.material_slots]
@@ -207,7 +351,7 @@ def _slot_rows(slot: np.ndarray, rows: np.ndarray) -> np.ndarray:
 
 
 def _transform(arrays: _MeshArrays, matrix: np.ndarray, name: str, rows: np.ndarray,
-               messages: list[str]) -> _Part | None:
+               messages: list[str], materials: _MaterialTable) -> _Part | None:
     """World-space part of one instance, or None (with a message) when nothing is left."""
     lin, offset = matrix[:3, :3], matrix[:3, 3]
     det = float(np.linalg.det(lin))
@@ -234,9 +378,13 @@ def _transform(arrays: _MeshArrays, matrix: np.ndarray, name: str, rows: np.ndar
     if not np.any(keep):
         messages.append(f"Object '{name}' has no faces with area; skipped")
         return None
+    corner_material = _slot_rows(arrays.corner_slot, rows)
+    corner_uv, corner_color = materials.corner_inputs(arrays, corner_material, name, messages)
     return _Part(name=name, world_co=world_co, corner_vertex=arrays.corner_vertex,
-                 corner_normal=normal, corner_material=_slot_rows(arrays.corner_slot, rows),
-                 tri_corners=tri[keep], tri_material=_slot_rows(arrays.tri_slot[keep], rows))
+                 corner_normal=normal, corner_material=corner_material,
+                 tri_corners=tri[keep], tri_material=_slot_rows(arrays.tri_slot[keep], rows),
+                 corner_uv=corner_uv, corner_color=corner_color, uv_layers=arrays.uv_layers,
+                 uv_active=arrays.uv_active)
 
 
 def _fill_bad_normals(normal: np.ndarray, corner_vertex: np.ndarray) -> np.ndarray:
@@ -328,31 +476,40 @@ def _face_centers(points: np.ndarray, corner_polygon: np.ndarray) -> np.ndarray:
 
 
 def _make_target(obj, arrays: _MeshArrays, matrix: np.ndarray, part: _Part,
-                 material_albedo: Callable[[np.ndarray], np.ndarray]) -> BakeTarget:
-    """The write-back target of mesh object `obj` (original), positions in world float64."""
+                 material_albedo: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+                 ) -> BakeTarget:
+    """The write-back target of mesh object `obj` (original), positions in world float64.
+    `material_albedo(rows, uv, color)` gives the albedo at corners."""
     mesh = obj.data
     lin, offset = matrix[:3, :3], matrix[:3, 3]
+    surface = dict(triangle_start=part.tri_offset,
+                   triangle_stop=part.tri_offset + part.tri_corners.shape[0],
+                   triangle_corners=part.tri_corners, uv_layers=part.uv_layers,
+                   uv_active=part.uv_active)
     if _same_topology(mesh, arrays):
         normal = _fill_bad_normals(part.corner_normal, part.corner_vertex)
         return BakeTarget(
             object_name=obj.name, mesh_name=mesh.name, mesh=mesh, position=part.world_co,
             corner_point=part.corner_vertex, corner_normal=normal.astype(np.float32),
-            corner_albedo=material_albedo(part.corner_material),
+            corner_albedo=material_albedo(part.corner_material, part.corner_uv,
+                                          part.corner_color),
             corner_vertex=part.corner_vertex,
             corner_face_center=_face_centers(part.world_co[part.corner_vertex],
                                              arrays.corner_polygon),
-            vertex_count=len(mesh.vertices))
+            vertex_count=len(mesh.vertices), **surface)
     local_pos, local_normal, tri_index, local_center = _project_corners(mesh, arrays)
     normal = _unit(local_normal @ np.linalg.inv(lin))
     cv = np.empty(len(mesh.loops), np.int32)
     mesh.loops.foreach_get("vertex_index", cv)
-    corner_material = part.corner_material[arrays.tri_corners[tri_index, 0]]
+    nearest_corner = arrays.tri_corners[tri_index, 0]  # the albedo of the nearest triangle
+    albedo = material_albedo(part.corner_material[nearest_corner], part.corner_uv[nearest_corner],
+                             part.corner_color[nearest_corner])
     return BakeTarget(
         object_name=obj.name, mesh_name=mesh.name, mesh=mesh,
         position=local_pos @ lin.T + offset, corner_point=np.arange(cv.shape[0]),
-        corner_normal=normal.astype(np.float32), corner_albedo=material_albedo(corner_material),
+        corner_normal=normal.astype(np.float32), corner_albedo=albedo,
         corner_vertex=cv.astype(np.int64), corner_face_center=local_center @ lin.T + offset,
-        vertex_count=len(mesh.vertices), projected=True)
+        vertex_count=len(mesh.vertices), projected=True, **surface)
 
 
 def _instance_name(instance, obj) -> str:
@@ -425,7 +582,7 @@ def extract_scene(scene, depsgraph, *,
             faceless.setdefault(name, None)
             continue
         arrays, rows = entry
-        part = _transform(arrays, matrix, name, rows, messages)
+        part = _transform(arrays, matrix, name, rows, messages, materials)
         if part is None:
             continue
         parts.append(part)
@@ -456,11 +613,22 @@ def extract_scene(scene, depsgraph, *,
                 messages.append(f"Object '{obj.name}' is hidden in the viewport, so it is left "
                                 f"out of the bake; unhide it to include it")
 
-    albedo_table = np.asarray(materials.albedo, np.float32)
-    targets = [_make_target(obj, arrays, matrix, part, lambda rows: albedo_table[rows])
-               for obj, arrays, matrix, part in target_specs]
+    offset = 0
+    for part in parts:
+        part.tri_offset = offset
+        offset += part.tri_corners.shape[0]
     origin = _scene_origin(parts)
     scene_arrays = _scene_arrays(parts, materials, light_parts, origin, scene, messages)
+    maps = scene_arrays.albedo_maps
+    constant = scene_arrays.material_albedo
+
+    def corner_albedo(rows, uv, color):
+        if maps is None:
+            return constant[rows]
+        return maps.albedo(rows, uv, color, constant)
+
+    targets = [_make_target(obj, arrays, matrix, part, corner_albedo)
+               for obj, arrays, matrix, part in target_specs]
     for target in targets:
         target.position = target.position - origin
         target.corner_face_center = target.corner_face_center - origin
@@ -494,10 +662,14 @@ def _scene_arrays(parts: list[_Part], materials: _MaterialTable, light_parts: li
         normals = np.concatenate([p.corner_normal[p.tri_corners] for p in parts])
         material = np.concatenate([p.tri_material for p in parts])
         owner = np.concatenate([np.full(p.tri_corners.shape[0], i) for i, p in enumerate(parts)])
+        tri_uv = np.concatenate([p.corner_uv[p.tri_corners] for p in parts])
+        tri_color = np.concatenate([p.corner_color[p.tri_corners] for p in parts])
     else:
         vertices = np.zeros((0, 3, 3))
         normals = np.zeros((0, 3, 3))
         material = owner = np.zeros(0, np.int64)
+        tri_uv = np.zeros((0, 3, 2), np.float32)
+        tri_color = np.zeros((0, 3, 3), np.float32)
     return SceneArrays(
         triangle_vertices=vertices.astype(np.float32),
         triangle_normals=normals.astype(np.float32),
@@ -509,5 +681,6 @@ def _scene_arrays(parts: list[_Part], materials: _MaterialTable, light_parts: li
         triangle_object=owner.astype(np.int32),
         object_names=tuple(p.name for p in parts),
         material_names=tuple(materials.names),
+        albedo_maps=materials.maps(tri_uv, tri_color),
     )
 

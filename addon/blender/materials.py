@@ -1,11 +1,16 @@
 """Diffuse albedo and emitted radiance of a Blender material, read from its node tree.
 
 The engine needs, per material, the albedo that Cycles' Diffuse COLOR pass would show and the
-emitted radiance (strength * color). We read constant inputs of Principled BSDF, Diffuse BSDF and
-Emission nodes, combined through Add and Mix Shader (constant factor) and Reroute nodes. Anything
-else (textures, groups, other BSDFs, a linked input that matters) falls back to the material's
-viewport color (`Material.diffuse_color`) with a warning naming the material, so a bake never
-silently uses a made-up color.
+emitted radiance (strength * color). We read Principled BSDF, Diffuse BSDF and Emission nodes,
+combined through Add and Mix Shader (constant factor) and Reroute nodes. The color of a BSDF may
+come from one color source: an Image Texture node (its image, interpolation, extension and UV
+map) or a Color Attribute node, directly or through Mix / Multiply / Add color nodes with
+constants and RGB nodes. Everything is linear in that source, so a material is
+`albedo = clip(gain * source + bias)` (`ColorSource`, see addon/core/textures.py). A color
+input we cannot follow falls back to the socket's own default value with a warning; a shader
+graph we cannot read at all (groups, other BSDFs) falls back to the material's viewport color
+(`Material.diffuse_color`); both warnings name the material, so a bake never silently uses a
+made-up color.
 """
 
 from __future__ import annotations
@@ -52,17 +57,73 @@ PRINCIPLED_TABLE_FACTOR = (  # [roughness][ior]
 
 
 @dataclass(frozen=True)
+class ColorSource:
+    """Where a textured albedo comes from: albedo = clip(gain * value + bias, 0, 1).
+
+    - `kind`: "IMAGE" (an Image Texture node) or "ATTRIBUTE" (a Color Attribute node).
+    - `image`: the `bpy.types.Image` (IMAGE); `interpolation`, `extension`: the node's.
+    - `uv_map`: the UV map the node reads ("" = the mesh's default, the active render map).
+    - `attribute`: the color attribute's name (ATTRIBUTE; "" = the active render one).
+    - `gain`, `bias`: RGB.
+    """
+
+    kind: str
+    gain: tuple[float, float, float]
+    bias: tuple[float, float, float]
+    image: object = None
+    interpolation: str = "Linear"
+    extension: str = "REPEAT"
+    uv_map: str = ""
+    attribute: str = ""
+
+
+@dataclass(frozen=True)
 class MaterialProps:
     """What the engine needs from one material slot.
 
-    - `albedo`: linear RGB diffuse albedo in [0, 1].
+    - `albedo`: linear RGB diffuse albedo in [0, 1] (with a `source`: at a mid-grey source,
+      for summaries; the bake samples the source).
     - `emission`: linear RGB emitted radiance (>= 0).
     - `warnings`: messages for the user (fallbacks, ignored features), naming the material.
+    - `source`: `ColorSource` or None (constant albedo).
     """
 
     albedo: tuple[float, float, float]
     emission: tuple[float, float, float]
     warnings: tuple[str, ...] = ()
+    source: ColorSource | None = None
+
+
+class _Affine:
+    """gain * source + bias, RGB, over at most one color source (a node's identity)."""
+
+    def __init__(self, bias, gain=None, source=None):
+        self.bias = np.asarray(bias, np.float64).reshape(3)
+        self.gain = np.zeros(3) if gain is None else np.asarray(gain, np.float64).reshape(3)
+        self.source = source  # (key, ColorSource without gain/bias) or None
+
+    @property
+    def constant(self) -> bool:
+        return self.source is None or not np.any(self.gain)
+
+    def scaled(self, k) -> _Affine:
+        k = np.asarray(k, np.float64)
+        return _Affine(self.bias * k, self.gain * k, self.source)
+
+    def plus(self, other: _Affine) -> _Affine:
+        if (self.source is not None and other.source is not None
+                and self.source[0] != other.source[0] and np.any(self.gain)
+                and np.any(other.gain)):
+            raise _Unsupported("it mixes two different textures or color attributes")
+        source = self.source if self.source is not None and np.any(self.gain) else other.source
+        return _Affine(self.bias + other.bias, self.gain + other.gain, source)
+
+    def times(self, other: _Affine) -> _Affine:
+        if self.constant:
+            return other.scaled(self.bias)
+        if other.constant:
+            return self.scaled(other.bias)
+        raise _Unsupported("it multiplies a texture by a texture")
 
 
 class _Unsupported(Exception):
@@ -128,8 +189,106 @@ def _linked_from(socket):
     return node, out
 
 
-def _principled(node, notes: list[str]) -> tuple[np.ndarray, np.ndarray]:
-    base = _rgb(_input(node, "Base Color"))
+def _image_source(node) -> tuple:
+    """(key, ColorSource) of an Image Texture node's Color output."""
+    image = node.image
+    if image is None:
+        raise _Unsupported(f"Image Texture node '{node.name}' has no image")
+    if node.projection != "FLAT":
+        raise _Unsupported(f"Image Texture node '{node.name}' uses {node.projection} "
+                           f"projection (only Flat is read)")
+    vector = node.inputs.get("Vector")
+    uv_map = ""
+    if vector is not None and vector.is_linked:
+        src, out = _linked_from(vector)
+        if src is None:
+            pass
+        elif src.bl_idname == "ShaderNodeUVMap":
+            uv_map = src.uv_map
+        elif src.bl_idname == "ShaderNodeTexCoord" and out.name == "UV":
+            uv_map = ""
+        else:
+            raise _Unsupported(f"the Vector input of Image Texture node '{node.name}' comes "
+                               f"from '{src.name}' (only UV Map and Texture Coordinate UV are "
+                               f"read)")
+    interpolation = node.interpolation if node.interpolation in (
+        "Closest", "Linear", "Cubic", "Smart") else "Linear"
+    source = ColorSource("IMAGE", (1.0, 1.0, 1.0), (0.0, 0.0, 0.0), image=image,
+                         interpolation=interpolation, extension=node.extension, uv_map=uv_map)
+    key = ("IMAGE", image.name_full, interpolation, node.extension, uv_map)
+    return key, source
+
+
+def _color_node(node, out, depth: int) -> _Affine:
+    """The color a node's output gives, as an affine form over one source."""
+    if depth > 64:
+        raise _Unsupported("the color graph is too deep")
+    if getattr(node, "mute", False):
+        raise _Unsupported(f"node '{node.name}' is muted")
+    kind = node.bl_idname
+    if kind == "ShaderNodeTexImage" and out.name == "Color":
+        return _Affine(np.zeros(3), np.ones(3), _image_source(node))
+    if kind == "ShaderNodeVertexColor" and out.name == "Color":
+        name = node.layer_name
+        source = ColorSource("ATTRIBUTE", (1.0, 1.0, 1.0), (0.0, 0.0, 0.0), attribute=name)
+        return _Affine(np.zeros(3), np.ones(3), (("ATTRIBUTE", name), source))
+    if kind == "ShaderNodeRGB":
+        return _Affine(_rgb(out.default_value))
+    if kind in ("ShaderNodeMix", "ShaderNodeMixRGB"):
+        if kind == "ShaderNodeMix":
+            if node.data_type != "RGBA":
+                raise _Unsupported(f"Mix node '{node.name}' does not mix colors")
+            by_id = {sock.identifier: sock for sock in node.inputs}
+            fac_socket = by_id["Factor_Float"]
+            a_socket, b_socket = by_id["A_Color"], by_id["B_Color"]
+            clamp_factor = node.clamp_factor
+        else:
+            fac_socket, a_socket, b_socket = node.inputs["Fac"], node.inputs[1], node.inputs[2]
+            clamp_factor = True
+        if fac_socket is None or fac_socket.is_linked:
+            raise _Unsupported(f"the factor of Mix node '{node.name}' is not a constant")
+        fac = float(fac_socket.default_value)
+        if clamp_factor:
+            fac = min(max(fac, 0.0), 1.0)
+        a = _color_socket(a_socket, depth + 1)
+        b = _color_socket(b_socket, depth + 1)
+        blend = node.blend_type
+        if blend == "MIX":
+            return a.scaled(1.0 - fac).plus(b.scaled(fac))
+        if blend == "MULTIPLY":
+            return a.scaled(1.0 - fac).plus(a.times(b).scaled(fac))
+        if blend == "ADD":
+            return a.plus(b.scaled(fac))
+        raise _Unsupported(f"Mix node '{node.name}' uses blend mode {blend} (Mix, Multiply "
+                           f"and Add are read)")
+    raise _Unsupported(f"node '{node.name}' ({node.bl_label}) is not read as a color")
+
+
+def _color_socket(socket, depth: int = 0) -> _Affine:
+    """The color reaching input `socket`: its default value when unlinked."""
+    if not socket.is_linked:
+        return _Affine(_rgb(socket.default_value))
+    node, out = _linked_from(socket)
+    if node is None:
+        return _Affine(_rgb(socket.default_value))
+    return _color_node(node, out, depth)
+
+
+def _color_input(node, name: str, notes: list[str]) -> _Affine:
+    """The color of input `name` of a BSDF; what we cannot follow falls back to the socket's
+    default value, with a note."""
+    socket = node.inputs[name]
+    try:
+        return _color_socket(socket)
+    except _Unsupported as why:
+        value = _rgb(socket.default_value)
+        notes.append(f"the '{name}' input of '{node.name}' is not understood ({why}); using its "
+                     f"default value ({', '.join(f'{c:.3g}' for c in value)})")
+        return _Affine(value)
+
+
+def _principled(node, notes: list[str]) -> tuple[_Affine, np.ndarray]:
+    base = _color_input(node, "Base Color", notes)
     metallic = float(_input(node, "Metallic"))
     roughness = float(_input(node, "Roughness"))
     ior = float(_input(node, "IOR"))
@@ -145,35 +304,36 @@ def _principled(node, notes: list[str]) -> tuple[np.ndarray, np.ndarray]:
     if alpha is not None and float(alpha) < 1:
         notes.append("transparency (Alpha < 1) is ignored")
     factor = specular_factor(roughness, ior, level)
-    albedo = base * (1.0 - metallic) * (1.0 - transmission) * factor
+    albedo = base.scaled((1.0 - metallic) * (1.0 - transmission) * factor)
     return albedo, emission
 
 
-def _shader(node, notes: list[str], depth: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """(albedo, emission) of the closure made by `node`."""
+def _shader(node, notes: list[str], depth: int = 0) -> tuple[_Affine, np.ndarray]:
+    """(albedo as an affine form, emission) of the closure made by `node`."""
     if depth > 64:
         raise _Unsupported("the shader graph is too deep")
     if node is None:
-        return np.zeros(3), np.zeros(3)
+        return _Affine(np.zeros(3)), np.zeros(3)
     if getattr(node, "mute", False):
         raise _Unsupported(f"node '{node.name}' is muted")
     kind = node.bl_idname
     if kind == "ShaderNodeBsdfPrincipled":
         return _principled(node, notes)
     if kind == "ShaderNodeBsdfDiffuse":
-        return _rgb(_input(node, "Color")), np.zeros(3)
+        return _color_input(node, "Color", notes), np.zeros(3)
     if kind == "ShaderNodeEmission":
         strength = float(_input(node, "Strength"))
-        return np.zeros(3), _rgb(_input(node, "Color")) * strength
+        return _Affine(np.zeros(3)), _rgb(_input(node, "Color")) * strength
     if kind == "ShaderNodeAddShader":
         a = _shader(_linked_from(node.inputs[0])[0], notes, depth + 1)
         b = _shader(_linked_from(node.inputs[1])[0], notes, depth + 1)
-        return a[0] + b[0], a[1] + b[1]
+        return a[0].plus(b[0]), a[1] + b[1]
     if kind == "ShaderNodeMixShader":
         fac = float(np.clip(_input(node, "Fac"), 0.0, 1.0))
         a = _shader(_linked_from(node.inputs[1])[0], notes, depth + 1)
         b = _shader(_linked_from(node.inputs[2])[0], notes, depth + 1)
-        return (1 - fac) * a[0] + fac * b[0], (1 - fac) * a[1] + fac * b[1]
+        return (a[0].scaled(1 - fac).plus(b[0].scaled(fac)),
+                (1 - fac) * a[1] + fac * b[1])
     raise _Unsupported(f"node '{node.name}' ({node.bl_label}) is not supported")
 
 
@@ -198,16 +358,59 @@ def material_props(material) -> MaterialProps:
         node, _ = _linked_from(surface)
         if node is None:
             return MaterialProps((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))  # Cycles: black surface
-        albedo, emission = _shader(node, notes)
+        affine, emission = _shader(node, notes)
     except _Unsupported as why:
         albedo = np.clip(_viewport(material), 0.0, 1.0)
         msg = (f"Material '{name}': {why}; using its viewport color "
                f"({', '.join(f'{c:.3g}' for c in albedo)}) as diffuse albedo and no emission")
         return MaterialProps(tuple(float(c) for c in albedo), (0.0, 0.0, 0.0), (msg,))
     warnings = tuple(f"Material '{name}': {note}" for note in notes)
-    if np.any(albedo > 1.0):
-        warnings += (f"Material '{name}': diffuse albedo above 1 clamped to 1",)
+    source = None
+    if affine.constant:
+        albedo = affine.bias
+        if np.any(albedo > 1.0):
+            warnings += (f"Material '{name}': diffuse albedo above 1 clamped to 1",)
+    else:
+        albedo = affine.gain * 0.5 + affine.bias
+        src = affine.source[1]
+        source = ColorSource(src.kind, tuple(float(c) for c in affine.gain),
+                             tuple(float(c) for c in affine.bias), image=src.image,
+                             interpolation=src.interpolation, extension=src.extension,
+                             uv_map=src.uv_map, attribute=src.attribute)
     albedo = np.clip(albedo, 0.0, 1.0)
     emission = np.maximum(emission, 0.0)
     return MaterialProps(tuple(float(c) for c in albedo), tuple(float(c) for c in emission),
-                         warnings)
+                         warnings, source)
+
+
+# Image color spaces whose stored values are already linear (or data, used as is).
+_LINEAR_SPACES = ("Non-Color", "Linear Rec.709", "Linear Rec.2020", "Linear CIE-XYZ E",
+                  "Linear CIE-XYZ D65", "Linear DCI-P3 D65", "ACEScg", "ACES2065-1", "Raw",
+                  "Linear", "Generic Data", "scene_linear", "XYZ", "Utility - Linear - sRGB")
+
+
+def image_pixels(image) -> tuple[np.ndarray | None, list[str]]:
+    """The pixels of `image` as linear RGB, float32 (H, W, 3), rows bottom-up, plus warnings;
+    (None, [why]) when the image has no pixels (a missing file)."""
+    width, height = (int(v) for v in image.size)
+    if width == 0 or height == 0 or not image.has_data and len(image.pixels) == 0:
+        return None, [f"Image '{image.name}' has no pixels (is its file missing?)"]
+    rgba = np.empty(width * height * image.channels, np.float32)
+    image.pixels.foreach_get(rgba)
+    px = rgba.reshape(height, width, image.channels)
+    if image.channels >= 3:
+        rgb = px[..., :3]
+    else:  # grey (+ alpha)
+        rgb = np.repeat(px[..., :1], 3, axis=2)
+    space = image.colorspace_settings.name
+    warnings: list[str] = []
+    if image.is_float or space in _LINEAR_SPACES or image.colorspace_settings.is_data:
+        # Float buffers are stored scene-linear; data and linear spaces are used as stored.
+        out = rgb
+    else:
+        if space != "sRGB":
+            warnings.append(f"Image '{image.name}': color space '{space}' is read as sRGB")
+        from ..core.textures import srgb_to_linear
+
+        out = srgb_to_linear(rgb)
+    return np.ascontiguousarray(out, np.float32), warnings

@@ -151,7 +151,7 @@ def _clear_meshes(context) -> list:
 
 
 class PBGI_OT_clear(bpy.types.Operator):
-    """Remove the color attributes pbgi baked (only those) from the scene's meshes"""
+    """Remove the color attributes and images pbgi baked (only those) from the scene's meshes"""
 
     bl_idname = "pbgi.clear"
     bl_label = "Clear PBGI"
@@ -167,7 +167,13 @@ class PBGI_OT_clear(bpy.types.Operator):
             if mesh.library is not None:
                 continue
             removed += len(writeback.clear_attributes(mesh))
-        self.report({"INFO"}, f"pbgi: removed {removed} baked attribute(s)")
+        scene = context.scene
+        objects = None
+        if scene.pbgi.selected_only:
+            objects = {o.name for o in scene.objects if o.type == "MESH" and o.select_get()}
+        images = writeback.clear_images(objects)
+        self.report({"INFO"}, f"pbgi: removed {removed} baked attribute(s) and "
+                              f"{len(images)} baked image(s)")
         return {"FINISHED"}
 
 

@@ -110,3 +110,134 @@ def clear_attributes(mesh) -> list[str]:
     if removed:
         mesh.update()
     return removed
+
+
+# ---------------------------------------------------------------------------------------------
+# Images (the IMAGE_TEXTURES target)
+
+IMAGE_OWNED_PROPERTY = "pbgi_baked"  # set on every image pbgi made
+IMAGE_OBJECT_PROPERTY = "pbgi_object"  # the object whose bake it holds
+IMAGE_FOLDER = "//pbgi/"
+
+
+def image_name(object_name: str, attribute_name: str) -> str:
+    """The baked image of an object: `<object>_<attribute_name>` (INTERFACE.md)."""
+    return f"{object_name}_{attribute_name}"
+
+
+def is_pbgi_image(image) -> bool:
+    return bool(image.get(IMAGE_OWNED_PROPERTY, False))
+
+
+def check_image_writable(name: str, *, overwrite: bool, object_name: str = "") -> None:
+    """Raise `PbgiError` if making image `name` would replace an image pbgi did not make."""
+    import bpy
+
+    image = bpy.data.images.get(name)
+    if image is None or is_pbgi_image(image):
+        return
+    if image.library is not None:
+        raise PbgiError(f"Image '{name}' (for object '{object_name}') is linked from a library; "
+                        f"choose another attribute name")
+    if not overwrite:
+        raise PbgiError(f"An image '{name}' that pbgi did not make already exists (it would hold "
+                        f"object '{object_name}''s bake); choose another attribute name, or "
+                        f"enable Overwrite to replace it")
+
+
+def image_folder() -> str | None:
+    """Absolute folder the baked images are saved into (`//pbgi/` beside the .blend), or None
+    when the .blend was never saved (the images are packed into it instead). Raises
+    `PbgiError` when the folder cannot be created or written, before anything changed."""
+    import os
+    import tempfile
+
+    import bpy
+
+    if not bpy.data.filepath:
+        return None
+    folder = bpy.path.abspath(IMAGE_FOLDER)
+    try:
+        os.makedirs(folder, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=".pbgi-write-test-"):
+            pass
+    except OSError as exc:
+        raise PbgiError(f"Cannot write the baked images into '{folder}' ({exc.strerror or exc}); "
+                        f"make the folder writable, or save the .blend somewhere writable") from exc
+    return folder
+
+
+def write_images(images: list[tuple[str, str, np.ndarray]], folder: str | None) -> list[str]:
+    """Create or update one float image per (name, object name, rgb (size, size, 3), rows
+    bottom-up) and
+    save it as OpenEXR into `folder` (None: pack it into the .blend). All or nothing: if any
+    image fails, the images made here are removed again and updated ones get their old pixels
+    back, then `PbgiError` is raised. Returns user-facing notes."""
+    import os
+
+    import bpy
+
+    made: list = []
+    restored: list[tuple[object, np.ndarray, str, str]] = []
+    notes: list[str] = []
+    try:
+        for name, object_name, rgb in images:
+            rgb = np.asarray(rgb, np.float32)
+            size = rgb.shape[0]
+            image = bpy.data.images.get(name)
+            if image is not None and (tuple(image.size) != (size, size) or not image.is_float):
+                bpy.data.images.remove(image)  # checked writable: pbgi's or overwrite is on
+                image = None
+            if image is None:
+                image = bpy.data.images.new(name, size, size, alpha=False, float_buffer=True)
+                made.append(image)
+            else:
+                old = np.empty(len(image.pixels), np.float32)
+                image.pixels.foreach_get(old)
+                restored.append((image, old, image.filepath_raw, image.source))
+            image.colorspace_settings.name = "Linear Rec.709"
+            rgba = np.ones((size, size, 4), np.float32)
+            rgba[..., :3] = np.nan_to_num(rgb, nan=0.0, posinf=0.0, neginf=0.0)
+            image.pixels.foreach_set(rgba.ravel())
+            image[IMAGE_OWNED_PROPERTY] = True
+            image[IMAGE_OBJECT_PROPERTY] = object_name
+            image.use_fake_user = True  # no material uses it: without this, saving drops it
+            image.file_format = "OPEN_EXR"
+            image.update()
+            if folder is None:
+                image.pack()
+            else:
+                path = os.path.join(folder, bpy.path.clean_name(name) + ".exr")
+                if image.packed_file is not None:
+                    image.unpack(method="REMOVE")
+                    image.pixels.foreach_set(rgba.ravel())
+                image.filepath_raw = bpy.path.relpath(path) if bpy.data.filepath else path
+                try:
+                    image.save()
+                except RuntimeError as exc:
+                    raise PbgiError(f"Cannot save image '{name}' to '{path}': {exc}") from exc
+    except Exception:
+        for image in made:
+            bpy.data.images.remove(image)
+        for image, old, filepath, _source in restored:
+            image.pixels.foreach_set(old)
+            image.filepath_raw = filepath
+            image.update()
+        raise
+    if folder is None and images:
+        notes.append(f"The .blend was never saved, so the {len(images)} baked image(s) are "
+                     f"packed into it; save the .blend to keep them (after saving, a new bake "
+                     f"writes them as OpenEXR into {IMAGE_FOLDER})")
+    return notes
+
+
+def clear_images(object_names: set[str] | None = None) -> list[str]:
+    """Remove the images pbgi made (for `object_names` only, when given); returns their names.
+    The .exr files stay on disk: files are the user's to delete."""
+    import bpy
+
+    names = [image.name for image in bpy.data.images if is_pbgi_image(image)
+             and (object_names is None or image.get(IMAGE_OBJECT_PROPERTY) in object_names)]
+    for name in names:
+        bpy.data.images.remove(bpy.data.images[name])
+    return names

@@ -286,3 +286,50 @@ def _ring(cells: np.ndarray, done: np.ndarray, h: int, w: int) -> np.ndarray:
         idx = ny[ok] * w + nx[ok]
         parts.append(idx[~done[idx]])
     return np.unique(np.concatenate(parts)) if parts else np.zeros(0, np.int64)
+
+
+BYTES_PER_TEXEL_RASTER = 16   # owner, barycentrics, overlap flag, per texel of one image
+BYTES_PER_RECEIVER = 160      # receiver arrays, their reordering and the gather's output
+BYTES_PER_IMAGE_TEXEL = 28    # the baked float image plus the RGBA copy handed to Blender
+
+
+def image_bake_bytes(size: int, objects: int) -> int:
+    """Host memory an image bake of `objects` images of `size` x `size` may need at its peak
+    (every texel a receiver: the worst case)."""
+    texels = int(size) * int(size)
+    return texels * (BYTES_PER_TEXEL_RASTER + objects * (BYTES_PER_RECEIVER
+                                                           + BYTES_PER_IMAGE_TEXEL))
+
+
+def available_host_memory() -> int | None:
+    """Bytes of memory available to this process now, or None when the system does not say."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    import os
+
+    try:
+        return int(os.sysconf("SC_AVPHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
+    except (AttributeError, OSError, ValueError):
+        pass
+    try:  # Windows
+        import ctypes
+
+        class _Status(ctypes.Structure):
+            _fields_ = [("length", ctypes.c_ulong), ("load", ctypes.c_ulong),
+                        ("total", ctypes.c_ulonglong), ("available", ctypes.c_ulonglong),
+                        ("page_total", ctypes.c_ulonglong), ("page_free", ctypes.c_ulonglong),
+                        ("virtual_total", ctypes.c_ulonglong),
+                        ("virtual_free", ctypes.c_ulonglong), ("extended", ctypes.c_ulonglong)]
+
+        status = _Status()
+        status.length = ctypes.sizeof(_Status)
+        if ctypes.windll.kernel32.GlobalMemoryStatusEx(ctypes.byref(status)):
+            return int(status.available)
+    except (AttributeError, OSError):
+        pass
+    return None

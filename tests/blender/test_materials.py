@@ -155,16 +155,19 @@ def test_add_and_mix_shaders(fresh_scene):
     assert props.emission == pytest.approx((1.0, 0.0, 0.0))
 
 
-def test_linked_input_falls_back_to_viewport_color(fresh_scene):
+def test_unreadable_color_input_falls_back_to_its_default_value(fresh_scene):
     mat = _principled("Textured")
     mat.diffuse_color = (0.1, 0.2, 0.3, 1.0)
     tex = mat.node_tree.nodes.new("ShaderNodeTexNoise")
     bsdf = mat.node_tree.nodes["Principled BSDF"]
+    bsdf.inputs["Base Color"].default_value = (0.5, 0.25, 1.0, 1.0)
     mat.node_tree.links.new(tex.outputs["Color"], bsdf.inputs["Base Color"])
     props = material_props(mat)
-    assert props.albedo == pytest.approx((0.1, 0.2, 0.3))
+    factor = materials.SPECULAR_FACTOR_DEFAULT
+    assert props.albedo == pytest.approx((0.5 * factor, 0.25 * factor, factor), abs=1e-4)
+    assert props.source is None
     assert len(props.warnings) == 1 and "'Textured'" in props.warnings[0]
-    assert "viewport color" in props.warnings[0]
+    assert "Base Color" in props.warnings[0] and "default value" in props.warnings[0]
 
 
 def test_unsupported_shader_falls_back(fresh_scene):
