@@ -56,17 +56,18 @@ def _names(objects: list) -> str:
 
 
 def uv_problem(objects: list, uv_layer: str) -> str | None:
-    """The Image Textures target bakes into a UV map: the objects of `objects` that have none
-    (or not the one the UV Map setting names), as one message with the fix."""
+    """The Image Textures target bakes into a UV map: a message with the fix when no object of
+    `objects` has one (or the one the UV Map setting names). Objects without one while others
+    have it are not a reason to refuse: the bake leaves them out and its report names them."""
     if uv_layer:
         missing = [o for o in objects if uv_layer not in o.data.uv_layers]
-        if missing:
+        if missing and len(missing) == len(objects):
             return (f"Object {_names(missing)} has no UV map named '{uv_layer}' (UV Map "
                     f"setting): add that UV map, or clear UV Map to bake into each object's "
                     f"active one")
         return None
     missing = [o for o in objects if len(o.data.uv_layers) == 0]
-    if missing:
+    if missing and len(missing) == len(objects):
         return (f"Object {_names(missing)} has no UV map, and the Image Textures target bakes "
                 f"into one: add a UV map (UV > Unwrap in Edit Mode, or Object Data > UV Maps), "
                 f"or set Target to Color Attribute")

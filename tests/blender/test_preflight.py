@@ -88,20 +88,23 @@ def test_selected_only_needs_a_selected_mesh(fresh_scene):
 
 
 def test_image_textures_need_a_uv_map(fresh_scene):
-    _cube("WithUV", location=(2.0, 0.0, 0.0))
-    _cube("NoUV", uvs=False)
+    no_uv = _cube("NoUV", uvs=False)
     assert _problem() is None  # the Color Attribute target needs none
     fresh_scene.pbgi.target = "IMAGE_TEXTURES"
     message = _poll_error()
-    assert "'NoUV'" in message and "no UV map" in message and "'WithUV'" not in message
+    assert "'NoUV'" in message and "no UV map" in message
     assert "Unwrap" in message and "Color Attribute" in message
     _cube("NoUV2", uvs=False, location=(-2.0, 0.0, 0.0))
     assert "(and 1 more)" in _problem()
-    # Selected Only: only the objects baked need UV maps.
+    # One object with a UV map is something to bake: the others are left out by the bake,
+    # which names them in its report (tests/blender/test_image_target.py).
+    _cube("WithUV", location=(2.0, 0.0, 0.0))
+    assert _problem() is None
+    # Selected Only: only the objects baked count.
     fresh_scene.pbgi.selected_only = True
     for obj in fresh_scene.objects:
-        obj.select_set(obj.name == "WithUV")
-    assert _problem() is None
+        obj.select_set(obj == no_uv)
+    assert "'NoUV'" in _problem()
 
 
 def test_named_uv_map_must_exist(fresh_scene):
