@@ -212,18 +212,24 @@ def texel_receivers(coverage: TexelCoverage, triangle_position, triangle_normal,
     were rasterized (same rows as their UVs), world space, corner normals as the mesh shades
     them. `albedo`: float (R, 3) per texel for the COLOR pass (default white).
     """
-    tp = _as("triangle_position", triangle_position, np.float64, (-1, 3, 3))
-    tn = _as("triangle_normal", triangle_normal, np.float64, (tp.shape[0], 3, 3))
+    tp = _as("triangle_position", triangle_position, np.float32, (-1, 3, 3))
+    tn = _as("triangle_normal", triangle_normal, np.float32, (tp.shape[0], 3, 3))
     if coverage.count and coverage.triangle.max() >= tp.shape[0]:
         raise ValueError("coverage: triangle index outside triangle_position")
-    w = coverage.bary
-    position = np.einsum("nc,ncx->nx", w, tp[coverage.triangle])
-    normal = np.einsum("nc,ncx->nx", w, tn[coverage.triangle])
-    length = np.linalg.norm(normal, axis=1, keepdims=True)
-    geometric = np.cross(tp[coverage.triangle, 1] - tp[coverage.triangle, 0],
-                         tp[coverage.triangle, 2] - tp[coverage.triangle, 0])
+    geometric = np.cross(tp[:, 1] - tp[:, 0], tp[:, 2] - tp[:, 0])
     geometric /= np.maximum(np.linalg.norm(geometric, axis=1, keepdims=True), 1e-30)
-    normal = np.where(length > 1e-12, normal / np.maximum(length, 1e-30), geometric)
+    position = np.empty((coverage.count, 3), np.float32)
+    normal = np.empty((coverage.count, 3), np.float32)
+    step = 1 << 21  # texels per chunk: bounded temporaries for images of any size
+    for lo in range(0, coverage.count, step):
+        hi = min(lo + step, coverage.count)
+        tri = coverage.triangle[lo:hi]
+        w = coverage.bary[lo:hi].astype(np.float32)
+        position[lo:hi] = (w[:, 0:1] * tp[tri, 0] + w[:, 1:2] * tp[tri, 1]
+                           + w[:, 2:3] * tp[tri, 2])
+        n = w[:, 0:1] * tn[tri, 0] + w[:, 1:2] * tn[tri, 1] + w[:, 2:3] * tn[tri, 2]
+        length = np.sqrt(np.einsum("ij,ij->i", n, n))[:, None]
+        normal[lo:hi] = np.where(length > 1e-6, n / np.maximum(length, 1e-30), geometric[tri])
     if albedo is None:
         albedo = np.ones((coverage.count, 3), np.float32)
     return Receivers(position=position, normal=normal, albedo=albedo)
