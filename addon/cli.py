@@ -17,6 +17,8 @@ from pathlib import Path
 
 EPILOG = """\
 outputs:
+  images     the Image Textures target saves <object>_<attribute>.exr into <output-dir>/pbgi/,
+             or into pbgi/ next to the input without --output-dir
   --save     writes <output-dir>/<stem>_baked.blend, or <stem>_baked.blend next to the input
              when no --output-dir is given; the input file itself is never overwritten. A file
              whose bake failed is never saved.
@@ -48,6 +50,16 @@ def _bounces(text: str) -> int:
     return value
 
 
+def _image_size(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if not 8 <= value <= 16384:
+        raise argparse.ArgumentTypeError(f"expected 8..16384, got {value}")
+    return value
+
+
 def build_parser(prog: str = "python -m addon.cli") -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog=prog, description="Bake indirect light with pbgi into each .blend file's meshes.",
@@ -57,6 +69,8 @@ def build_parser(prog: str = "python -m addon.cli") -> argparse.ArgumentParser:
                         help="override the scene's pbgi target")
     parser.add_argument("--bounces", type=_bounces, metavar="N",
                         help="override the number of indirect bounces (1..8)")
+    parser.add_argument("--image-size", type=_image_size, metavar="PX",
+                        help="override the width = height of baked images (8..16384)")
     parser.add_argument("--output-dir", metavar="DIR", type=Path,
                         help="folder for --save and --preview outputs (created if missing)")
     parser.add_argument("--save", action="store_true",
@@ -97,10 +111,15 @@ def bake_file(path: Path, args: argparse.Namespace) -> FileResult:
         override["target"] = args.target
     if args.bounces is not None:
         override["bounces"] = args.bounces
+    if args.image_size is not None:
+        override["image_size"] = args.image_size
     scene = bpy.context.scene
     try:
         depsgraph = bpy.context.evaluated_depsgraph_get()
-        report = bake_scene(scene, depsgraph, override, progress=console_progress())
+        images = (str(args.output_dir.resolve() / "pbgi") if args.output_dir is not None
+                  else None)  # the image target: beside the outputs, not the input
+        report = bake_scene(scene, depsgraph, override, progress=console_progress(),
+                            image_folder=images)
     except PbgiError as exc:
         return FileResult(str(path), False, str(exc), seconds=time.perf_counter() - start)
     except Exception as exc:
@@ -120,7 +139,10 @@ def bake_file(path: Path, args: argparse.Namespace) -> FileResult:
                                         check_existing=False)
             outputs.append(str(out))
             print(f"pbgi: saved {out}")
-        if args.preview:
+        if args.preview and report.images:
+            print("pbgi: --preview shows color attributes; the baked images are "
+                  + ", ".join(report.images))
+        elif args.preview:
             out = _output_path(path, args.output_dir, "_preview.png")
             render_preview(scene, report.baked, str(scene.pbgi.attribute_name), out)
             outputs.append(str(out))

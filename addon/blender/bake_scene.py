@@ -89,6 +89,7 @@ class BakeJob:
     messages: list[str]
     started: float
     result: Any = None  # addon.core.bake.BakeResult once run_bake() is done
+    image_folder: str | None = None  # image target: save here instead of //pbgi/
 
 
 def _shared_mesh_filter(targets: list[BakeTarget], messages: list[str]) -> list[BakeTarget]:
@@ -108,14 +109,16 @@ def _shared_mesh_filter(targets: list[BakeTarget], messages: list[str]) -> list[
     return sorted(kept, key=lambda t: t.object_name)
 
 
-def prepare_bake(scene, depsgraph, settings_override: dict[str, Any] | None = None) -> BakeJob:
-    """Check settings and scene, extract it and build the receivers; changes nothing."""
+def prepare_bake(scene, depsgraph, settings_override: dict[str, Any] | None = None, *,
+                 image_folder: str | None = None) -> BakeJob:
+    """Check settings and scene, extract it and build the receivers; changes nothing.
+    `image_folder`: where the image target saves its .exr files (default `//pbgi/`)."""
     started = time.perf_counter()
     values = properties.snapshot(scene.pbgi, settings_override)
     settings = properties.to_bake_settings(values)
     images = values["target"] == "IMAGE_TEXTURES"
     if images:
-        writeback.image_folder()  # a folder we cannot write is an error before any work
+        writeback.image_folder(image_folder)  # one we cannot write: an error before any work
     problem = properties.opencl_problem()
     if problem:
         raise DeviceError(problem)
@@ -169,7 +172,8 @@ def prepare_bake(scene, depsgraph, settings_override: dict[str, Any] | None = No
         receivers = Receivers.concatenate(parts)
         return BakeJob(values=values, settings=settings,
                        device=properties.device_argument(values), extraction=extraction,
-                       receivers=receivers, slices=slices, messages=messages, started=started)
+                       receivers=receivers, slices=slices, messages=messages, started=started,
+                       image_folder=image_folder)
     slices, parts, start = [], [], 0
     for target in targets:
         # Receivers sit a little inside their faces (see `vertex_receivers`).
@@ -301,7 +305,7 @@ def _finish_images(job: BakeJob, name: str) -> BakeReport:
     for sl in job.slices:  # again: the scene may have changed while a modal bake ran
         writeback.check_image_writable(writeback.image_name(sl.target.object_name, name),
                                        overwrite=overwrite, object_name=sl.target.object_name)
-    folder = writeback.image_folder()
+    folder = writeback.image_folder(job.image_folder)
     rgb = np.asarray(job.result.rgb, np.float32)
     images = []
     for sl in job.slices:
@@ -320,14 +324,15 @@ def _finish_images(job: BakeJob, name: str) -> BakeReport:
 
 
 def bake_scene(scene, depsgraph, settings_override: dict[str, Any] | None = None, *,
-               progress: ProgressFn | None = None,
-               cancel: CancelFn | None = None) -> BakeReport:
+               progress: ProgressFn | None = None, cancel: CancelFn | None = None,
+               image_folder: str | None = None) -> BakeReport:
     """Bake `scene` (evaluated in `depsgraph`) with its `scene.pbgi` settings, `settings_override`
     (property name -> value) applied on top without changing the scene's settings.
 
+    `image_folder`: where the image target saves (default `//pbgi/` beside the .blend).
     Raises `PbgiError` (nothing written) on failure; returns a `BakeReport`.
     """
-    job = prepare_bake(scene, depsgraph, settings_override)
+    job = prepare_bake(scene, depsgraph, settings_override, image_folder=image_folder)
     run_bake(job, progress=progress, cancel=cancel)
     return finish_bake(job)
 

@@ -145,18 +145,20 @@ def check_image_writable(name: str, *, overwrite: bool, object_name: str = "") -
                         f"enable Overwrite to replace it")
 
 
-def image_folder() -> str | None:
-    """Absolute folder the baked images are saved into (`//pbgi/` beside the .blend), or None
-    when the .blend was never saved (the images are packed into it instead). Raises
-    `PbgiError` when the folder cannot be created or written, before anything changed."""
+def image_folder(override: str | None = None) -> str | None:
+    """Absolute folder the baked images are saved into: `override` when given, else `//pbgi/`
+    beside the .blend, or None when the .blend was never saved (the images are packed into it
+    instead). Raises `PbgiError` when the folder cannot be created or written, before
+    anything changed."""
     import os
     import tempfile
 
     import bpy
 
-    if not bpy.data.filepath:
+    if override is None and not bpy.data.filepath:
         return None
-    folder = bpy.path.abspath(IMAGE_FOLDER)
+    folder = os.path.abspath(override) if override is not None else bpy.path.abspath(
+        IMAGE_FOLDER)
     try:
         os.makedirs(folder, exist_ok=True)
         with tempfile.NamedTemporaryFile(dir=folder, prefix=".pbgi-write-test-"):

@@ -93,6 +93,7 @@ def test_preview_shows_the_bake(batch):
 def test_arguments(fresh_scene, tmp_path):
     assert cli.main(["--no-such-option", "x.blend"]) == 2
     assert cli.main(["x.blend", "--bounces", "9"]) == 2
+    assert cli.main(["x.blend", "--image-size", "4"]) == 2
     assert cli.main([str(tmp_path / "missing.blend")]) == 1
     assert addon_blender._cli_command(["--help"]) == 0  # what `blender -c pbgi_bake` calls
 
@@ -104,3 +105,23 @@ def test_default_outputs_go_next_to_the_input(fresh_scene, tmp_path):
     assert cli.main([str(path), "--save"]) == 0
     assert (tmp_path / "scene_baked.blend").is_file()
     assert path.read_bytes() == before  # the input is never overwritten
+
+
+def test_image_target_writes_exr_files_beside_the_outputs(fresh_scene, tmp_path):
+    """`--target IMAGE_TEXTURES --output-dir DIR --save`: the images go to DIR/pbgi/ and the
+    saved copy reads them back; objects without a UV map are named and left out."""
+    path = tmp_path / "scene.blend"
+    _save_scene(path)  # primitives come with UV maps
+    out = tmp_path / "out"
+    code = cli.main([str(path), "--target", "IMAGE_TEXTURES", "--image-size", "64", "--save",
+                     "--output-dir", str(out)])
+    assert code == 0
+    exr = sorted(p.name for p in (out / "pbgi").iterdir())
+    assert exr == ["Cube_PBGI.exr", "Plane_PBGI.exr"]
+    assert not (tmp_path / "pbgi").exists()  # nothing written beside the input
+    bpy.ops.wm.open_mainfile(filepath=str(out / "scene_baked.blend"))
+    image = bpy.data.images["Plane_PBGI"]
+    values = np.empty(len(image.pixels), np.float32)
+    image.pixels.foreach_get(values)
+    assert image.has_data and values.reshape(-1, 4)[:, :3].max() > 0
+    bpy.ops.wm.read_factory_settings(use_empty=True)
