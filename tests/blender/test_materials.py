@@ -199,3 +199,179 @@ def test_material_slots_reach_the_scene(fresh_scene):
     assert np.allclose(albedo[~blue_rows], (0.9627, 0.0, 0.0), atol=2e-3)
     target = ex.targets[0]
     assert np.isclose(target.corner_albedo[:, 2], 1.0).sum() == 4  # that face's corners
+
+
+# ---------------------------------------------------------------------------------------------
+# Textured albedo (issue 3): the color source of a BSDF, as gain * source + bias
+
+
+def _image(name="Tex", rgb=((0.5, 0.25, 1.0),), colorspace="sRGB", float_buffer=False):
+    """A packed 2 x 1 (or n x 1) image of the given colors (stored values)."""
+    image = bpy.data.images.new(name, len(rgb), 1, float_buffer=float_buffer)
+    image.colorspace_settings.name = colorspace
+    rgba = np.ones((1, len(rgb), 4), np.float32)
+    rgba[0, :, :3] = rgb
+    image.pixels.foreach_set(rgba.ravel())
+    image.update()
+    return image
+
+
+def _textured(name, build_color, shader="ShaderNodeBsdfDiffuse", socket="Color"):
+    def build(nodes, links):
+        bsdf = nodes.new(shader)
+        links.new(build_color(nodes, links), bsdf.inputs[socket])
+        return bsdf.outputs[0]
+    return _tree(name, build)
+
+
+def _tex_node(nodes, image, interpolation="Linear"):
+    node = nodes.new("ShaderNodeTexImage")
+    node.image = image
+    node.interpolation = interpolation
+    return node
+
+
+def test_image_texture_is_the_albedo_source(fresh_scene):
+    image = _image()
+    props = material_props(_textured("Img", lambda n, lk: _tex_node(n, image, "Closest")
+                                     .outputs["Color"]))
+    assert props.warnings == ()
+    src = props.source
+    assert src.kind == "IMAGE" and src.image == image and src.interpolation == "Closest"
+    assert src.gain == pytest.approx((1, 1, 1)) and src.bias == pytest.approx((0, 0, 0))
+    assert src.uv_map == ""
+
+
+def test_principled_base_color_texture_carries_the_specular_factor(fresh_scene):
+    image = _image()
+    props = material_props(_textured("P", lambda n, lk: _tex_node(n, image).outputs["Color"],
+                                     "ShaderNodeBsdfPrincipled", "Base Color"))
+    assert props.source.gain == pytest.approx((materials.SPECULAR_FACTOR_DEFAULT,) * 3, abs=1e-4)
+
+
+@pytest.mark.parametrize("node_type", ["ShaderNodeMix", "ShaderNodeMixRGB"])
+def test_mix_and_multiply_with_constants_are_affine(fresh_scene, node_type):
+    image = _image()
+
+    def mix(blend, fac, other):
+        def build(nodes, links):
+            node = nodes.new(node_type)
+            if node_type == "ShaderNodeMix":
+                node.data_type = "RGBA"
+                sockets = {s.identifier: s for s in node.inputs}
+                fac_s, a_s, b_s = sockets["Factor_Float"], sockets["A_Color"], sockets["B_Color"]
+            else:
+                fac_s, a_s, b_s = node.inputs["Fac"], node.inputs[1], node.inputs[2]
+            node.blend_type = blend
+            fac_s.default_value = fac
+            b_s.default_value = (*other, 1.0)
+            links.new(_tex_node(nodes, image).outputs["Color"], a_s)
+            return node.outputs[2] if node_type == "ShaderNodeMix" else node.outputs[0]
+        return build
+
+    multiply = material_props(_textured("Mul", mix("MULTIPLY", 1.0, (0.5, 0.25, 1.0))))
+    assert multiply.source.gain == pytest.approx((0.5, 0.25, 1.0))
+    assert multiply.source.bias == pytest.approx((0, 0, 0))
+    blend = material_props(_textured("Mix", mix("MIX", 0.25, (0.2, 0.4, 0.8))))
+    assert blend.source.gain == pytest.approx((0.75,) * 3)
+    assert blend.source.bias == pytest.approx((0.05, 0.1, 0.2))
+
+
+def test_uv_map_node_and_color_attribute_node(fresh_scene):
+    image = _image()
+
+    def with_uv(nodes, links):
+        tex = _tex_node(nodes, image)
+        uv = nodes.new("ShaderNodeUVMap")
+        uv.uv_map = "Lightmap"
+        links.new(uv.outputs["UV"], tex.inputs["Vector"])
+        return tex.outputs["Color"]
+
+    assert material_props(_textured("UV", with_uv)).source.uv_map == "Lightmap"
+
+    def attribute(nodes, links):
+        node = nodes.new("ShaderNodeVertexColor")
+        node.layer_name = "Paint"
+        return node.outputs["Color"]
+
+    src = material_props(_textured("Attr", attribute)).source
+    assert src.kind == "ATTRIBUTE" and src.attribute == "Paint"
+
+
+def test_unreadable_vector_input_falls_back_to_the_default_value(fresh_scene):
+    image = _image()
+
+    def mapped(nodes, links):
+        tex = _tex_node(nodes, image)
+        mapping = nodes.new("ShaderNodeMapping")
+        links.new(mapping.outputs[0], tex.inputs["Vector"])
+        return tex.outputs["Color"]
+
+    mat = _textured("Mapped", mapped)
+    mat.node_tree.nodes["Diffuse BSDF"].inputs["Color"].default_value = (0.3, 0.3, 0.3, 1.0)
+    props = material_props(mat)
+    assert props.source is None and props.albedo == pytest.approx((0.3,) * 3)
+    assert len(props.warnings) == 1 and "'Mapped'" in props.warnings[0]
+    assert "Mapping" in props.warnings[0] and "default value" in props.warnings[0]
+
+
+def test_two_different_textures_fall_back_with_a_warning(fresh_scene):
+    a, b = _image("A"), _image("B")
+
+    def two(nodes, links):
+        node = nodes.new("ShaderNodeMixRGB")
+        node.inputs["Fac"].default_value = 0.5
+        links.new(_tex_node(nodes, a).outputs["Color"], node.inputs[1])
+        links.new(_tex_node(nodes, b).outputs["Color"], node.inputs[2])
+        return node.outputs[0]
+
+    props = material_props(_textured("Two", two))
+    assert props.source is None and "two different textures" in props.warnings[0]
+
+
+def test_image_pixels_decode_the_color_space(fresh_scene):
+    srgb = materials.image_pixels(_image("S", ((0.5, 0.5, 0.5),), "sRGB"))[0]
+    raw = materials.image_pixels(_image("N", ((0.5, 0.5, 0.5),), "Non-Color"))[0]
+    flt = materials.image_pixels(_image("F", ((0.5, 0.5, 0.5),), "Linear Rec.709",
+                                        float_buffer=True))[0]
+    assert srgb[0, 0, 0] == pytest.approx(0.2140, abs=2e-3)  # decoded (byte-quantized)
+    assert raw[0, 0, 0] == pytest.approx(0.5, abs=3e-3)
+    assert flt[0, 0, 0] == pytest.approx(0.5, abs=1e-6)
+    missing = bpy.data.images.new("Missing", 4, 4)
+    missing.source = "FILE"
+    missing.filepath = "/nonexistent/missing.png"  # a file that went away
+    missing.reload()
+    pixels, warnings = materials.image_pixels(missing)
+    assert pixels is None and "no pixels" in warnings[0]
+
+
+def test_vertex_color_pass_samples_the_texture_at_each_corner(fresh_scene):
+    """A 2 x 2 checker (Closest) on a plane whose corners sit at the cell centers: the COLOR
+    pass at each corner is the decoded cell color (closed form)."""
+    from addon.blender.bake_scene import bake_scene
+
+    cells = ((0.9, 0.1, 0.1), (0.1, 0.9, 0.1), (0.1, 0.1, 0.9), (0.9, 0.9, 0.1))
+    image = bpy.data.images.new("Cells", 2, 2)
+    rgba = np.ones((2, 2, 4), np.float32)
+    rgba[0, 0, :3], rgba[0, 1, :3], rgba[1, 0, :3], rgba[1, 1, :3] = cells
+    image.pixels.foreach_set(rgba.ravel())
+    image.update()
+    mat = _textured("Cells", lambda n, lk: _tex_node(n, image, "Closest").outputs["Color"])
+    bpy.ops.mesh.primitive_plane_add(size=2.0)
+    obj = bpy.context.object
+    obj.data.materials.append(mat)
+    layer = obj.data.uv_layers.active
+    uv = np.empty(len(obj.data.loops) * 2, np.float32)
+    layer.data.foreach_get("uv", uv)
+    layer.data.foreach_set("uv", 0.25 + 0.5 * uv)  # corners (0|1) -> cell centers (.25|.75)
+    bake_scene(fresh_scene, bpy.context.evaluated_depsgraph_get(),
+               {"use_pass_color": True, "use_pass_indirect": False})
+    attr = obj.data.color_attributes["PBGI"]
+    got = np.empty(len(attr.data) * 4, np.float32)
+    attr.data.foreach_get("color", got)
+    got = got.reshape(-1, 4)[:, :3]
+    uv = uv.reshape(-1, 2)
+    x, y = (uv[:, 0] > 0.5).astype(int), (uv[:, 1] > 0.5).astype(int)
+    want = np.round(np.array(cells)[y * 2 + x] * 255) / 255  # a byte image stores 8 bits
+    decoded = np.where(want <= 0.04045, want / 12.92, ((want + 0.055) / 1.055) ** 2.4)
+    np.testing.assert_allclose(got, decoded, atol=3e-3)
