@@ -1,4 +1,5 @@
-/* Triangle BVH: node record and any-hit occlusion query for shadow rays.
+/* Triangle BVH: node record, any-hit occlusion query for shadow rays, and a closest-hit query
+ * that says which side of a surface a ray meets (enclosed receivers).
  *
  * Layout comes from addon/core/bvh.py (BVH_NODE_DTYPE, TriangleBVH); tests/cl/test_bvh.py
  * checks sizeof/offsetof on the device. Nodes are in level order with the two children of an
@@ -123,6 +124,78 @@ static inline int bvh_occluded(float3 org, float3 dir, float tmax,
         if (next < 0) {
             if (sp == 0)
                 return 0;
+            next = stack[--sp];
+        }
+        node = next;
+    }
+}
+
+/* Closest hit: which side of the nearest triangle along org + t * dir, 0 < t < tmax, the ray
+ * meets: 1 its front (against the winding's normal (v1 - v0) x (v2 - v0)), -1 its back, 0 no
+ * hit. Same traversal as bvh_occluded, boxes farther than the best hit so far pruned. */
+static inline int bvh_first_facing(float3 org, float3 dir, float tmax,
+                                   const __global BvhNode *nodes, int node_count,
+                                   const __global float4 *tris, __global int *error)
+{
+    if (node_count <= 0)
+        return 0;
+    const float3 inv_dir = bvh_safe_inv(dir);
+    float tnear;
+    if (!bvh_box_hit(nodes, org, inv_dir, tmax, &tnear))
+        return 0;
+    int stack[BVH_STACK_SIZE];
+    int sp = 0;
+    int node = 0;
+    float best = tmax;
+    int facing = 0;
+    for (;;) {
+        const __global BvhNode *nd = nodes + node;
+        const int first = nd->first;
+        const int count = nd->count;
+        int next = -1;
+        if (count > 0) {
+            for (int k = 0; k < count; ++k) {
+                const __global float4 *tri = tris + 3 * (first + k);
+                const float3 v0 = tri[0].xyz, e1 = tri[1].xyz, e2 = tri[2].xyz;
+                const float3 pv = cross(dir, e2);
+                const float det = dot(e1, pv);
+                if (det == 0.0f)
+                    continue;
+                const float inv_det = 1.0f / det;
+                const float3 tv = org - v0;
+                const float u = dot(tv, pv) * inv_det;
+                if (u < 0.0f || u > 1.0f)
+                    continue;
+                const float3 qv = cross(tv, e1);
+                const float v = dot(dir, qv) * inv_det;
+                if (v < 0.0f || u + v > 1.0f)
+                    continue;
+                const float t = dot(e2, qv) * inv_det;
+                if (t > 0.0f && t < best) {
+                    best = t;
+                    facing = det > 0.0f ? 1 : -1; /* det = -dot(dir, e1 x e2) */
+                }
+            }
+        } else {
+            float t0, t1;
+            const int h0 = bvh_box_hit(nodes + first, org, inv_dir, best, &t0);
+            const int h1 = bvh_box_hit(nodes + first + 1, org, inv_dir, best, &t1);
+            if (h0 && h1) {
+                if (sp >= BVH_STACK_SIZE) {
+                    atomic_or(error, PBGI_ERROR_BVH_STACK);
+                    return facing;
+                }
+                stack[sp++] = t0 <= t1 ? first + 1 : first;
+                next = t0 <= t1 ? first : first + 1;
+            } else if (h0) {
+                next = first;
+            } else if (h1) {
+                next = first + 1;
+            }
+        }
+        if (next < 0) {
+            if (sp == 0)
+                return facing;
             next = stack[--sp];
         }
         node = next;

@@ -12,6 +12,10 @@ Lambertian surface would reflect (Cycles' Diffuse bake convention):
 4. one final gather at the receivers of the summed radiance (emission if the direct pass is on,
    plus B_1 + ... + B_n if the indirect pass is on: the gather is linear in radiance), plus the
    lamps and world at the receivers for the direct pass; the COLOR pass multiplies by albedo.
+5. enclosed receivers: a receiver whose rays nearly all meet the back of a surface first (the
+   floor under a box standing on it) sees no light, but the raster cube's coverage of that
+   closed surface has small gaps that let the room leak in; its gathered light is scaled
+   down to 0 as that fraction goes from ENCLOSED_FROM to 1 (`enclosure_scale`).
 """
 
 from __future__ import annotations
@@ -25,7 +29,7 @@ import numpy as np
 from .bvh import TriangleBVH
 from .cl_runtime import Runtime, get_runtime, list_devices
 from .cluster_tree import bounce_points, build_cluster_tree
-from .direct import direct_light
+from .direct import back_face_fraction, direct_light
 from .errors import BakeCancelled, DeviceError, PbgiError
 from .gather import Gatherer
 from .scene import Receivers, SceneArrays
@@ -82,6 +86,18 @@ class _Stages:
             raise BakeCancelled("Bake cancelled")
 
 
+ENCLOSED_FROM = 0.9
+"""Back-face fraction above which a receiver counts as (partly) enclosed: see enclosure_scale."""
+
+
+def enclosure_scale(back_fraction) -> np.ndarray:
+    """Weight of the gathered light at receivers whose rays meet back faces first with the
+    given fraction: 1 up to ENCLOSED_FROM, falling linearly to 0 at 1 (fully enclosed).
+    float32, the shape of `back_fraction`."""
+    f = np.asarray(back_fraction, np.float32)
+    return np.clip((1.0 - f) / (1.0 - ENCLOSED_FROM), 0.0, 1.0).astype(np.float32)
+
+
 INSET_FRACTION = 0.1
 INSET_RADII = 2.0
 """A receiver moves INSET_FRACTION of the way toward its faces' center, but at most INSET_RADII
@@ -124,7 +140,8 @@ def bake(scene: SceneArrays, receivers: Receivers, settings: BakeSettings | None
     bounce_gathers = settings.bounces - 1 if settings.use_indirect else 0
     weights = {"surfels": 1, "tree": 1, "direct at surfels": 3 if settings.use_indirect else 0,
                "emission at surfels": 2, "bounces": 4 * bounce_gathers,
-               "gather at receivers": 4, "direct at receivers": 2 if settings.use_direct else 0}
+               "gather at receivers": 4, "enclosure": 1,
+               "direct at receivers": 2 if settings.use_direct else 0}
     if runtime is not None or device not in (None, "", "AUTO"):
         rt = runtime or get_runtime(device)
         return _bake_on(rt, scene, receivers, settings, _Stages(progress, cancel, weights),
@@ -201,7 +218,11 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
     value = np.zeros((receivers.count, 3), np.float32)
     if np.any(final_radiance > 0):
         stages.start("gather at receivers")
-        value += run_gather(position, receivers.normal, final_radiance)
+        gathered = run_gather(position, receivers.normal, final_radiance)
+        stages.finish()
+        stages.start("enclosure")
+        back = back_face_fraction(rt, scene, position, receivers.normal, bvh=bvh, cancel=cancel)
+        value += gathered * enclosure_scale(back)[:, None]
         stages.finish()
     if settings.use_direct:
         stages.start("direct at receivers")

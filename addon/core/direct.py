@@ -208,6 +208,48 @@ def direct_light(rt, scene: SceneArrays, position, normal, settings: BakeSetting
     return rt.read(d_out, np.float32, (count, 3))
 
 
+BACK_FACE_SAMPLES = 32
+
+
+def back_face_fraction(rt, scene: SceneArrays, position, normal, *,
+                       bvh: TriangleBVH | None = None, samples: int = BACK_FACE_SAMPLES,
+                       cancel: Callable[[], bool] | None = None) -> np.ndarray:
+    """Fraction of `samples` cosine-distributed rays from each point whose first hit is the
+    back of a surface (kernel `back_face_fraction`). float32 (N,): 1 for a point enclosed by
+    a closed object, 0 in the open. Same sample set as the world's occlusion rays."""
+    p, n = _check_points(position, normal)
+    count = p.shape[0]
+    if count == 0:
+        return np.zeros(0, np.float32)
+    bvh = TriangleBVH.build(scene) if bvh is None else bvh
+    if bvh.depth > BVH_STACK_SIZE:
+        raise PbgiError(f"The shadow-ray BVH is {bvh.depth} levels deep, more than the "
+                        f"traversal stack of {BVH_STACK_SIZE}; split the scene.")
+    kernel = rt.kernel("direct.cl", "back_face_fraction", kernel_defines())
+    d_pos, d_nrm = rt.to_device(p), rt.to_device(n)
+    d_nodes, d_tris = rt.to_device(bvh.nodes), rt.to_device(bvh.triangles)
+    d_out = rt.empty(4 * count)
+    d_err = rt.empty(4)
+    cl.enqueue_copy(rt.queue, d_err, np.zeros(1, np.int32))
+    batch = max(256, RAYS_PER_LAUNCH // max(samples, 1))
+    local = min(64, int(kernel.get_work_group_info(cl.kernel_work_group_info.WORK_GROUP_SIZE,
+                                                   rt.device)))
+    eps = np.float32(shadow_epsilon(scene, p))
+    for begin in range(0, count, batch):
+        if cancel is not None and cancel():
+            raise BakeCancelled("The bake was cancelled.")
+        end = min(begin + batch, count)
+        size = -(-(end - begin) // local) * local
+        kernel(rt.queue, (size,), (local,), np.int32(begin), np.int32(end), d_pos, d_nrm,
+               d_nodes, np.int32(bvh.node_count), d_tris, eps, np.int32(samples), d_out, d_err)
+        rt.queue.finish()
+    err = rt.read(d_err, np.int32, (1,))[0]
+    if err & PBGI_ERROR_BVH_STACK:
+        raise PbgiError("BVH traversal overflowed its stack (BVH_STACK_SIZE "
+                        f"{BVH_STACK_SIZE}); this is a bug, please report it.")
+    return rt.read(d_out, np.float32, (count,))
+
+
 # ---------------------------------------------------------------------------------------------
 # The numpy twin. Same sample sets as the kernel (generated in float32 with the same integer
 # hash), then float64 geometry and brute-force ray-triangle tests.
@@ -322,6 +364,54 @@ def _occluded(org: np.ndarray, direction: np.ndarray, tmax: np.ndarray,
         ok = (det != 0) & (u >= 0) & (u <= 1) & (v >= 0) & (u + v <= 1) & (t > 0) & (t < tm)
         hit[s:s + step] = ok.any(axis=1)
     return hit
+
+
+def _first_facing(org: np.ndarray, direction: np.ndarray, tris: np.ndarray) -> np.ndarray:
+    """int (R,): 1 / -1 when the nearest triangle (T, 3, 3: v0, e1, e2) along org + t dir,
+    t > 0, is met on its front / back, 0 for no hit (the twin of bvh_first_facing)."""
+    r = org.shape[0]
+    out = np.zeros(r, np.int64)
+    if tris.shape[0] == 0 or r == 0:
+        return out
+    v0, e1, e2 = (tris[None, :, k] for k in range(3))
+    step = max(1, 2_000_000 // tris.shape[0])
+    for s in range(0, r, step):
+        o = org[s:s + step, None]
+        d = direction[s:s + step, None]
+        pv = np.cross(d, e2)
+        det = _dot(e1, pv)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv = 1.0 / det
+            tv = o - v0
+            u = _dot(tv, pv) * inv
+            qv = np.cross(tv, e1)
+            v = _dot(d, qv) * inv
+            t = _dot(e2, qv) * inv
+        ok = (det != 0) & (u >= 0) & (u <= 1) & (v >= 0) & (u + v <= 1) & (t > 0) & (t < RAY_FAR)
+        t = np.where(ok, t, np.inf)
+        nearest = np.argmin(t, axis=1)
+        rows = np.arange(t.shape[0])
+        hit = np.isfinite(t[rows, nearest])
+        out[s:s + step] = np.where(hit, np.where(det[rows, nearest] > 0, 1, -1), 0)
+    return out
+
+
+def back_face_fraction_reference(scene: SceneArrays, position, normal,
+                                 samples: int = BACK_FACE_SAMPLES) -> np.ndarray:
+    """The numpy twin of `back_face_fraction` (brute force over all triangles)."""
+    p, n = _check_points(position, normal)
+    p, n = p.astype(np.float64), _unit(n.astype(np.float64))
+    count = p.shape[0]
+    tv = scene.triangle_vertices.astype(np.float64)
+    tris = np.stack([tv[:, 0], tv[:, 1] - tv[:, 0], tv[:, 2] - tv[:, 0]], axis=1)
+    org = p + n * float(shadow_epsilon(scene, p.astype(np.float32)))
+    rot = _sample_rotation(_point_seed(p.astype(np.float32)), -1)
+    d = _concentric_disk(_samples2(samples, rot))
+    z = np.sqrt(np.maximum(1.0 - np.sum(d * d, axis=-1), 0.0))
+    t, b = _onb(n)
+    w = _unit(t[:, None] * d[..., :1] + b[:, None] * d[..., 1:] + n[:, None] * z[..., None])
+    facing = _first_facing(np.repeat(org, samples, axis=0), w.reshape(-1, 3), tris)
+    return (facing.reshape(count, samples) < 0).mean(axis=1).astype(np.float32)
 
 
 def _spot_attenuation(lights: Lights, li: int, dir_from_light: np.ndarray) -> np.ndarray:

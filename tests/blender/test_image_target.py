@@ -28,9 +28,10 @@ FAST = {"surfel_budget": 2000, "light_samples": 4, "world_samples": 4}
 IMAGE = {"target": "IMAGE_TEXTURES", **FAST}
 
 
-def _bake(**override):
+def _bake(image_folder=None, **override):
     scene = bpy.context.scene
-    return bake_scene(scene, bpy.context.evaluated_depsgraph_get(), {**IMAGE, **override})
+    return bake_scene(scene, bpy.context.evaluated_depsgraph_get(), {**IMAGE, **override},
+                      image_folder=image_folder)
 
 
 def _pixels(name: str) -> np.ndarray:
@@ -331,12 +332,12 @@ def _cycles(ref, name):
     return 0.5 * (a + b), ref.arrays[f"{name}/mask"], a, b
 
 
-def test_checker_wall_color_pass_matches_cycles(fresh_scene):
+def test_checker_wall_color_pass_matches_cycles(fresh_scene, tmp_path):
     ref = refdata.load("checker_color")
-    scenes.cornell_checker()
+    scenes.cornell_checker()  # opens the sample .blend: save the images elsewhere
     _select_only("LeftWall")
-    _bake(image_size=256, margin=0, selected_only=True, use_pass_color=True,
-          use_pass_indirect=False)
+    _bake(image_folder=str(tmp_path), image_size=256, margin=0, selected_only=True,
+          use_pass_color=True, use_pass_indirect=False)
     cy, mask, _, _ = _cycles(ref, "LeftWall")
     ours = _pixels("LeftWall_PBGI")
     mae = float(np.abs(ours[mask] - cy[mask]).mean())
@@ -345,13 +346,13 @@ def test_checker_wall_color_pass_matches_cycles(fresh_scene):
     assert mae <= 0.02
 
 
-def test_checker_bleeds_onto_the_floor_like_cycles(fresh_scene):
+def test_checker_bleeds_onto_the_floor_like_cycles(fresh_scene, tmp_path):
     ref = refdata.load("checker_floor_b1")
     scenes.cornell_checker()
     _select_only("Floor")
     bake_scene(bpy.context.scene, bpy.context.evaluated_depsgraph_get(),
                {"target": "IMAGE_TEXTURES", "image_size": 256, "margin": 0,
-                "selected_only": True})
+                "selected_only": True}, image_folder=str(tmp_path))
     cy, mask, a, b = _cycles(ref, "Floor")
     ours = _pixels("Floor_PBGI")
     # Near the wall: the floor strip within 0.3 m of it (u < 0.15; the floor's u is (x + 1) / 2).
@@ -368,11 +369,12 @@ def test_checker_bleeds_onto_the_floor_like_cycles(fresh_scene):
     assert abs(ratio[0] / ratio[1] - 1) < 0.05 and cy_ratio[0] > cy_ratio[2]
 
 
-def test_cornell_box_into_textures_matches_cycles(fresh_scene):
+def test_cornell_box_into_textures_matches_cycles(fresh_scene, tmp_path):
     ref = refdata.load("cornell_texture_b1")
     scenes.cornell_box()
     report = bake_scene(bpy.context.scene, bpy.context.evaluated_depsgraph_get(),
-                        {"target": "IMAGE_TEXTURES", "image_size": 256, "margin": 0})
+                        {"target": "IMAGE_TEXTURES", "image_size": 256, "margin": 0},
+                        image_folder=str(tmp_path))
     num = den = noise = 0.0
     for name in scenes.CORNELL_OBJECTS:
         cy, mask, a, b = _cycles(ref, name)

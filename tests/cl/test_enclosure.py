@@ -1,0 +1,65 @@
+"""Enclosed receivers: the back-face fraction kernel against its numpy twin and closed forms,
+and the bake silencing a point enclosed by a closed object (addon/core/bake.py, step 5)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from addon.core.bake import ENCLOSED_FROM, bake, enclosure_scale
+from addon.core.direct import back_face_fraction, back_face_fraction_reference
+from addon.core.scene import Receivers
+from addon.core.settings import BakeSettings
+from geometry import inward_box, make_scene, quad
+
+
+def _outward_box(half: float, center=(0.0, 0.0, 0.0)) -> np.ndarray:
+    return inward_box(half, 4)[:, ::-1] + np.asarray(center)
+
+
+def test_kernel_matches_the_twin_on_random_points(runtime):
+    scene = make_scene([(_outward_box(0.4), (0.5,) * 3, (0,) * 3),
+                        (inward_box(1.0, 4), (0.5,) * 3, (0,) * 3),
+                        (quad((0.3, 0.2, -0.5), (0.3, 0, 0), (0, 0.2, 0.1), 3), (0.5,) * 3,
+                         (0,) * 3)])
+    rng = np.random.default_rng(3)
+    p = rng.uniform(-0.95, 0.95, (300, 3)).astype(np.float32)
+    n = rng.normal(size=(300, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    got = back_face_fraction(runtime, scene, p, n)
+    want = back_face_fraction_reference(scene, p, n)
+    np.testing.assert_array_equal(got, want)
+    assert 0 < got.mean() < 1
+
+
+def test_closed_forms_inside_outside_and_behind_a_plane(runtime):
+    box = make_scene([(_outward_box(0.5), (0.5,) * 3, (0,) * 3)])
+    up = np.tile(np.float32([0, 0, 1]), (3, 1))
+    points = np.float32([[0, 0, -0.4], [0.2, -0.1, 0.0], [0, 0, 0.6]])  # in, in, above
+    np.testing.assert_array_equal(back_face_fraction(runtime, box, points, up), [1, 1, 0])
+    # A big square seen from behind covers the cone of half-angle atan(1) above the point:
+    # cosine-weighted, sin^2(45 deg) = 1/2 of the rays (32 stratified rays: within 1/8).
+    plane = make_scene([(quad((0, 0, 1), (1, 0, 0), (0, 1, 0), 4), (0.5,) * 3, (0,) * 3)])
+    frac = back_face_fraction(runtime, plane, np.float32([[0, 0, 0]]), up[:1])
+    assert abs(float(frac[0]) - 0.5) <= 0.125  # the plane faces +z: its back is below
+
+
+def test_enclosure_scale_shape():
+    np.testing.assert_allclose(enclosure_scale([0.0, ENCLOSED_FROM, 0.95, 1.0]),
+                               [1.0, 1.0, 0.5, 0.0], atol=1e-6)
+
+
+def test_point_under_a_box_standing_on_a_lit_floor_gets_no_light(runtime):
+    """The floor under a closed box (it has no bottom: the floor closes it) is dark in Cycles;
+    the gather alone lets a few percent leak through the raster cube's coverage gaps."""
+    floor = quad((0, 0, 0), (2, 0, 0), (0, 2, 0), 8)
+    lid = _outward_box(0.3, (0.0, 0.0, 0.3))
+    lid = lid[lid[:, :, 2].max(axis=1) > 1e-6]  # drop the bottom face
+    lamp = quad((0, 0, 2.0), (0, 2, 0), (2, 0, 0), 4)  # emissive ceiling facing down
+    scene = make_scene([(floor, (0.8,) * 3, (0,) * 3), (lid, (0.8,) * 3, (0,) * 3),
+                        (lamp, (0.0,) * 3, (1.0,) * 3)])
+    points = np.float32([[0.05, -0.05, 1e-4], [1.2, 1.2, 1e-4]])
+    rec = Receivers(points, np.tile([0, 0, 1], (2, 1)), np.ones((2, 3)))
+    value = bake(scene, rec, BakeSettings(use_direct=True, surfel_budget=8000),
+                 runtime=runtime).rgb
+    assert np.all(value[1] > 0.05)
+    assert value[0].max() <= 1e-4 * value[1].min()
