@@ -118,7 +118,8 @@ def prepare_bake(scene, depsgraph, settings_override: dict[str, Any] | None = No
     settings = properties.to_bake_settings(values)
     images = values["target"] == "IMAGE_TEXTURES"
     if images:
-        writeback.image_folder(image_folder)  # one we cannot write: an error before any work
+        # A folder we cannot write is an error before any work (nothing is created yet).
+        writeback.image_folder(image_folder, create=False)
     problem = properties.opencl_problem()
     if problem:
         raise DeviceError(problem)

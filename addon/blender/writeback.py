@@ -145,11 +145,11 @@ def check_image_writable(name: str, *, overwrite: bool, object_name: str = "") -
                         f"enable Overwrite to replace it")
 
 
-def image_folder(override: str | None = None) -> str | None:
+def image_folder(override: str | None = None, *, create: bool = True) -> str | None:
     """Absolute folder the baked images are saved into: `override` when given, else `//pbgi/`
     beside the .blend, or None when the .blend was never saved (the images are packed into it
-    instead). Raises `PbgiError` when the folder cannot be created or written, before
-    anything changed."""
+    instead). Raises `PbgiError` when the folder cannot be made or written. `create=False`
+    (the check before a bake) creates nothing: a missing folder only needs a writable parent."""
     import os
     import tempfile
 
@@ -159,13 +159,25 @@ def image_folder(override: str | None = None) -> str | None:
         return None
     folder = os.path.abspath(override) if override is not None else bpy.path.abspath(
         IMAGE_FOLDER)
+    folder = os.path.normpath(folder)
+
+    def fail(why: str) -> PbgiError:
+        return PbgiError(f"Cannot write the baked images into '{folder}' ({why}); make the "
+                         f"folder writable, or save the .blend somewhere writable")
+
+    if not create and not os.path.exists(folder):
+        parent = os.path.dirname(folder)
+        while parent and not os.path.exists(parent) and os.path.dirname(parent) != parent:
+            parent = os.path.dirname(parent)
+        if not os.path.isdir(parent) or not os.access(parent, os.W_OK | os.X_OK):
+            raise fail(f"'{parent}' is not a writable folder")
+        return folder
     try:
         os.makedirs(folder, exist_ok=True)
         with tempfile.NamedTemporaryFile(dir=folder, prefix=".pbgi-write-test-"):
             pass
     except OSError as exc:
-        raise PbgiError(f"Cannot write the baked images into '{folder}' ({exc.strerror or exc}); "
-                        f"make the folder writable, or save the .blend somewhere writable") from exc
+        raise fail(exc.strerror or str(exc)) from exc
     return folder
 
 

@@ -386,3 +386,17 @@ def test_cornell_box_into_textures_matches_cycles(fresh_scene, tmp_path):
     print(f"\nCornell box 256^2 textures, 1 bounce: indirect relative RMSE {rel:.2%} over the "
           f"covered texels (Cycles noise {floor:.2%}); {report.summary()}")
     assert rel <= 0.06
+
+
+def test_cancelled_image_bake_leaves_no_image(saved_scene):
+    from addon.blender.bake_scene import finish_bake, prepare_bake, run_bake
+    from addon.core.errors import BakeCancelled
+
+    job = prepare_bake(bpy.context.scene, bpy.context.evaluated_depsgraph_get(),
+                       {**IMAGE, "image_size": 16})
+    with pytest.raises(BakeCancelled):
+        run_bake(job, cancel=lambda: True)
+    with pytest.raises(PbgiError):
+        finish_bake(job)
+    assert len(bpy.data.images) == 0
+    assert not (saved_scene.parent / "pbgi").exists()  # nothing on disk either
