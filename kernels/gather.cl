@@ -150,7 +150,8 @@ inline int node_test(const pbgi_node *nd, float3 x, float3 N, float max_solid_an
     return NODE_OPEN;
 }
 
-inline void node_splat(RASTER_SPACE raster_cube *rc, const float *power, const float *y, float3 w, float area,
+inline void node_splat(RASTER_SPACE raster_cube *rc,
+                       const float *power, const float *y, float3 w, float area,
                        float omega, float dist, float3 he, float3 T, float3 B, float3 N,
                        __constant const float *pixel_solid_angle)
 {
@@ -184,7 +185,8 @@ inline void splat_counted(RASTER_SPACE raster_cube *rc, const pbgi_node *nd, con
 }
 
 /* The surfels of a leaf; counts square and disk splats. */
-inline void draw_leaf(RASTER_SPACE raster_cube *rc, const pbgi_node *nd, __global const pbgi_surfel *surfels,
+inline void draw_leaf(RASTER_SPACE raster_cube *rc,
+                      const pbgi_node *nd, __global const pbgi_surfel *surfels,
                       __global const float *surfel_radiance, float3 x, float3 T, float3 B,
                       float3 N, __constant const float *pixel_solid_angle, int *counters,
                       float *completeness)
@@ -213,7 +215,8 @@ inline void receiver_frame(int r, __global const float *receiver_position,
     tangent_frame(*N, T, B);
 }
 
-inline void finish_receiver(const RASTER_SPACE raster_cube *rc, float completeness, const int *counters,
+inline void finish_receiver(const RASTER_SPACE raster_cube *rc,
+                            float completeness, const int *counters,
                             int gid, __constant const float *pixel_weight, __global float *out,
                             __global int *counters_out)
 {

@@ -67,7 +67,8 @@ inline void raster_clear(RASTER_SPACE raster_cube *rc)
     }
 }
 
-inline void raster_add(RASTER_SPACE raster_cube *rc, int p, float cov, float3 col, float z, float extent)
+inline void raster_add(RASTER_SPACE raster_cube *rc,
+                       int p, float cov, float3 col, float z, float extent)
 {
     if (!(cov > 0.0f))
         return;
@@ -99,7 +100,8 @@ inline void raster_add(RASTER_SPACE raster_cube *rc, int p, float cov, float3 co
 }
 
 /* Sum over pixels of the composited radiance times the pixel's cosine-weighted solid angle. */
-inline float3 raster_integrate(const RASTER_SPACE raster_cube *rc, __constant const float *pixel_weight)
+inline float3 raster_integrate(const RASTER_SPACE raster_cube *rc,
+                               __constant const float *pixel_weight)
 {
     float3 e = (float3)(0.0f);
     for (int p = 0; p < NPIX; ++p) {
@@ -248,7 +250,8 @@ inline float exact_hit(bool is_triangle, float3 ws, float3 p, float3 v1, float3 
  *   disks of a surface overlap and leave gaps, and up close the gaps would let light through,
  *   so each is drawn DISK_SPREAD times wider at 1 / DISK_SPREAD^2 the coverage (same solid
  *   angle, evenly covered surface). */
-inline void splat_exact(RASTER_SPACE raster_cube *rc, bool is_triangle, float3 p, float3 v1, float3 v2,
+inline void splat_exact(RASTER_SPACE raster_cube *rc,
+                        bool is_triangle, float3 p, float3 v1, float3 v2,
                         float r, float3 col)
 {
     float3 c = p;

@@ -98,7 +98,7 @@ def test_chunked_traversal_visits_what_the_stack_visits(runtime, room, chunk_siz
     not bit for bit."""
     tree, radiance, pos, nrm = room
     kw = dict(chunk_size=chunk_size, pending_size=512, local_size=16, **options)
-    stack = Gatherer(runtime, tree, reorder="none", counters=True)
+    stack = Gatherer(runtime, tree, traversal="stack", reorder="none", counters=True)
     chunked = Gatherer(runtime, tree, traversal=traversal, reorder="none", counters=True, **kw)
     base = stack.gather(pos, nrm, radiance)
     got = chunked.gather(pos, nrm, radiance)
@@ -207,7 +207,7 @@ def test_constant_queue_overflow_finishes_those_receivers_on_the_stack(runtime, 
     from addon.core.errors import DeviceError
 
     tree, radiance, pos, nrm = room
-    stack = Gatherer(runtime, tree, counters=True)
+    stack = Gatherer(runtime, tree, traversal="stack", counters=True)
     base = stack.gather(pos, nrm, radiance)
     g = Gatherer(runtime, tree, traversal="chunked_constant", chunk_size=16, pending_size=128,
                  counters=True)
