@@ -98,7 +98,7 @@ def test_cancel_leaves_scene_unchanged(red_box_scene):
 
 
 @pytest.mark.parametrize("settings, message", [
-    ({"target": "IMAGE_TEXTURES"}, "Image Textures"),
+    ({"target": "IMAGE_TEXTURES", "uv_layer": "Nope"}, "UV map named 'Nope'"),
     ({"use_pass_indirect": False}, "enable at least one pass"),
     ({"attribute_name": ""}, "attribute name is empty"),
 ])
