@@ -8,6 +8,11 @@ every call, because fetching a kernel by attribute rebuilds it each time.
 
 Devices are named by a stable id `"<platform>::<device>"` so a Blender enum can store them.
 `AUTO` prefers a GPU and falls back to the CPU (PoCL) last.
+
+Every buffer a `Runtime` allocates is counted (`device_bytes`, `device_bytes_peak`), and
+`batch_items` / `check_fits` size batches and refuse data from the device's own limits
+(`max_mem_alloc_size` per buffer, a share of `global_mem_size` in all), so big receiver sets run
+in batches and data that must stay whole on the device fails clearly before it is allocated.
 """
 
 from __future__ import annotations
@@ -15,6 +20,8 @@ from __future__ import annotations
 import os
 import re
 import threading
+import weakref
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -31,6 +38,23 @@ except Exception as exc:  # pragma: no cover - exercised only on machines withou
     _IMPORT_ERROR: Exception | None = exc
 else:
     _IMPORT_ERROR = None
+
+    class _TrackedBuffer(cl.Buffer):
+        """A `cl.Buffer` that takes a weak reference (pyopencl's own type does not), so the
+        runtime learns when its memory is released."""
+
+GPU_MEMORY_SHARE = 0.5
+CPU_MEMORY_SHARE = 0.125
+"""Share of `global_mem_size` one bake may fill: half a GPU's memory; an eighth of a CPU
+device's, which is the host's RAM and also holds Blender and the scene's host arrays."""
+
+
+def format_bytes(nbytes: float) -> str:
+    """`nbytes` as KiB / MiB / GiB with one decimal, for messages."""
+    for unit, scale in (("GiB", 2**30), ("MiB", 2**20), ("KiB", 2**10)):
+        if abs(nbytes) >= scale:
+            return f"{nbytes / scale:.1f} {unit}"
+    return f"{int(nbytes)} bytes"
 
 
 @dataclass(frozen=True)
@@ -163,8 +187,32 @@ def injected_fault(kind: str, info: DeviceInfo) -> bool:
     return False
 
 
+class _DeviceMemory:
+    """Live and peak bytes of one runtime's buffers. Apart from the `Runtime` so that the
+    buffers' finalizers do not keep it alive."""
+
+    def __init__(self) -> None:
+        self.live = 0
+        self.peak = 0
+        self._lock = threading.Lock()
+
+    def add(self, nbytes: int) -> None:
+        with self._lock:
+            self.live += nbytes
+            self.peak = max(self.peak, self.live)
+
+    def release(self, nbytes: int) -> None:
+        with self._lock:
+            self.live -= nbytes
+
+    def reset_peak(self) -> None:
+        with self._lock:
+            self.peak = self.live
+
+
 class Runtime:
-    """A context and queue on one device, with the program and kernel cache."""
+    """A context and queue on one device, with the program and kernel cache and an account of
+    the device memory its buffers hold."""
 
     def __init__(self, device: str | None = None):
         self.info, self.device = _pick(device)
@@ -176,6 +224,7 @@ class Runtime:
         self._programs: dict[tuple[str, tuple[str, ...]], object] = {}
         self._kernels: dict[tuple[str, tuple[str, ...], str], object] = {}
         self._lock = threading.Lock()
+        self._memory = _DeviceMemory()
 
     def build_options(self, defines: dict[str, object]) -> tuple[str, ...]:
         opts = []
@@ -220,26 +269,116 @@ class Runtime:
         return kern
 
     # Buffers ---------------------------------------------------------------------------------
+    @property
+    def device_bytes(self) -> int:
+        """Bytes held now by the buffers `to_device` and `empty` made (until they are freed)."""
+        return self._memory.live
+
+    @property
+    def device_bytes_peak(self) -> int:
+        """Most bytes held at once since the runtime was made or `reset_peak()`."""
+        return self._memory.peak
+
+    def reset_peak(self) -> None:
+        """Start a new peak from the bytes held now (e.g. before one bake)."""
+        self._memory.reset_peak()
+
+    def _buffer(self, nbytes: int, flags, hostbuf: np.ndarray | None = None):
+        """A counted buffer of `nbytes`; one over `max_mem_alloc_size` is refused up front,
+        since drivers may accept it and fail later, or crash."""
+        limit = self.info.max_alloc_bytes
+        try:
+            if nbytes > limit:
+                raise RuntimeError(f"more than its max_mem_alloc_size of {limit} bytes "
+                                   f"({format_bytes(limit)})")
+            if injected_fault("alloc", self.info):
+                raise RuntimeError(f"MEM_OBJECT_ALLOCATION_FAILURE (injected by {FAULT_ENV})")
+            if hostbuf is None:
+                buf = _TrackedBuffer(self.context, flags, size=nbytes)
+            else:
+                buf = _TrackedBuffer(self.context, flags, hostbuf=hostbuf)
+        except Exception as exc:
+            raise DeviceError(f"Could not allocate {nbytes} bytes on "
+                              f"{self.info.label}: {exc}") from exc
+        self._memory.add(nbytes)
+        weakref.finalize(buf, self._memory.release, nbytes)
+        return buf
+
     def to_device(self, array: np.ndarray):
         """A read-only device buffer holding `array` (at least one byte, OpenCL forbids 0)."""
-        mf = cl.mem_flags
         data = np.ascontiguousarray(array)
         if data.nbytes == 0:
             data = np.zeros(1, data.dtype if data.dtype.itemsize else np.uint8)
-        try:
-            if injected_fault("alloc", self.info):
-                raise RuntimeError(f"MEM_OBJECT_ALLOCATION_FAILURE (injected by {FAULT_ENV})")
-            return cl.Buffer(self.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=data)
-        except Exception as exc:
-            raise DeviceError(f"Could not allocate {data.nbytes} bytes on "
-                              f"{self.info.label}: {exc}") from exc
+        mf = cl.mem_flags
+        return self._buffer(data.nbytes, mf.READ_ONLY | mf.COPY_HOST_PTR, data)
 
     def empty(self, nbytes: int):
-        try:
-            return cl.Buffer(self.context, cl.mem_flags.READ_WRITE, size=max(int(nbytes), 4))
-        except Exception as exc:
-            raise DeviceError(f"Could not allocate {nbytes} bytes on {self.info.label}: "
-                              f"{exc}") from exc
+        """An uninitialized read-write device buffer of `nbytes` (at least 4)."""
+        return self._buffer(max(int(nbytes), 4), cl.mem_flags.READ_WRITE)
+
+    # Memory limits ---------------------------------------------------------------------------
+    @property
+    def memory_budget(self) -> int:
+        """Bytes one bake may hold on this device: a share of its global memory
+        (GPU_MEMORY_SHARE, CPU_MEMORY_SHARE)."""
+        return self._budget_words(None)[0]
+
+    def _budget_words(self, fraction: float | None) -> tuple[int, str]:
+        """The budget for `fraction` (None: `memory_budget`) and how a message says it."""
+        if fraction is None:
+            fraction = GPU_MEMORY_SHARE if self.info.is_gpu else CPU_MEMORY_SHARE
+        total = self.info.global_mem_bytes
+        return int(total * fraction), f"{fraction:g} of its {format_bytes(total)}"
+
+    def batch_items(self, bytes_per_item: int | Sequence[int], fraction: float | None = None,
+                    *, reserved: int = 0, multiple: int = 1, cap: int | None = None) -> int:
+        """How many items one batch may hold: `bytes_per_item` (one entry per buffer the batch
+        allocates) times the count keeps every buffer within `max_mem_alloc_size`, and all of
+        them within `fraction` of global memory (default `memory_budget`) less what is held
+        now and `reserved` bytes still to come. Rounded down to `multiple`, at most `cap`;
+        raises DeviceError when not even `multiple` items fit."""
+        sizes = [int(b) for b in ((bytes_per_item,) if isinstance(bytes_per_item, int)
+                                  else bytes_per_item) if b > 0]
+        budget, words = self._budget_words(fraction)
+        free = budget - self.device_bytes - int(reserved)
+        fit = free // max(sum(sizes), 1)
+        for size in sizes:
+            fit = min(fit, self.info.max_alloc_bytes // size)
+        if cap is not None:
+            fit = min(fit, int(cap))
+        fit = fit // multiple * multiple
+        if fit < multiple:
+            raise DeviceError(
+                f"Not even {multiple} items of {sum(sizes)} bytes fit on {self.info.label}: "
+                f"{format_bytes(max(free, 0))} free of the {format_bytes(budget)} a bake may "
+                f"use ({words}), max_mem_alloc_size {format_bytes(self.info.max_alloc_bytes)}. "
+                "Lower the surfel budget, or use a device with more memory.")
+        return int(fit)
+
+    def check_fits(self, what: str, buffers: dict[str, int], fix: str, *,
+                   fraction: float | None = None, headroom: int = 0) -> None:
+        """Raise DeviceError, before anything is allocated, when data that must stay whole on
+        the device does not fit: a buffer over `max_mem_alloc_size`, or all of them plus
+        `headroom` (e.g. one smallest batch) over the budget less what is held now.
+        The message names `what`, the sizes, the limit and `fix`."""
+        limit = self.info.max_alloc_bytes
+        total = sum(int(v) for v in buffers.values())
+        parts = ", ".join(f"{k} {format_bytes(v)}" for k, v in buffers.items())
+        big = {k: v for k, v in buffers.items() if v > limit}
+        if big:
+            name, size = max(big.items(), key=lambda kv: kv[1])
+            raise DeviceError(
+                f"{what} does not fit on {self.info.label}: its {name} need "
+                f"{format_bytes(size)} in one buffer, more than the device's "
+                f"max_mem_alloc_size of {format_bytes(limit)} ({parts}). {fix}")
+        budget, words = self._budget_words(fraction)
+        free = budget - self.device_bytes
+        if total + int(headroom) > free:
+            raise DeviceError(
+                f"{what} does not fit on {self.info.label}: it needs {format_bytes(total)} "
+                f"({parts}) plus {format_bytes(headroom)} for the smallest batch, more than "
+                f"the {format_bytes(max(free, 0))} free of the {format_bytes(budget)} a bake "
+                f"may use ({words}). {fix}")
 
     def read(self, buffer, dtype, shape) -> np.ndarray:
         out = np.empty(shape, dtype)
