@@ -2,13 +2,16 @@
 
 How it works
 ------------
-`direct_light` uploads the points, the lights (as `LIGHT_RECORD_DTYPE` rows) and a
-`TriangleBVH`, then launches `kernels/direct.cl` over ranges of points (batch bounds are launch
-arguments, so nothing recompiles), checking `cancel()` between batches. Each point gets, in RGB,
-E / pi: the radiance a white Lambertian surface reflects under the lamps and the world
-(ALGORITHM.md section 0). The kernel's header comment gives the per-light method: exact
-unshadowed irradiance times a visible fraction from stratified shadow rays, with a per-point hash
-rotation of the sample set, so results are deterministic and do not depend on batching.
+`direct_light` uploads the lights (as `LIGHT_RECORD_DTYPE` rows) and a `TriangleBVH`, then
+launches `kernels/direct.cl` over batches of points (batch bounds are launch arguments, so
+nothing recompiles), checking `cancel()` between batches. Each batch's points go up, and its
+results come back, through buffers sized from the device (`Runtime.batch_items`), so any number
+of points fits; the BVH stays whole on the device and is refused up front if it cannot fit.
+Each point gets, in RGB, E / pi: the radiance a white Lambertian surface reflects under the
+lamps and the world (ALGORITHM.md section 0). The kernel's header comment gives the per-light
+method: exact unshadowed irradiance times a visible fraction from stratified shadow rays, with
+a per-point hash rotation of the sample set, so results are deterministic and do not depend on
+batching.
 
 `direct_light_reference` is the slow numpy twin: the same samples, every ray tested against
 every triangle, float64 after the (float32) sample generation. Tests compare the two.
@@ -49,6 +52,8 @@ SPOT_SECTORS = 16
 AREA_SMALL = 0.01       # lights smaller than this fraction of their distance: point form
 RAY_FAR = 1e30
 RAYS_PER_LAUNCH = 1 << 20  # batch size target: short launches keep cancel responsive
+BVH_TOO_BIG_FIX = ("Bake fewer or simpler objects (Selected Only, a Decimate modifier) or use a "
+                   "device with more memory.")
 
 # Mirrors `LightRecord` in kernels/direct.cl (checked by tests/cl/test_direct.py).
 LIGHT_RECORD_DTYPE = np.dtype(
@@ -155,6 +160,26 @@ def rays_per_point(scene: SceneArrays, settings: BakeSettings) -> int:
     return rays
 
 
+def _upload_bvh(rt, bvh: TriangleBVH, extra: dict[str, np.ndarray], per_point: list[int]):
+    """The BVH's nodes and triangles, then the `extra` arrays, on the device; refused with a
+    clear DeviceError before anything is allocated when they do not fit next to one batch of
+    64 points of `per_point` bytes per buffer."""
+    arrays = {"nodes": bvh.nodes, "triangles": bvh.triangles, **extra}
+    rt.check_fits(f"The shadow-ray BVH ({bvh.triangles.shape[0]:,} triangles)",
+                  {k: v.nbytes for k, v in arrays.items()}, BVH_TOO_BIG_FIX,
+                  headroom=64 * sum(per_point))
+    return [rt.to_device(v) for v in arrays.values()]
+
+
+def _point_batches(rt, count: int, batch: int, per_point: list[int], local: int):
+    """Points per batch (at most `batch`, at least one work-group where memory allows) and a
+    device buffer per entry of `per_point` (bytes per point) holding that many."""
+    want = min(max(int(batch), 1), count)
+    size = min(want, rt.batch_items(per_point, cap=max(want, local),
+                                    multiple=min(local, want)))
+    return size, [rt.empty(size * b) for b in per_point]
+
+
 def direct_light(rt, scene: SceneArrays, position, normal, settings: BakeSettings, *,
                  bvh: TriangleBVH | None = None,
                  cancel: Callable[[], bool] | None = None,
@@ -177,35 +202,37 @@ def direct_light(rt, scene: SceneArrays, position, normal, settings: BakeSetting
     kernel = rt.kernel("direct.cl", "direct_light", kernel_defines())
     lights = light_records(scene.lights, soft_falloff)
     world = scene.world_color
-    d_pos, d_nrm = rt.to_device(p), rt.to_device(n)
-    d_nodes, d_tris = rt.to_device(bvh.nodes), rt.to_device(bvh.triangles)
-    d_lights = rt.to_device(lights)
-    d_out = rt.empty(p.nbytes)
+    per_point = [12, 12, 12]  # position, normal, result
+    d_nodes, d_tris, d_lights = _upload_bvh(rt, bvh, {"lights": lights}, per_point)
     d_err = rt.empty(4)
     cl.enqueue_copy(rt.queue, d_err, np.zeros(1, np.int32))
     if batch_points is None:
         batch_points = max(256, RAYS_PER_LAUNCH // max(rays_per_point(scene, settings), 1))
-    batch_points = int(max(1, batch_points))
     # 64 work-items a group: a multiple of a GPU warp, and measured faster on PoCL than letting
     # the runtime choose; less where the device cannot run that many of this kernel.
     local = min(64, int(kernel.get_work_group_info(cl.kernel_work_group_info.WORK_GROUP_SIZE,
                                                    rt.device)))
+    batch_points, (d_pos, d_nrm, d_out) = _point_batches(rt, count, batch_points, per_point,
+                                                         local)
     eps = np.float32(shadow_epsilon(scene, p))
+    out = np.empty((count, 3), np.float32)
     for begin in range(0, count, batch_points):
         if cancel is not None and cancel():
             raise BakeCancelled("Direct lighting was cancelled.")
         end = min(begin + batch_points, count)
         size = -(-(end - begin) // local) * local
-        kernel(rt.queue, (size,), (local,), np.int32(begin), np.int32(end), d_pos, d_nrm,
+        cl.enqueue_copy(rt.queue, d_pos, p[begin:end])
+        cl.enqueue_copy(rt.queue, d_nrm, n[begin:end])
+        kernel(rt.queue, (size,), (local,), np.int32(0), np.int32(end - begin), d_pos, d_nrm,
                d_nodes, np.int32(bvh.node_count), d_tris, d_lights, np.int32(lights.shape[0]),
                np.float32(world[0]), np.float32(world[1]), np.float32(world[2]), eps,
                np.int32(settings.light_samples), np.int32(settings.world_samples), d_out, d_err)
-        rt.queue.finish()
+        cl.enqueue_copy(rt.queue, out[begin:end], d_out)  # blocking: the batch is done
     err = rt.read(d_err, np.int32, (1,))[0]
     if err & PBGI_ERROR_BVH_STACK:
         raise PbgiError("Shadow-ray BVH traversal overflowed its stack (BVH_STACK_SIZE "
                         f"{BVH_STACK_SIZE}); this is a bug, please report it.")
-    return rt.read(d_out, np.float32, (count, 3))
+    return out
 
 
 BACK_FACE_SAMPLES = 32
@@ -226,28 +253,31 @@ def back_face_fraction(rt, scene: SceneArrays, position, normal, *,
         raise PbgiError(f"The shadow-ray BVH is {bvh.depth} levels deep, more than the "
                         f"traversal stack of {BVH_STACK_SIZE}; split the scene.")
     kernel = rt.kernel("direct.cl", "back_face_fraction", kernel_defines())
-    d_pos, d_nrm = rt.to_device(p), rt.to_device(n)
-    d_nodes, d_tris = rt.to_device(bvh.nodes), rt.to_device(bvh.triangles)
-    d_out = rt.empty(4 * count)
+    per_point = [12, 12, 4]  # position, normal, result
+    d_nodes, d_tris = _upload_bvh(rt, bvh, {}, per_point)
     d_err = rt.empty(4)
     cl.enqueue_copy(rt.queue, d_err, np.zeros(1, np.int32))
-    batch = max(256, RAYS_PER_LAUNCH // max(samples, 1))
     local = min(64, int(kernel.get_work_group_info(cl.kernel_work_group_info.WORK_GROUP_SIZE,
                                                    rt.device)))
+    batch, (d_pos, d_nrm, d_out) = _point_batches(
+        rt, count, max(256, RAYS_PER_LAUNCH // max(samples, 1)), per_point, local)
     eps = np.float32(shadow_epsilon(scene, p))
+    out = np.empty(count, np.float32)
     for begin in range(0, count, batch):
         if cancel is not None and cancel():
             raise BakeCancelled("The bake was cancelled.")
         end = min(begin + batch, count)
         size = -(-(end - begin) // local) * local
-        kernel(rt.queue, (size,), (local,), np.int32(begin), np.int32(end), d_pos, d_nrm,
+        cl.enqueue_copy(rt.queue, d_pos, p[begin:end])
+        cl.enqueue_copy(rt.queue, d_nrm, n[begin:end])
+        kernel(rt.queue, (size,), (local,), np.int32(0), np.int32(end - begin), d_pos, d_nrm,
                d_nodes, np.int32(bvh.node_count), d_tris, eps, np.int32(samples), d_out, d_err)
-        rt.queue.finish()
+        cl.enqueue_copy(rt.queue, out[begin:end], d_out)  # blocking: the batch is done
     err = rt.read(d_err, np.int32, (1,))[0]
     if err & PBGI_ERROR_BVH_STACK:
         raise PbgiError("BVH traversal overflowed its stack (BVH_STACK_SIZE "
                         f"{BVH_STACK_SIZE}); this is a bug, please report it.")
-    return rt.read(d_out, np.float32, (count,))
+    return out
 
 
 # ---------------------------------------------------------------------------------------------

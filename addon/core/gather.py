@@ -10,7 +10,10 @@ solid angles to 2 pi). The traversal and the compositing are in `kernels/gather.
 `kernels/raster.h`; `gather_reference.py` is their numpy twin.
 
 Receivers run in batches (a launch argument, never a recompile) so the caller can cancel and
-see progress between them.
+see progress between them. A batch's positions and normals are uploaded, and its results read
+back, batch by batch, into buffers sized from the device (`Runtime.batch_items`): any number of
+receivers fits. The tree, its surfels and their power stay whole on the device (every receiver
+may visit any node); `Gatherer` refuses, before allocating, a tree that does not fit.
 """
 
 from __future__ import annotations
@@ -32,6 +35,9 @@ ERROR_STACK_OVERFLOW = 1
 ERROR_PENDING_OVERFLOW = 2
 POWER_FLOATS = 36  # per node: 3 channels x (9 SH coefficients + power vector), records.h
 INT_MAX = 2**31 - 1
+BATCH_CAP = 1 << 18  # receivers per launch at most: cancel and progress stay responsive
+TOO_BIG_FIX = ("Lower the surfel budget (Quality > Surfel Budget, BakeSettings.surfel_budget) "
+               "or use a device with more memory.")
 
 
 def _top_cos_integral(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -147,9 +153,10 @@ class Gatherer:
         gpu_local = 128 if traversal == "chunked_local" else 64
         self.local_size = int(local_size or (gpu_local if rt.info.is_gpu else 8))
         # Per-receiver state is bounded (raster cube, stack, pending list); a batch is as many
-        # receivers as keep the outputs small next to the device's allocation limit.
+        # receivers as keep the outputs small next to the device's allocation limit, and at
+        # most what fits the device's memory next to the tree (`_batch_capacity`, per gather).
         self.batch_size = int(batch_size or max(self.local_size, min(
-            1 << 18, rt.info.max_alloc_bytes // 4096) // self.local_size * self.local_size))
+            BATCH_CAP, rt.info.max_alloc_bytes // 4096) // self.local_size * self.local_size))
         # Two entries per level suffice for the depth-first stack of a binary tree; the chunked
         # traversal also starts each chunk with up to all of its pending nodes on the stack.
         extra = int(pending_size) if traversal == "chunked_local" else 0
@@ -169,18 +176,28 @@ class Gatherer:
             defines.update(CHUNK_MAX=max(1, self.layout.max_chunk_nodes),
                            PENDING_SIZE=int(pending_size),
                            CHUNK_ORDER_SWEEP=int(chunk_order == "sweep"))
-            self.chunk_bufs = (rt.to_device(self.layout.node_chunk),
-                               rt.to_device(self.layout.chunk_begin))
-        if traversal == "chunked_constant":
-            self._init_constant(defines, chunk_size, batch_size)
+        weights = np.concatenate([pixel_weights(self.res),
+                                  pixel_solid_angles(self.res)]).astype(np.float32)
+        resident = self._resident_bytes(weights.nbytes)
+        if traversal == "chunked_constant":  # checks and allocates its own records
+            self._init_constant(defines, chunk_size, batch_size, resident)
             nodes = self.layout.nodes
+        else:
+            resident.update(nodes=nodes.nbytes, **{"node power": nodes.shape[0] * 4 * POWER_FLOATS})
+            if self.layout is not None:
+                resident.update(**{"chunk map": self.layout.node_chunk.nbytes,
+                                   "chunk ranges": self.layout.chunk_begin.nbytes})
+            self._check_fits(resident, sum(self._receiver_bytes()) * self.local_size)
+            if self.layout is not None:
+                self.chunk_bufs = (rt.to_device(self.layout.node_chunk),
+                                   rt.to_device(self.layout.chunk_begin))
         name = {"stack": "gather", "chunked_local": "gather_chunked_local",
                 "chunked_constant": "gather_chunked_constant"}[traversal]
         self.kernel = rt.kernel("gather.cl", name, defines)
-        self.nodes_buf = rt.to_device(nodes)
+        # The constant traversal reads its nodes from the padded chunk blocks only.
+        self.nodes_buf = rt.to_device(nodes) if traversal != "chunked_constant" else None
         self.surfels_buf = rt.to_device(tree.surfels)
-        self.weights_buf = rt.to_device(np.concatenate(
-            [pixel_weights(self.res), pixel_solid_angles(self.res)]).astype(np.float32))
+        self.weights_buf = rt.to_device(weights)
         self.device_bytes = nodes.nbytes + tree.surfels.nbytes  # grows with each gather's inputs
         self.last_counters: np.ndarray | None = None
         self.last_order_seconds = 0.0
@@ -194,6 +211,31 @@ class Gatherer:
                              batch_size=batch_size, local_size=local_size,
                              completeness_test=completeness_test, reorder=reorder,
                              counters=counters)
+
+    def _resident_bytes(self, weights_bytes: int) -> dict[str, int]:
+        """Bytes of what stays on the device for every gather, common to all traversals."""
+        surfels = self.tree.surfels
+        return {"surfels": surfels.nbytes, "surfel radiance": surfels.shape[0] * 12,
+                "pixel weights": weights_bytes}
+
+    def _receiver_bytes(self) -> list[int]:
+        """Device bytes per receiver of a batch, per buffer (stack and chunked_local)."""
+        return [12, 12, 12] + ([4 * len(COUNTER_NAMES)] if self.counters else [])
+
+    def _check_fits(self, resident: dict[str, int], headroom: int) -> None:
+        """DeviceError (a PbgiError) before anything is allocated when the tree's records do
+        not fit the device next to one smallest batch of receivers."""
+        self.rt.check_fits(f"The cluster tree ({self.tree.surfels.shape[0]:,} surfels, "
+                           f"{self.tree.node_count:,} nodes)", resident, TOO_BIG_FIX,
+                           headroom=headroom)
+
+    def _batch_capacity(self, n: int, per_receiver: list[int]) -> int:
+        """Receivers per batch for `n` receivers: `batch_size`, less where the device's
+        allocation limit or free memory (the tree is on it already) allows fewer."""
+        ls = self.local_size
+        want = min(self.batch_size, -(-n // ls) * ls)
+        fit = self.rt.batch_items(per_receiver, multiple=ls, cap=max(want, ls))
+        return min(want, fit)
 
     def gather(self, position: np.ndarray, normal: np.ndarray, surfel_radiance: np.ndarray, *,
                cancel: Callable[[], bool] | None = None,
@@ -224,17 +266,20 @@ class Gatherer:
         radiance_tree = np.ascontiguousarray(
             np.asarray(surfel_radiance, np.float32)[self.tree.surfel_order])
         radiance_buf = rt.to_device(radiance_tree)
-        pos_buf = rt.to_device(np.asarray(position, np.float32)[order])
-        nrm_buf = rt.to_device(np.asarray(normal, np.float32)[order])
+        pos32 = np.asarray(position, np.float32)
+        nrm32 = np.asarray(normal, np.float32)
         if self.traversal == "chunked_constant":
-            return self._gather_constant(position, normal, surfel_radiance, order, power,
-                                         radiance_buf, pos_buf, nrm_buf, cancel, progress)
+            return self._gather_constant(position, normal, pos32, nrm32, surfel_radiance, order,
+                                         power, radiance_buf, cancel, progress)
         power_buf = rt.to_device(power)
         error = np.zeros(1, np.int32)
         error_buf = rt.to_device(error)
-        out_buf = rt.empty(self.batch_size * 3 * 4)
+        # Receivers go up a batch at a time into buffers of `batch` receivers (first = 0).
+        batch = self._batch_capacity(n, self._receiver_bytes())
+        pos_buf, nrm_buf = rt.empty(batch * 12), rt.empty(batch * 12)
+        out_buf = rt.empty(batch * 3 * 4)
         ncounters = len(COUNTER_NAMES)
-        counters_buf = rt.empty(self.batch_size * ncounters * 4 if self.counters else 4)
+        counters_buf = rt.empty(batch * ncounters * 4 if self.counters else 4)
         counters = np.zeros((n, ncounters), np.int32) if self.counters else None
         extra = self.chunk_bufs if self.layout is not None else ()
         result = np.empty((n, 3), np.float32)
@@ -247,12 +292,15 @@ class Gatherer:
         while done < n:
             if cancel is not None and cancel():
                 raise BakeCancelled("Bake cancelled")
-            count = min(self.batch_size, n - done)
+            count = min(batch, n - done)
             global_size = -(-count // self.local_size) * self.local_size
             try:
                 if injected_fault("launch", rt.info):
                     raise cl.Error(f"OUT_OF_RESOURCES (injected by {FAULT_ENV})")
-                self.kernel(rt.queue, (global_size,), (self.local_size,), np.int32(done),
+                rows = order[done:done + count]
+                cl.enqueue_copy(rt.queue, pos_buf, np.ascontiguousarray(pos32[rows]))
+                cl.enqueue_copy(rt.queue, nrm_buf, np.ascontiguousarray(nrm32[rows]))
+                self.kernel(rt.queue, (global_size,), (self.local_size,), np.int32(0),
                             np.int32(count), pos_buf, nrm_buf, self.nodes_buf, power_buf,
                             self.surfels_buf, radiance_buf, self.weights_buf,
                             np.float32(self.max_solid_angle), np.float32(self.offset), out_buf,
@@ -287,9 +335,11 @@ class Gatherer:
         return out
 
     # The seed's __constant chunks ---------------------------------------------------------
-    def _init_constant(self, defines: dict, chunk_size: int, batch_size: int | None) -> None:
+    def _init_constant(self, defines: dict, chunk_size: int, batch_size: int | None,
+                       resident: dict[str, int]) -> None:
         """Chunks sorted into waves, each chunk's nodes (and, per gather, power) padded to an
-        aligned block that is bound as a `__constant` sub-buffer; batch size from memory."""
+        aligned block that is bound as a `__constant` sub-buffer; batch size from memory.
+        `resident`: the other bytes that stay on the device (checked here with the blocks)."""
         rt, tree = self.rt, self.tree
         self.layout, self.wave_begin = wave_layout(
             chunk_layout(tree.nodes, tree.topology.node_level, chunk_size))
@@ -310,6 +360,21 @@ class Gatherer:
                 raise ValueError(f"chunk_size: a chunk's {what} records ({nbytes} bytes) exceed "
                                  f"the {limit}-byte constant buffers of {rt.info.label}")
         chunks = layout.chunk_count
+        # Per receiver between launches: raster cube, queue, its length and next chunk, the
+        # result, counters, and its position and normal. A batch fits max_mem_alloc_size per
+        # buffer and a share of the device's memory (Runtime.memory_budget: half on GPUs; an
+        # eighth on CPUs, whose memory is the host's) next to the resident records.
+        cube_bytes = 40 * 3 * self.res * self.res
+        ls = self.local_size
+        per_receiver = [cube_bytes, 4 * self.pending_size, 4, 4, 12, 12, 12]
+        if self.counters:
+            per_receiver += [4 * (len(COUNTER_NAMES) + 1), 4 * len(COUNTER_NAMES),
+                             -(-(UNION_BITS // 8) // ls)]
+        resident.update(**{"chunk node blocks": chunks * self._node_slots * NODE_DTYPE.itemsize,
+                           "chunk power blocks": chunks * self._power_slots * 4 * POWER_FLOATS,
+                           "chunk map": layout.node_chunk.nbytes, "chunk ranges": chunks * 8})
+        self._check_fits(resident, sum(per_receiver) * ls)
+        fit = rt.batch_items(per_receiver, reserved=sum(resident.values()), multiple=ls)
         local = np.arange(layout.nodes.shape[0]) - layout.chunk_begin[layout.node_chunk]
         self._node_slot = layout.node_chunk.astype(np.int64) * self._node_slots + local
         self._power_slot = layout.node_chunk.astype(np.int64) * self._power_slots + local
@@ -330,16 +395,7 @@ class Gatherer:
         kernel_defines = dict(defines)
         self._init_kernel = rt.kernel("gather.cl", "constant_init", kernel_defines)
         self._finish_kernel = rt.kernel("gather.cl", "constant_finish", kernel_defines)
-        # Per receiver between launches: raster cube, queue, its length and next chunk, the
-        # result, counters. A batch fits max_mem_alloc_size per buffer and a share of the
-        # device's memory (half on GPUs; an eighth on CPUs, whose memory is the host's).
-        cube_bytes = 40 * 3 * self.res * self.res
-        per_receiver = cube_bytes + 4 * self.pending_size + 20 + 28 * self.counters
-        share = rt.info.global_mem_bytes // (2 if rt.info.is_gpu else 8)
-        fit = min(rt.info.max_alloc_bytes // cube_bytes,
-                  rt.info.max_alloc_bytes // (4 * self.pending_size), share // per_receiver)
-        self.batch_size = int(batch_size or max(self.local_size,
-                                                fit // self.local_size * self.local_size))
+        self.batch_size = min(int(batch_size), fit) if batch_size else fit
         self._cube_bytes = cube_bytes
         self._state: dict | None = None
         self._state_capacity = 0
@@ -349,6 +405,7 @@ class Gatherer:
         cap = min(self.batch_size, -(-n // self.local_size) * self.local_size)
         if self._state is None or self._state_capacity < cap:
             rt = self.rt
+            self._state = None  # freed before the larger one is allocated
             groups = -(-cap // self.local_size)
             self._state = dict(
                 cube=rt.empty(cap * self._cube_bytes), queue=rt.empty(cap * 4 * self.pending_size),
@@ -356,13 +413,15 @@ class Gatherer:
                 counters_state=rt.empty(cap * 4 * (len(COUNTER_NAMES) + 1) if self.counters
                                         else 4),
                 counters_out=rt.empty(cap * 4 * len(COUNTER_NAMES) if self.counters else 4),
-                union=rt.empty(groups * (UNION_BITS // 8) if self.counters else 4))
+                union=rt.empty(groups * (UNION_BITS // 8) if self.counters else 4),
+                pos=rt.empty(cap * 12), nrm=rt.empty(cap * 12))
             self._state_capacity = cap
         return self._state
 
-    def _gather_constant(self, position, normal, surfel_radiance, order, power, radiance_buf,
-                         pos_buf, nrm_buf, cancel, progress) -> np.ndarray:
-        """Batches of receivers, each swept over the chunks it needs, one launch per chunk."""
+    def _gather_constant(self, position, normal, pos32, nrm32, surfel_radiance, order, power,
+                         radiance_buf, cancel, progress) -> np.ndarray:
+        """Batches of receivers, each swept over the chunks it needs, one launch per chunk;
+        each batch's positions and normals go up into the state's `pos` / `nrm` buffers."""
         rt, queue = self.rt, self.rt.queue
         n = int(position.shape[0])
         padded = np.zeros((self.layout.chunk_count * self._power_slots, POWER_FLOATS),
@@ -377,11 +436,11 @@ class Gatherer:
         counters = np.zeros((n, ncounters), np.int32) if self.counters else None
         result = np.empty((n, 3), np.float32)
         self.device_bytes = (self.const_nodes_buf.size + self.const_power_buf.size
-                             + self.surfels_buf.size + radiance_buf.size + pos_buf.size
-                             + nrm_buf.size + sum(b.size for b in st.values()))
+                             + self.surfels_buf.size + radiance_buf.size
+                             + sum(b.size for b in st.values()))
         ls = self.local_size
         k = self.kernel
-        k.set_args(np.int32(0), np.int32(0), np.int32(0), np.int32(stride), pos_buf, nrm_buf,
+        k.set_args(np.int32(0), np.int32(0), np.int32(0), np.int32(stride), st["pos"], st["nrm"],
                    self._node_subs[0], self._power_subs[0], np.int32(0), np.int32(0),
                    np.int32(0), self.node_chunk_buf, self.surfels_buf, radiance_buf,
                    self.weights_buf, np.float32(self.max_solid_angle), np.float32(self.offset),
@@ -399,10 +458,13 @@ class Gatherer:
             while done < n:
                 if cancel is not None and cancel():
                     raise BakeCancelled("Bake cancelled")
-                count = min(self.batch_size, n - done)
+                count = min(stride, n - done)
                 rounded = -(-count // ls) * ls
                 if injected_fault("launch", rt.info):
                     raise cl.Error(f"OUT_OF_RESOURCES (injected by {FAULT_ENV})")
+                rows = order[done:done + count]
+                cl.enqueue_copy(queue, st["pos"], np.ascontiguousarray(pos32[rows]))
+                cl.enqueue_copy(queue, st["nrm"], np.ascontiguousarray(nrm32[rows]))
                 self._init_kernel(queue, (rounded,), (ls,), np.int32(count), np.int32(stride),
                                   st["cube"], st["queue"], st["qlen"], st["next"],
                                   st["counters_state"])
@@ -412,7 +474,6 @@ class Gatherer:
                 if self.counters:
                     cl.enqueue_fill_buffer(queue, st["union"], np.zeros(1, np.uint32), 0,
                                            st["union"].size)
-                k.set_arg(0, np.int32(done))
                 k.set_arg(1, np.int32(count))
                 for w in range(len(waves) - 1):
                     cb, ce = int(waves[w]), int(waves[w + 1])
