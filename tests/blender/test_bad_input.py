@@ -307,3 +307,33 @@ def test_all_bad_inputs_at_once(fresh_scene, reports):
     for name in ("Points", "Line"):
         assert _named(report.messages, name), name
     assert "HiddenCube" not in report.baked
+
+
+def test_mesh_with_millions_of_faces(fresh_scene, reports):
+    """A 2-million-triangle mesh (a 1000 x 1000 quad grid) takes part in the bake: read with
+    foreach_get, its small triangles merged into surfels of the budget's size (not one per
+    triangle), casting and bouncing light onto a small object baked beside it. (Baking a
+    million receivers is the memory benchmark's job: tests/bench/bench_memory.py.)"""
+    bpy.ops.mesh.primitive_grid_add(x_subdivisions=1000, y_subdivisions=1000, size=4.0)
+    big = bpy.context.object
+    big.name = "Dense"
+    big.data.materials.append(diffuse_material("Green", (0.05, 0.8, 0.05)))
+    assert len(big.data.polygons) >= 998_000
+    cube = _cube("White", (0.0, 0.0, 0.5), color=(0.8, 0.8, 0.8))
+    _light()
+    fresh_scene.pbgi.surfel_budget = 20000
+    fresh_scene.pbgi.selected_only = True
+    bpy.context.view_layer.update()
+    for obj in bpy.context.view_layer.objects:
+        obj.select_set(obj == cube)
+    assert bpy.ops.pbgi.bake() == {"FINISHED"}
+    report = reports[-1]
+    assert report.baked == ["White"]
+    assert 10000 < report.stats["surfels"] < 60000  # merged: not one surfel per triangle
+    values = _assert_baked(cube)[:, :3]
+    assert "PBGI" not in big.data.color_attributes
+    # The cube's sides get the green floor's bounced light: green over red there.
+    normals = np.empty(len(cube.data.loops) * 3)
+    cube.data.corner_normals.foreach_get("vector", normals)
+    side = np.abs(normals.reshape(-1, 3)[:, 2]) < 0.5
+    assert values[side, 1].mean() > 3.0 * values[side, 0].mean() > 0
