@@ -301,7 +301,7 @@ class Runtime:
             raise DeviceError(f"Could not allocate {nbytes} bytes on "
                               f"{self.info.label}: {exc}") from exc
         self._memory.add(nbytes)
-        weakref.finalize(buf, self._memory.release, nbytes)
+        weakref.finalize(buf, self._memory.release, nbytes).atexit = False
         return buf
 
     def to_device(self, array: np.ndarray):
