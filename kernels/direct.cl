@@ -507,12 +507,15 @@ __kernel void direct_light(const int point_begin, const int point_end,
 
 /* Fraction of cosine-distributed rays (the world's sample set, salt -1) whose first hit is the
  * back of a surface: 1 for a point enclosed by a closed object (under a box standing on it),
- * 0 in the open. The gather uses it to silence receivers that cannot see any light. */
+ * 0 in the open. The gather uses it to silence receivers that cannot see any light. Once
+ * `max_open` rays have met no back face the point is known to be open enough; it stops and
+ * writes 0 (most points stop after a few rays). */
 __kernel void back_face_fraction(const int point_begin, const int point_end,
                                  __global const float *position, __global const float *normal,
                                  __global const BvhNode *nodes, const int node_count,
                                  __global const float4 *tris, const float ray_eps,
-                                 const int samples, __global float *out, __global int *error)
+                                 const int samples, const int max_open, __global float *out,
+                                 __global int *error)
 {
     const int i = point_begin + (int)get_global_id(0);
     if (i >= point_end)
@@ -523,15 +526,17 @@ __kernel void back_face_fraction(const int point_begin, const int point_end,
     const float2 rot = sample_rotation(point_seed(p), -1);
     float3 t, b;
     onb(n, &t, &b);
-    int back = 0;
-    for (int k = 0; k < samples; ++k) {
+    int back = 0, open = 0;
+    for (int k = 0; k < samples && open < max_open; ++k) {
         const float2 d = concentric_disk(sample2(k, samples, rot));
         const float z = sqrt(fmax(1.0f - d.x * d.x - d.y * d.y, 0.0f));
         const float3 w = normalize(t * d.x + b * d.y + n * z);
         if (bvh_first_facing(org, w, PBGI_RAY_FAR, nodes, node_count, tris, error) < 0)
             ++back;
+        else
+            ++open;
     }
-    out[i] = (float)back / (float)samples;
+    out[i] = open >= max_open ? 0.0f : (float)back / (float)samples;
 }
 
 /* Record layout, for the host's check against LIGHT_RECORD_DTYPE: sizeof, then offsets. */

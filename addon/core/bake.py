@@ -29,7 +29,7 @@ import numpy as np
 from .bvh import TriangleBVH
 from .cl_runtime import Runtime, get_runtime, list_devices
 from .cluster_tree import bounce_points, build_cluster_tree
-from .direct import back_face_fraction, direct_light
+from .direct import BACK_FACE_SAMPLES, back_face_fraction, direct_light
 from .errors import BakeCancelled, DeviceError, PbgiError
 from .gather import Gatherer
 from .scene import Receivers, SceneArrays
@@ -88,6 +88,10 @@ class _Stages:
 
 ENCLOSED_FROM = 0.9
 """Back-face fraction above which a receiver counts as (partly) enclosed: see enclosure_scale."""
+
+
+# Rays that may miss back faces before a receiver is certainly below ENCLOSED_FROM.
+ENCLOSURE_MAX_OPEN = int(np.floor(BACK_FACE_SAMPLES * (1.0 - ENCLOSED_FROM))) + 1
 
 
 def enclosure_scale(back_fraction) -> np.ndarray:
@@ -221,7 +225,8 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
         gathered = run_gather(position, receivers.normal, final_radiance)
         stages.finish()
         stages.start("enclosure")
-        back = back_face_fraction(rt, scene, position, receivers.normal, bvh=bvh, cancel=cancel)
+        back = back_face_fraction(rt, scene, position, receivers.normal, bvh=bvh, cancel=cancel,
+                                  max_open=ENCLOSURE_MAX_OPEN)
         value += gathered * enclosure_scale(back)[:, None]
         stages.finish()
     if settings.use_direct:

@@ -240,10 +240,13 @@ BACK_FACE_SAMPLES = 32
 
 def back_face_fraction(rt, scene: SceneArrays, position, normal, *,
                        bvh: TriangleBVH | None = None, samples: int = BACK_FACE_SAMPLES,
+                       max_open: int | None = None,
                        cancel: Callable[[], bool] | None = None) -> np.ndarray:
     """Fraction of `samples` cosine-distributed rays from each point whose first hit is the
     back of a surface (kernel `back_face_fraction`). float32 (N,): 1 for a point enclosed by
-    a closed object, 0 in the open. Same sample set as the world's occlusion rays."""
+    a closed object, 0 in the open. Same sample set as the world's occlusion rays.
+    `max_open`: once that many rays met no back face the point stops and gets 0 (it is open:
+    only fractions above 1 - max_open / samples matter to the caller); None = all rays."""
     p, n = _check_points(position, normal)
     count = p.shape[0]
     if count == 0:
@@ -271,7 +274,8 @@ def back_face_fraction(rt, scene: SceneArrays, position, normal, *,
         cl.enqueue_copy(rt.queue, d_pos, p[begin:end])
         cl.enqueue_copy(rt.queue, d_nrm, n[begin:end])
         kernel(rt.queue, (size,), (local,), np.int32(0), np.int32(end - begin), d_pos, d_nrm,
-               d_nodes, np.int32(bvh.node_count), d_tris, eps, np.int32(samples), d_out, d_err)
+               d_nodes, np.int32(bvh.node_count), d_tris, eps, np.int32(samples),
+               np.int32(samples + 1 if max_open is None else max_open), d_out, d_err)
         cl.enqueue_copy(rt.queue, out[begin:end], d_out)  # blocking: the batch is done
     err = rt.read(d_err, np.int32, (1,))[0]
     if err & PBGI_ERROR_BVH_STACK:
@@ -427,7 +431,8 @@ def _first_facing(org: np.ndarray, direction: np.ndarray, tris: np.ndarray) -> n
 
 
 def back_face_fraction_reference(scene: SceneArrays, position, normal,
-                                 samples: int = BACK_FACE_SAMPLES) -> np.ndarray:
+                                 samples: int = BACK_FACE_SAMPLES,
+                                 max_open: int | None = None) -> np.ndarray:
     """The numpy twin of `back_face_fraction` (brute force over all triangles)."""
     p, n = _check_points(position, normal)
     p, n = p.astype(np.float64), _unit(n.astype(np.float64))
@@ -441,7 +446,11 @@ def back_face_fraction_reference(scene: SceneArrays, position, normal,
     t, b = _onb(n)
     w = _unit(t[:, None] * d[..., :1] + b[:, None] * d[..., 1:] + n[:, None] * z[..., None])
     facing = _first_facing(np.repeat(org, samples, axis=0), w.reshape(-1, 3), tris)
-    return (facing.reshape(count, samples) < 0).mean(axis=1).astype(np.float32)
+    back = facing.reshape(count, samples) < 0
+    fraction = back.mean(axis=1).astype(np.float32)
+    if max_open is not None:  # the kernel stops at the max_open-th open ray: 0
+        fraction[(~back).sum(axis=1) >= max_open] = 0.0
+    return fraction
 
 
 def _spot_attenuation(lights: Lights, li: int, dir_from_light: np.ndarray) -> np.ndarray:

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from addon.core.bake import ENCLOSED_FROM, bake, enclosure_scale
+from addon.core.bake import ENCLOSED_FROM, ENCLOSURE_MAX_OPEN, bake, enclosure_scale
 from addon.core.direct import back_face_fraction, back_face_fraction_reference
 from addon.core.scene import Receivers
 from addon.core.settings import BakeSettings
@@ -29,6 +29,14 @@ def test_kernel_matches_the_twin_on_random_points(runtime):
     want = back_face_fraction_reference(scene, p, n)
     np.testing.assert_array_equal(got, want)
     assert 0 < got.mean() < 1
+    # Stopping at the 4th open ray: 0 for those points, the same fraction for the others, and
+    # the same weight in the bake either way.
+    early = back_face_fraction(runtime, scene, p, n, max_open=ENCLOSURE_MAX_OPEN)
+    np.testing.assert_array_equal(early, back_face_fraction_reference(
+        scene, p, n, max_open=ENCLOSURE_MAX_OPEN))
+    stopped = early != got
+    assert stopped.any() and np.all(early[stopped] == 0)
+    np.testing.assert_array_equal(enclosure_scale(early), enclosure_scale(got))
 
 
 def test_closed_forms_inside_outside_and_behind_a_plane(runtime):
