@@ -54,88 +54,51 @@ static inline int bvh_box_hit(const __global BvhNode *node, float3 org, float3 i
     return enter <= leave;
 }
 
-/* Moller-Trumbore, two-sided: does the ray hit triangle `tri` (3 float4 rows) at 0 < t < tmax? */
-static inline int bvh_triangle_hit(float3 org, float3 dir, float tmax,
-                                   const __global float4 *tri)
+/* Moller-Trumbore, two-sided: the distance t along org + t * dir to triangle `tri` (3 float4
+ * rows), or 0 for a miss; *det gets the determinant, whose sign says the side: det > 0 when
+ * the ray meets the front (det = -dot(dir, e1 x e2)). */
+static inline float bvh_triangle_t(float3 org, float3 dir, const __global float4 *tri,
+                                   float *det)
 {
     const float3 v0 = tri[0].xyz;
     const float3 e1 = tri[1].xyz;
     const float3 e2 = tri[2].xyz;
     const float3 pv = cross(dir, e2);
-    const float det = dot(e1, pv);
-    if (det == 0.0f)
-        return 0;
-    const float inv_det = 1.0f / det;
+    *det = dot(e1, pv);
+    if (*det == 0.0f)
+        return 0.0f;
+    const float inv_det = 1.0f / *det;
     const float3 tv = org - v0;
     const float u = dot(tv, pv) * inv_det;
     if (u < 0.0f || u > 1.0f)
-        return 0;
+        return 0.0f;
     const float3 qv = cross(tv, e1);
     const float v = dot(dir, qv) * inv_det;
     if (v < 0.0f || u + v > 1.0f)
-        return 0;
+        return 0.0f;
     const float t = dot(e2, qv) * inv_det;
+    return t > 0.0f ? t : 0.0f;
+}
+
+/* Does the ray hit triangle `tri` at 0 < t < tmax? */
+static inline int bvh_triangle_hit(float3 org, float3 dir, float tmax,
+                                   const __global float4 *tri)
+{
+    float det;
+    const float t = bvh_triangle_t(org, dir, tri, &det);
     return t > 0.0f && t < tmax;
 }
 
-/* Any-hit: 1 if some triangle blocks the segment org + t * dir, 0 < t < tmax (dir need not be
- * unit; t is in its units). Children are visited near first, so the far one waits on the stack:
- * at most one entry per level. On overflow the ray counts as unoccluded and `error` gets
- * PBGI_ERROR_BVH_STACK, which the host turns into an exception. */
-static inline int bvh_occluded(float3 org, float3 dir, float tmax,
-                               const __global BvhNode *nodes, int node_count,
-                               const __global float4 *tris, __global int *error)
-{
-    if (node_count <= 0)
-        return 0;
-    const float3 inv_dir = bvh_safe_inv(dir);
-    float tnear;
-    if (!bvh_box_hit(nodes, org, inv_dir, tmax, &tnear))
-        return 0;
-    int stack[BVH_STACK_SIZE];
-    int sp = 0;
-    int node = 0;
-    for (;;) {
-        const __global BvhNode *nd = nodes + node;
-        const int first = nd->first;
-        const int count = nd->count;
-        int next = -1;
-        if (count > 0) {
-            for (int k = 0; k < count; ++k)
-                if (bvh_triangle_hit(org, dir, tmax, tris + 3 * (first + k)))
-                    return 1;
-        } else {
-            float t0, t1;
-            const int h0 = bvh_box_hit(nodes + first, org, inv_dir, tmax, &t0);
-            const int h1 = bvh_box_hit(nodes + first + 1, org, inv_dir, tmax, &t1);
-            if (h0 && h1) {
-                if (sp >= BVH_STACK_SIZE) {
-                    atomic_or(error, PBGI_ERROR_BVH_STACK);
-                    return 0;
-                }
-                stack[sp++] = t0 <= t1 ? first + 1 : first;
-                next = t0 <= t1 ? first : first + 1;
-            } else if (h0) {
-                next = first;
-            } else if (h1) {
-                next = first + 1;
-            }
-        }
-        if (next < 0) {
-            if (sp == 0)
-                return 0;
-            next = stack[--sp];
-        }
-        node = next;
-    }
-}
-
-/* Closest hit: which side of the nearest triangle along org + t * dir, 0 < t < tmax, the ray
- * meets: 1 its front (against the winding's normal (v1 - v0) x (v2 - v0)), -1 its back, 0 no
- * hit. Same traversal as bvh_occluded, boxes farther than the best hit so far pruned. */
-static inline int bvh_first_facing(float3 org, float3 dir, float tmax,
-                                   const __global BvhNode *nodes, int node_count,
-                                   const __global float4 *tris, __global int *error)
+/* The traversal both queries share, along org + t * dir, 0 < t < tmax (dir need not be unit;
+ * t is in its units). any_hit: stop at the first triangle found and return 1. Otherwise the
+ * closest hit: 1 when the ray meets its front, -1 its back, 0 for no hit; boxes beyond the
+ * best hit so far are pruned. Children are visited near first, so the far one waits on the
+ * stack: at most one entry per level. On overflow the traversal stops (as a miss, or with the
+ * best hit so far) and `error` gets PBGI_ERROR_BVH_STACK, which the host turns into an
+ * exception. */
+static inline int bvh_trace(float3 org, float3 dir, float tmax, int any_hit,
+                            const __global BvhNode *nodes, int node_count,
+                            const __global float4 *tris, __global int *error)
 {
     if (node_count <= 0)
         return 0;
@@ -155,25 +118,13 @@ static inline int bvh_first_facing(float3 org, float3 dir, float tmax,
         int next = -1;
         if (count > 0) {
             for (int k = 0; k < count; ++k) {
-                const __global float4 *tri = tris + 3 * (first + k);
-                const float3 v0 = tri[0].xyz, e1 = tri[1].xyz, e2 = tri[2].xyz;
-                const float3 pv = cross(dir, e2);
-                const float det = dot(e1, pv);
-                if (det == 0.0f)
-                    continue;
-                const float inv_det = 1.0f / det;
-                const float3 tv = org - v0;
-                const float u = dot(tv, pv) * inv_det;
-                if (u < 0.0f || u > 1.0f)
-                    continue;
-                const float3 qv = cross(tv, e1);
-                const float v = dot(dir, qv) * inv_det;
-                if (v < 0.0f || u + v > 1.0f)
-                    continue;
-                const float t = dot(e2, qv) * inv_det;
+                float det;
+                const float t = bvh_triangle_t(org, dir, tris + 3 * (first + k), &det);
                 if (t > 0.0f && t < best) {
+                    if (any_hit)
+                        return 1;
                     best = t;
-                    facing = det > 0.0f ? 1 : -1; /* det = -dot(dir, e1 x e2) */
+                    facing = det > 0.0f ? 1 : -1;
                 }
             }
         } else {
@@ -200,6 +151,22 @@ static inline int bvh_first_facing(float3 org, float3 dir, float tmax,
         }
         node = next;
     }
+}
+
+/* Any-hit: 1 if some triangle blocks the segment org + t * dir, 0 < t < tmax. */
+static inline int bvh_occluded(float3 org, float3 dir, float tmax,
+                               const __global BvhNode *nodes, int node_count,
+                               const __global float4 *tris, __global int *error)
+{
+    return bvh_trace(org, dir, tmax, 1, nodes, node_count, tris, error);
+}
+
+/* Closest hit: which side of the nearest triangle the ray meets (1 front, -1 back, 0 none). */
+static inline int bvh_first_facing(float3 org, float3 dir, float tmax,
+                                   const __global BvhNode *nodes, int node_count,
+                                   const __global float4 *tris, __global int *error)
+{
+    return bvh_trace(org, dir, tmax, 0, nodes, node_count, tris, error);
 }
 
 #endif /* PBGI_BVH_H */

@@ -204,7 +204,7 @@ def _unit(v: np.ndarray, fallback: np.ndarray | None = None) -> np.ndarray:
     return out
 
 
-def _render_visible_collections(view_layer) -> set[str]:
+def render_visible_collections(view_layer) -> set[str]:
     """Names of the collections whose objects render in `view_layer` (not excluded, not
     hidden from render, nor under such a collection)."""
     visible: set[str] = set()
@@ -530,7 +530,7 @@ def extract_scene(scene, depsgraph, *,
     """
     messages: list[str] = []
     view_layer = depsgraph.view_layer
-    visible = _render_visible_collections(view_layer) if view_layer is not None else None
+    visible = render_visible_collections(view_layer) if view_layer is not None else None
     materials = _MaterialTable(messages)
     parts: list[_Part] = []
     light_parts: list[dict] = []

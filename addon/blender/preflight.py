@@ -9,30 +9,14 @@ everything on the evaluated scene (faces made by modifiers, for instance).
 from __future__ import annotations
 
 from . import properties, state
-
-
-def _render_visible_collections(view_layer) -> set[str]:
-    """Names of the collections of `view_layer` whose objects render (not excluded, not hidden
-    from render, nor under such a collection): the objects pbgi bakes."""
-    visible: set[str] = set()
-
-    def walk(layer_collection, hidden: bool) -> None:
-        coll = layer_collection.collection
-        hidden = hidden or layer_collection.exclude or coll.hide_render
-        if not hidden:
-            visible.add(coll.name_full)
-        for child in layer_collection.children:
-            walk(child, hidden)
-
-    walk(view_layer.layer_collection, False)
-    return visible
+from .extract import render_visible_collections
 
 
 def bake_targets(view_layer, selected_only: bool) -> list:
     """The mesh objects a bake would write to, as far as the original data tells: meshes of
     `view_layer` that render, show in the viewport, have faces (or modifiers that may make
     some) and, with `selected_only`, are selected."""
-    visible = _render_visible_collections(view_layer)
+    visible = render_visible_collections(view_layer)
     found = []
     for obj in view_layer.objects:
         if obj.type != "MESH" or obj.data is None or obj.hide_render:

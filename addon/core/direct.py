@@ -373,19 +373,15 @@ def _cone_directions(axis: np.ndarray, omc: np.ndarray, d: np.ndarray) -> np.nda
     return _unit(w)
 
 
-def _occluded(org: np.ndarray, direction: np.ndarray, tmax: np.ndarray,
-              tris: np.ndarray) -> np.ndarray:
-    """bool (R,): does any triangle (T, 3, 3: v0, e1, e2) block org + t dir, 0 < t < tmax?"""
-    r = org.shape[0]
-    hit = np.zeros(r, bool)
-    if tris.shape[0] == 0 or r == 0:
-        return hit
+def _ray_hits(org: np.ndarray, direction: np.ndarray, tris: np.ndarray):
+    """Per chunk of rays: (start, t, det) with t float (n, T) the distance along
+    org + t dir to each triangle (T, 3, 3: v0, e1, e2), inf for a miss or t <= 0, and det the
+    Moller-Trumbore determinant (> 0: the ray meets the front). The twin of bvh_triangle_t."""
     v0, e1, e2 = (tris[None, :, k] for k in range(3))
-    step = max(1, 2_000_000 // tris.shape[0])
-    for s in range(0, r, step):
+    step = max(1, 2_000_000 // max(tris.shape[0], 1))
+    for s in range(0, org.shape[0], step):
         o = org[s:s + step, None]
         d = direction[s:s + step, None]
-        tm = tmax[s:s + step, None]
         pv = np.cross(d, e2)
         det = _dot(e1, pv)
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -395,38 +391,33 @@ def _occluded(org: np.ndarray, direction: np.ndarray, tmax: np.ndarray,
             qv = np.cross(tv, e1)
             v = _dot(d, qv) * inv
             t = _dot(e2, qv) * inv
-        ok = (det != 0) & (u >= 0) & (u <= 1) & (v >= 0) & (u + v <= 1) & (t > 0) & (t < tm)
-        hit[s:s + step] = ok.any(axis=1)
+        ok = (det != 0) & (u >= 0) & (u <= 1) & (v >= 0) & (u + v <= 1) & (t > 0)
+        yield s, np.where(ok, t, np.inf), det
+
+
+def _occluded(org: np.ndarray, direction: np.ndarray, tmax: np.ndarray,
+              tris: np.ndarray) -> np.ndarray:
+    """bool (R,): does any triangle (T, 3, 3: v0, e1, e2) block org + t dir, 0 < t < tmax?"""
+    hit = np.zeros(org.shape[0], bool)
+    if tris.shape[0] == 0:
+        return hit
+    for s, t, _det in _ray_hits(org, direction, tris):
+        hit[s:s + t.shape[0]] = (t < tmax[s:s + t.shape[0], None]).any(axis=1)
     return hit
 
 
 def _first_facing(org: np.ndarray, direction: np.ndarray, tris: np.ndarray) -> np.ndarray:
-    """int (R,): 1 / -1 when the nearest triangle (T, 3, 3: v0, e1, e2) along org + t dir,
-    t > 0, is met on its front / back, 0 for no hit (the twin of bvh_first_facing)."""
-    r = org.shape[0]
-    out = np.zeros(r, np.int64)
-    if tris.shape[0] == 0 or r == 0:
+    """int (R,): 1 / -1 when the nearest triangle along org + t dir, 0 < t < RAY_FAR, is met on
+    its front / back, 0 for no hit (the twin of bvh_first_facing)."""
+    out = np.zeros(org.shape[0], np.int64)
+    if tris.shape[0] == 0:
         return out
-    v0, e1, e2 = (tris[None, :, k] for k in range(3))
-    step = max(1, 2_000_000 // tris.shape[0])
-    for s in range(0, r, step):
-        o = org[s:s + step, None]
-        d = direction[s:s + step, None]
-        pv = np.cross(d, e2)
-        det = _dot(e1, pv)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            inv = 1.0 / det
-            tv = o - v0
-            u = _dot(tv, pv) * inv
-            qv = np.cross(tv, e1)
-            v = _dot(d, qv) * inv
-            t = _dot(e2, qv) * inv
-        ok = (det != 0) & (u >= 0) & (u <= 1) & (v >= 0) & (u + v <= 1) & (t > 0) & (t < RAY_FAR)
-        t = np.where(ok, t, np.inf)
+    for s, t, det in _ray_hits(org, direction, tris):
+        t = np.where(t < RAY_FAR, t, np.inf)
         nearest = np.argmin(t, axis=1)
         rows = np.arange(t.shape[0])
         hit = np.isfinite(t[rows, nearest])
-        out[s:s + step] = np.where(hit, np.where(det[rows, nearest] > 0, 1, -1), 0)
+        out[s:s + t.shape[0]] = np.where(hit, np.where(det[rows, nearest] > 0, 1, -1), 0)
     return out
 
 

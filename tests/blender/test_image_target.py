@@ -49,6 +49,17 @@ def _select_only(*names: str) -> None:
         obj.select_set(obj.name in names)
 
 
+def _get_uv(obj) -> np.ndarray:
+    """float32 (corners, 2) of the object's UV map "UVMap"."""
+    uv = np.empty(len(obj.data.loops) * 2, np.float32)
+    obj.data.uv_layers["UVMap"].data.foreach_get("uv", uv)
+    return uv.reshape(-1, 2)
+
+
+def _set_uv(obj, uv) -> None:
+    obj.data.uv_layers["UVMap"].data.foreach_set("uv", np.asarray(uv, np.float32).ravel())
+
+
 def _lit_plane(name="Plane", uv=True, size=2.0, subdivisions=4):
     """A plane at z = 0 with a point light above it (and a UV map unless `uv` is False)."""
     obj = scenes.receiver_plane(name, size=size, subdivisions=subdivisions)
@@ -192,10 +203,7 @@ def test_named_uv_map_that_is_missing(fresh_scene):
 def test_uvs_outside_the_unit_square_wrap_with_a_warning(fresh_scene):
     obj = _lit_plane()
     _light_above()
-    layer = obj.data.uv_layers["UVMap"]
-    uv = np.empty(len(obj.data.loops) * 2, np.float32)
-    layer.data.foreach_get("uv", uv)
-    layer.data.foreach_set("uv", uv + 1.0)  # the same layout, one tile over
+    _set_uv(obj, _get_uv(obj) + 1.0)  # the same layout, one tile over
     report = _bake(image_size=16, use_pass_direct=True)
     assert any("outside 0..1" in m and "'Plane'" in m for m in report.messages)
     assert (_pixels("Plane_PBGI") > 0).all()
@@ -204,13 +212,10 @@ def test_uvs_outside_the_unit_square_wrap_with_a_warning(fresh_scene):
 def test_zero_area_uv_triangles_and_overlaps_are_reported(fresh_scene):
     obj = _lit_plane(subdivisions=2)
     _light_above()
-    layer = obj.data.uv_layers["UVMap"]
-    uv = np.empty(len(obj.data.loops) * 2, np.float32)
-    layer.data.foreach_get("uv", uv)
-    uv = uv.reshape(-1, 2)
+    uv = _get_uv(obj)
     uv[0:4] = uv[0]  # face 0 collapses to a point in UV
     uv[4:8] = uv[8:12]  # face 1 lies exactly on face 2: an overlap
-    layer.data.foreach_set("uv", uv.ravel())
+    _set_uv(obj, uv)
     report = _bake(image_size=32)
     assert any("zero area in UV" in m for m in report.messages)
     assert any("overlap" in m and "'Plane'" in m for m in report.messages)
@@ -234,10 +239,7 @@ def test_image_too_large_for_memory_is_refused_before_allocating(fresh_scene, mo
 def test_margin_fills_texels_beside_the_islands_only(fresh_scene):
     obj = _lit_plane()
     _light_above()
-    layer = obj.data.uv_layers["UVMap"]
-    uv = np.empty(len(obj.data.loops) * 2, np.float32)
-    layer.data.foreach_get("uv", uv)
-    layer.data.foreach_set("uv", 0.25 + 0.5 * uv)  # the island covers the middle half
+    _set_uv(obj, 0.25 + 0.5 * _get_uv(obj))  # the island covers the middle half
     _bake(image_size=32, margin=0, use_pass_direct=True)
     bare = _pixels("Plane_PBGI").copy()
     _bake(image_size=32, margin=3, use_pass_direct=True)
@@ -297,10 +299,7 @@ def test_seam_on_a_flat_surface_does_not_show(fresh_scene):
     surface, get the same light to within the light's own variation over a texel."""
     obj = _lit_plane(subdivisions=8)
     _light_above(height=1.5)
-    layer = obj.data.uv_layers["UVMap"]
-    uv = np.empty(len(obj.data.loops) * 2, np.float32)
-    layer.data.foreach_get("uv", uv)
-    uv = uv.reshape(-1, 2)
+    uv = _get_uv(obj)
     cv = np.empty(len(obj.data.loops), np.int32)
     obj.data.loops.foreach_get("vertex_index", cv)
     poly = np.repeat(np.arange(len(obj.data.polygons)), 4)
@@ -309,7 +308,7 @@ def test_seam_on_a_flat_surface_does_not_show(fresh_scene):
     # Left half -> u in [0.02, 0.47], right half -> u in [0.53, 0.98]: a gap between islands.
     uv[:, 0] = np.where(right, 0.53 + 0.45 * (uv[:, 0] - 0.5) / 0.5,
                         0.02 + 0.45 * uv[:, 0] / 0.5)
-    layer.data.foreach_set("uv", uv.ravel())
+    _set_uv(obj, uv)
     size = 128
     _bake(image_size=size, margin=4, use_pass_direct=True, surfel_budget=4000)
     img = _pixels("Plane_PBGI").sum(axis=2)
