@@ -404,6 +404,9 @@ def image_pixels(image) -> tuple[np.ndarray | None, list[str]]:
         rgb = np.repeat(px[..., :1], 3, axis=2)
     space = image.colorspace_settings.name
     warnings: list[str] = []
+    if image.source == "TILED":
+        warnings.append(f"Image '{image.name}' is a UDIM tile set; only its first tile is read "
+                        f"(UVs are wrapped into it)")
     if image.is_float or space in _LINEAR_SPACES or image.colorspace_settings.is_data:
         # Float buffers are stored scene-linear; data and linear spaces are used as stored.
         out = rgb

@@ -375,3 +375,11 @@ def test_vertex_color_pass_samples_the_texture_at_each_corner(fresh_scene):
     want = np.round(np.array(cells)[y * 2 + x] * 255) / 255  # a byte image stores 8 bits
     decoded = np.where(want <= 0.04045, want / 12.92, ((want + 0.055) / 1.055) ** 2.4)
     np.testing.assert_allclose(got, decoded, atol=3e-3)
+
+
+def test_udim_tiles_are_read_as_their_first_tile_with_a_warning(fresh_scene):
+    tiles = bpy.data.images.new("Tiles", 4, 4, tiled=True)
+    assert tiles.source == "TILED"
+    pixels, warnings = materials.image_pixels(tiles)
+    assert pixels is not None and pixels.shape == (4, 4, 3)
+    assert any("UDIM" in w and "'Tiles'" in w for w in warnings)
