@@ -34,6 +34,7 @@ import numpy as np  # noqa: E402
 import addon  # noqa: E402
 import refdata  # noqa: E402
 import render_cycles  # noqa: E402
+from readback import attribute_rgba  # noqa: E402
 import scenes  # noqa: E402
 from addon.blender import operators, properties  # noqa: E402
 
@@ -44,10 +45,8 @@ CYCLES_SEED = 11  # the references use seeds 1 to 4
 def _read(objects, name):
     out = {}
     for obj in objects:
-        attr = obj.data.color_attributes[name]
-        buf = np.empty(len(attr.data) * 4, np.float32)
-        attr.data.foreach_get("color", buf)
-        out[obj.name] = buf.reshape(-1, 4)[:, :3].astype(np.float64)
+        out[obj.name] = attribute_rgba(obj.data.color_attributes[name])[:, :3].astype(
+            np.float64)
     return out
 
 

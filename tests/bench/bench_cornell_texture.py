@@ -35,6 +35,7 @@ import addon  # noqa: E402
 import bench_cornell  # noqa: E402
 import refdata  # noqa: E402
 import render_cycles  # noqa: E402
+from readback import image_rgba  # noqa: E402
 import scenes  # noqa: E402
 from addon.blender.bake_scene import bake_scene  # noqa: E402
 
@@ -73,10 +74,7 @@ def bake_pbgi(folder: str):
     seconds = time.perf_counter() - start
     images = {}
     for name in scenes.CORNELL_OBJECTS:
-        image = bpy.data.images[f"{name}_PBGI"]
-        buf = np.empty(len(image.pixels), np.float32)
-        image.pixels.foreach_get(buf)
-        images[name] = buf.reshape(SIZE, SIZE, 4)[..., :3].astype(np.float64)
+        images[name] = image_rgba(bpy.data.images[f"{name}_PBGI"])[..., :3].astype(np.float64)
     return images, seconds, report
 
 

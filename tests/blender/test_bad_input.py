@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from addon.blender import operators, writeback
+from readback import attribute_rgba
 from scenes import diffuse_material
 
 OFFSET = (6.0e5, -8.0e5, 0.0)  # 1e6 from the origin; float32-exact to 1/16 at this size
@@ -71,10 +72,7 @@ def _mesh(name, verts, edges=(), faces=(), location=(0.0, 0.0, 0.0)):
 
 
 def _values(obj, name="PBGI"):
-    attr = obj.data.color_attributes[name]
-    buf = np.empty(len(attr.data) * 4, np.float32)
-    attr.data.foreach_get("color", buf)
-    return buf.reshape(-1, 4)
+    return attribute_rgba(obj.data.color_attributes[name])
 
 
 def _assert_baked(obj):

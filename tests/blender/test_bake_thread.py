@@ -13,6 +13,7 @@ from addon.blender.bake_scene import finish_bake, prepare_bake
 from addon.blender.bake_thread import BakeThread
 from addon.blender.operators import PBGI_OT_bake
 from addon.core.errors import BakeCancelled, DeviceError
+from readback import attribute_rgba
 
 
 def _scene():
@@ -126,8 +127,7 @@ def test_modal_escape_cancels_and_changes_nothing(fresh_scene):
 def test_invoke_without_a_window_bakes_synchronously(fresh_scene):
     meshes = _scene()
     assert bpy.ops.pbgi.bake("INVOKE_DEFAULT") == {"FINISHED"}
-    values = np.zeros(len(meshes[0].data.loops) * 4, np.float32)
-    meshes[0].data.color_attributes["PBGI"].data.foreach_get("color", values)
+    values = attribute_rgba(meshes[0].data.color_attributes["PBGI"])
     assert np.all(np.isfinite(values))
 
 

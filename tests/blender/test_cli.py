@@ -13,6 +13,7 @@ import pytest
 from addon import blender as addon_blender
 from addon import cli
 from addon.blender import writeback
+from readback import attribute_rgba, image_rgba
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -65,10 +66,8 @@ def test_good_file_is_baked_and_saved(batch):
     bpy.ops.wm.open_mainfile(filepath=str(out / "good_baked.blend"))
     for name in ("Plane", "Cube"):
         mesh = bpy.data.objects[name].data
-        attr = mesh.color_attributes["PBGI"]
-        values = np.empty(len(attr.data) * 4, np.float32)
-        attr.data.foreach_get("color", values)
-        assert np.all(np.isfinite(values)) and values.reshape(-1, 4)[:, :3].max() > 0
+        values = attribute_rgba(mesh.color_attributes["PBGI"])
+        assert np.all(np.isfinite(values)) and values[:, :3].max() > 0
         assert writeback.owned_attributes(mesh) == ["PBGI"]  # the mark survives a save
     assert bpy.context.scene.pbgi.bounces == 1  # --bounces applied to the bake, not saved
     # The inputs themselves were not touched.
@@ -121,7 +120,6 @@ def test_image_target_writes_exr_files_beside_the_outputs(fresh_scene, tmp_path)
     assert not (tmp_path / "pbgi").exists()  # nothing written beside the input
     bpy.ops.wm.open_mainfile(filepath=str(out / "scene_baked.blend"))
     image = bpy.data.images["Plane_PBGI"]
-    values = np.empty(len(image.pixels), np.float32)
-    image.pixels.foreach_get(values)
-    assert image.has_data and values.reshape(-1, 4)[:, :3].max() > 0
+    pixels = image_rgba(image)  # reading the pixels loads the .exr
+    assert image.has_data and pixels[..., :3].max() > 0
     bpy.ops.wm.read_factory_settings(use_empty=True)

@@ -19,6 +19,7 @@ import pytest
 from addon.blender import writeback
 from addon.blender.bake_scene import bake_scene
 from addon.core.errors import PbgiError
+from readback import image_rgba
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "reference"))
 import refdata  # noqa: E402
@@ -35,10 +36,7 @@ def _bake(image_folder=None, **override):
 
 
 def _pixels(name: str) -> np.ndarray:
-    image = bpy.data.images[name]
-    buf = np.empty(len(image.pixels), np.float32)
-    image.pixels.foreach_get(buf)
-    return buf.reshape(image.size[1], image.size[0], 4)[..., :3]
+    return image_rgba(bpy.data.images[name])[..., :3]
 
 
 def _select_only(*names: str) -> None:

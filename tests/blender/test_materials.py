@@ -11,6 +11,7 @@ import pytest
 from addon.blender import materials
 from addon.blender.extract import extract_scene
 from addon.blender.materials import material_props
+from readback import attribute_rgba
 
 
 def _principled(name="Mat", **inputs):
@@ -366,10 +367,7 @@ def test_vertex_color_pass_samples_the_texture_at_each_corner(fresh_scene):
     layer.data.foreach_set("uv", 0.25 + 0.5 * uv)  # corners (0|1) -> cell centers (.25|.75)
     bake_scene(fresh_scene, bpy.context.evaluated_depsgraph_get(),
                {"use_pass_color": True, "use_pass_indirect": False})
-    attr = obj.data.color_attributes["PBGI"]
-    got = np.empty(len(attr.data) * 4, np.float32)
-    attr.data.foreach_get("color", got)
-    got = got.reshape(-1, 4)[:, :3]
+    got = attribute_rgba(obj.data.color_attributes["PBGI"])[:, :3]
     uv = uv.reshape(-1, 2)
     x, y = (uv[:, 0] > 0.5).astype(int), (uv[:, 1] > 0.5).astype(int)
     want = np.round(np.array(cells)[y * 2 + x] * 255) / 255  # a byte image stores 8 bits

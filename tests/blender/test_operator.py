@@ -11,6 +11,7 @@ from addon.blender import writeback
 from addon.blender.bake_scene import bake_scene
 from addon.core import bake as core_bake
 from addon.core.errors import BakeCancelled, DeviceError, PbgiError
+from readback import attribute_rgba
 from scenes import diffuse_material
 
 
@@ -31,10 +32,7 @@ def red_box_scene(fresh_scene):
 
 
 def _values(obj, name="PBGI"):
-    attr = obj.data.color_attributes[name]
-    buf = np.empty(len(attr.data) * 4, np.float32)
-    attr.data.foreach_get("color", buf)
-    return buf.reshape(-1, 4)
+    return attribute_rgba(obj.data.color_attributes[name])
 
 
 def _attribute_names():

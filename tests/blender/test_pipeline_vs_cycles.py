@@ -20,6 +20,7 @@ import pytest
 
 import scenes
 from addon.blender import properties
+from readback import attribute_rgba
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "reference"))
 import refdata  # noqa: E402
@@ -73,9 +74,7 @@ def bake(objects, **settings) -> tuple[dict[str, np.ndarray], float]:
     for obj in objects:
         attr = obj.data.color_attributes[scene.pbgi.attribute_name]
         assert (attr.domain, attr.data_type) == ("CORNER", "FLOAT_COLOR")
-        buf = np.empty(len(attr.data) * 4, np.float32)
-        attr.data.foreach_get("color", buf)
-        out[obj.name] = buf.reshape(-1, 4)[:, :3].astype(np.float64)
+        out[obj.name] = attribute_rgba(attr)[:, :3].astype(np.float64)
     return out, seconds
 
 

@@ -8,6 +8,7 @@ import pytest
 
 from addon.blender import writeback
 from addon.core.errors import PbgiError
+from readback import attribute_rgba
 
 
 @pytest.fixture
@@ -27,9 +28,7 @@ def _corner_vertex(mesh):
 
 
 def _read(attr):
-    buf = np.empty(len(attr.data) * 4, np.float32)
-    attr.data.foreach_get("color", buf)
-    return buf.reshape(-1, 4)
+    return attribute_rgba(attr)
 
 
 def test_corner_domain(cube):
@@ -129,10 +128,7 @@ def test_saved_and_reopened_bake_keeps_its_values(tmp_path, pbgi_registered):
         out = {}
         for obj in bpy.context.scene.objects:
             if obj.type == "MESH":
-                attr = obj.data.color_attributes["PBGI"]
-                v = np.zeros(len(attr.data) * 4, np.float32)
-                attr.data.foreach_get("color", v)
-                out[obj.name] = v
+                out[obj.name] = attribute_rgba(obj.data.color_attributes["PBGI"]).ravel()
         return out
 
     before = values()

@@ -49,6 +49,7 @@ import bpy  # noqa: E402
 from mathutils import Vector  # noqa: E402  (exists only after bpy)
 
 import scenes  # noqa: E402
+from readback import attribute_rgba, image_rgba  # noqa: E402
 
 BAKE_ATTRIBUTE = "CyclesBake"
 SEEDS = (1, 2)  # half a, half b
@@ -93,10 +94,7 @@ def bake_diffuse(objects, pass_filter, attribute=BAKE_ATTRIBUTE):
         raise RuntimeError(f"Cycles bake returned {result}")
     out = {}
     for obj in objects:
-        mesh = obj.data
-        buf = np.empty(len(mesh.loops) * 4, np.float32)
-        mesh.color_attributes[attribute].data.foreach_get("color", buf)
-        out[obj.name] = buf.reshape(-1, 4)[:, :3].copy()
+        out[obj.name] = attribute_rgba(obj.data.color_attributes[attribute])[:, :3].copy()
     return out, seconds
 
 
@@ -142,9 +140,7 @@ def bake_diffuse_texture(objects, pass_filter, size, image_prefix="CyclesBake"):
         seconds += time.perf_counter() - start
         if result != {"FINISHED"}:
             raise RuntimeError(f"Cycles bake of {obj.name} returned {result}")
-        buf = np.empty(size * size * 4, np.float32)
-        image.pixels.foreach_get(buf)
-        out[obj.name] = buf.reshape(size, size, 4).copy()
+        out[obj.name] = image_rgba(image)
         bpy.data.images.remove(image)
     return out, seconds
 
