@@ -132,7 +132,8 @@ def prepare_bake(scene, depsgraph, settings_override: dict[str, Any] | None = No
             return obj.select_get(view_layer=view_layer)
 
     extraction = extract_scene(scene, depsgraph, want_target=want,
-                               needs_light=settings.use_direct or settings.use_indirect)
+                               needs_light=settings.use_direct or settings.use_indirect,
+                               uv_maps=images)
     messages = list(extraction.messages)
     targets = []
     # Objects sharing a mesh hold one color attribute, but each gets its own image.
@@ -313,10 +314,7 @@ def _finish_images(job: BakeJob, name: str) -> BakeReport:
         cov = sl.coverage
         pixels = np.zeros((cov.size * cov.size, 3), np.float32)
         pixels[cov.texel] = rgb[sl.start:sl.stop]
-        filled = np.zeros(cov.size * cov.size, bool)
-        filled[cov.texel] = True
-        pixels = extend_margin(pixels.reshape(cov.size, cov.size, 3),
-                               filled.reshape(cov.size, cov.size), margin)
+        pixels = extend_margin(pixels.reshape(cov.size, cov.size, 3), cov.mask(), margin)
         images.append((writeback.image_name(sl.target.object_name, name),
                        sl.target.object_name, pixels))
     notes = writeback.write_images(images, folder)

@@ -46,8 +46,9 @@ class BakeTarget:
     - `triangle_start`, `triangle_stop`: the rows of `Extraction.scene`'s triangles that are
       this object's evaluated surface (the image target bakes those).
     - `triangle_corners`: int64 (T, 3), evaluated-mesh corners of those triangles.
-    - `uv_layers`: evaluated mesh's UV maps, name -> float32 (corners, 2); `uv_active`: the
-      active map's name ("" when the mesh has none).
+    - `uv_layers`: evaluated mesh's UV maps, name -> float32 (corners, 2), read for the image
+      target (`extract_scene(uv_maps=True)`) or textured materials; `uv_active`: the active
+      map's name ("" when the mesh has none).
     """
 
     object_name: str
@@ -126,7 +127,9 @@ class _Part:
     tri_offset: int = 0         # first row of this part's triangles in the scene arrays
 
 
-def _read_mesh(mesh) -> _MeshArrays:
+def _read_mesh(mesh, uv_maps: bool = False, colors: bool = False) -> _MeshArrays:
+    """One evaluated mesh's arrays; its UV maps only when `uv_maps`, its color attributes only
+    when `colors` (textured materials and the image target need them, nothing else does)."""
     nv, nc, npoly = len(mesh.vertices), len(mesh.loops), len(mesh.polygons)
     co = np.empty(nv * 3, np.float32)
     mesh.vertices.foreach_get("co", co)
@@ -146,7 +149,7 @@ def _read_mesh(mesh) -> _MeshArrays:
     tri_slot = np.empty(nt, np.int32)
     tris.foreach_get("material_index", tri_slot)
     uv_layers = {}
-    for layer in mesh.uv_layers:
+    for layer in mesh.uv_layers if uv_maps else ():
         uv = np.empty(nc * 2, np.float32)
         if nc:
             layer.data.foreach_get("uv", uv)
@@ -156,7 +159,7 @@ def _read_mesh(mesh) -> _MeshArrays:
     corner_vertex64 = corner_vertex.astype(np.int64)
     return _MeshArrays(
         co=co.reshape(-1, 3).astype(np.float64),
-        corner_vertex=corner_vertex.astype(np.int64),
+        corner_vertex=corner_vertex64,
         corner_normal=normals.reshape(-1, 3).astype(np.float64),
         corner_slot=np.repeat(poly_slot, loop_total).astype(np.int64),
         corner_polygon=np.repeat(np.arange(npoly), loop_total).astype(np.int64),
@@ -166,7 +169,7 @@ def _read_mesh(mesh) -> _MeshArrays:
         uv_layers=uv_layers,
         uv_active=active.name if active is not None else "",
         uv_render=render.name if render is not None else "",
-        colors=_read_colors(mesh, corner_vertex64),
+        colors=_read_colors(mesh, corner_vertex64) if colors else {},
         color_render=_render_color_name(mesh),
     )
 
@@ -296,6 +299,11 @@ class _MaterialTable:
             self.uv_map.append(src.uv_map if src is not None else "")
             self.attribute.append(src.attribute if src is not None else "")
         return row
+
+    def sources(self, rows: np.ndarray) -> tuple[bool, bool]:
+        """(any of `rows` reads a texture, any reads a color attribute)."""
+        kinds = {self.source[int(r)] for r in rows}
+        return (any(k >= 0 for k in kinds), SOURCE_COLOR_ATTRIBUTE in kinds)
 
     def maps(self, triangle_uv: np.ndarray, triangle_color: np.ndarray) -> AlbedoMaps | None:
         """The scene's `AlbedoMaps`, or None when every material is constant."""
@@ -521,12 +529,13 @@ def _instance_name(instance, obj) -> str:
 
 def extract_scene(scene, depsgraph, *,
                   want_target: Callable[[object], bool] | None = None,
-                  needs_light: bool = True) -> Extraction:
+                  needs_light: bool = True, uv_maps: bool = False) -> Extraction:
     """Read `depsgraph` (evaluated for `scene`) into `SceneArrays` and bake targets.
 
     `want_target(obj)` (original object) says which mesh objects receive the bake (default:
     all); every visible object casts and bounces light either way. `needs_light`: the passes
     baked need light (not COLOR alone), so a scene without any is worth a warning.
+    `uv_maps`: read every mesh's UV maps (the image target bakes into them).
     """
     messages: list[str] = []
     view_layer = depsgraph.view_layer
@@ -574,7 +583,9 @@ def extract_scene(scene, depsgraph, *,
                 if mesh is None or len(mesh.polygons) == 0:
                     cache[key] = None
                 else:
-                    cache[key] = (_read_mesh(mesh), materials.rows_for(obj, mesh))
+                    rows = materials.rows_for(obj, mesh)
+                    textured, colored = materials.sources(rows)
+                    cache[key] = (_read_mesh(mesh, uv_maps or textured, colored), rows)
             finally:
                 obj.to_mesh_clear()
         entry = cache[key]

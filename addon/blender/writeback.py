@@ -192,7 +192,7 @@ def write_images(images: list[tuple[str, str, np.ndarray]], folder: str | None) 
     import bpy
 
     made: list = []
-    restored: list[tuple[object, np.ndarray, str, str]] = []
+    restored: list[tuple[object, np.ndarray, str]] = []
     notes: list[str] = []
     try:
         for name, object_name, rgb in images:
@@ -208,7 +208,7 @@ def write_images(images: list[tuple[str, str, np.ndarray]], folder: str | None) 
             else:
                 old = np.empty(len(image.pixels), np.float32)
                 image.pixels.foreach_get(old)
-                restored.append((image, old, image.filepath_raw, image.source))
+                restored.append((image, old, image.filepath_raw))
             image.colorspace_settings.name = "Linear Rec.709"
             rgba = np.ones((size, size, 4), np.float32)
             rgba[..., :3] = np.nan_to_num(rgb, nan=0.0, posinf=0.0, neginf=0.0)
@@ -233,7 +233,7 @@ def write_images(images: list[tuple[str, str, np.ndarray]], folder: str | None) 
     except Exception:
         for image in made:
             bpy.data.images.remove(image)
-        for image, old, filepath, _source in restored:
+        for image, old, filepath in restored:
             image.pixels.foreach_set(old)
             image.filepath_raw = filepath
             image.update()

@@ -45,8 +45,6 @@ def torus(triangles: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     nrm = np.stack([np.cos(b) * np.cos(a), np.cos(b) * np.sin(a), np.sin(b)], axis=-1)
     # Islands: each ISLANDS x ISLANDS block of the parameter square, shrunk into its cell.
     cell = 1.0 / ISLANDS
-    iu = np.minimum((su * ISLANDS).astype(int), ISLANDS - 1)
-    iv = np.minimum((sv * ISLANDS).astype(int), ISLANDS - 1)
     i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
     quads = [(i, j), (i + 1, j), (i + 1, j + 1), (i, j + 1)]
     block_u = np.minimum(i * ISLANDS // n, ISLANDS - 1)
@@ -58,7 +56,6 @@ def torus(triangles: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         return np.stack([(block_u + GAP / cell + local_u * (1 - 2 * GAP / cell)) * cell,
                          (block_v + GAP / cell + local_v * (1 - 2 * GAP / cell)) * cell], -1)
 
-    del iu, iv
     tri_pos, tri_nrm, tri_uv = [], [], []
     for k in ((0, 1, 2), (0, 2, 3)):
         corners = [quads[c] for c in k]
@@ -89,11 +86,9 @@ def main(argv=None) -> int:
         times["texel_receivers"] = time.perf_counter() - t
         values = np.zeros((args.size * args.size, 3), np.float32)
         values[coverage.texel] = receivers.normal * 0.5 + 0.5
-        filled = np.zeros(args.size * args.size, bool)
-        filled[coverage.texel] = True
+        filled = coverage.mask()
         t = time.perf_counter()
-        grown = extend_margin(values.reshape(args.size, args.size, 3),
-                              filled.reshape(args.size, args.size), args.margin)
+        grown = extend_margin(values.reshape(args.size, args.size, 3), filled, args.margin)
         times["extend_margin"] = time.perf_counter() - t
         times["total"] = sum(times.values())
         best = {k: min(v, best.get(k, np.inf)) for k, v in times.items()}
