@@ -180,6 +180,49 @@ def _point_batches(rt, count: int, batch: int, per_point: list[int], local: int)
     return size, [rt.empty(size * b) for b in per_point]
 
 
+def _run_point_kernel(rt, name: str, scene: SceneArrays, p: np.ndarray, n: np.ndarray,
+                      bvh: TriangleBVH | None, extra: dict[str, np.ndarray], out_floats: int,
+                      batch: int, middle: Callable[[list, np.float32], tuple],
+                      cancel: Callable[[], bool] | None, cancelled: str) -> np.ndarray:
+    """The host side both per-point ray kernels of direct.cl share: kernel `name` runs over
+    the points (float32 (N, 3) `p`, `n`) in device-sized batches against the scene's BVH (built
+    if None) and the `extra` arrays (uploaded once), with arguments (begin, end, position,
+    normal, nodes, node count, triangles, *middle(extra buffers, ray epsilon), out, error).
+    Returns float32 (N, out_floats); `cancel()` before each batch raises BakeCancelled."""
+    count = p.shape[0]
+    bvh = TriangleBVH.build(scene) if bvh is None else bvh
+    if bvh.depth > BVH_STACK_SIZE:
+        raise PbgiError(f"The shadow-ray BVH is {bvh.depth} levels deep, more than the "
+                        f"traversal stack of {BVH_STACK_SIZE}; split the scene.")
+    kernel = rt.kernel("direct.cl", name, kernel_defines())
+    per_point = [12, 12, 4 * out_floats]  # position, normal, result
+    d_nodes, d_tris, *d_extra = _upload_bvh(rt, bvh, extra, per_point)
+    d_err = rt.empty(4)
+    cl.enqueue_copy(rt.queue, d_err, np.zeros(1, np.int32))
+    # 64 work-items a group: a multiple of a GPU warp, and measured faster on PoCL than letting
+    # the runtime choose; less where the device cannot run that many of this kernel.
+    local = min(64, int(kernel.get_work_group_info(cl.kernel_work_group_info.WORK_GROUP_SIZE,
+                                                   rt.device)))
+    batch, (d_pos, d_nrm, d_out) = _point_batches(rt, count, batch, per_point, local)
+    args = middle(d_extra, np.float32(shadow_epsilon(scene, p)))
+    out = np.empty((count, out_floats), np.float32)
+    for begin in range(0, count, batch):
+        if cancel is not None and cancel():
+            raise BakeCancelled(cancelled)
+        end = min(begin + batch, count)
+        size = -(-(end - begin) // local) * local
+        cl.enqueue_copy(rt.queue, d_pos, p[begin:end])
+        cl.enqueue_copy(rt.queue, d_nrm, n[begin:end])
+        kernel(rt.queue, (size,), (local,), np.int32(0), np.int32(end - begin), d_pos, d_nrm,
+               d_nodes, np.int32(bvh.node_count), d_tris, *args, d_out, d_err)
+        cl.enqueue_copy(rt.queue, out[begin:end], d_out)  # blocking: the batch is done
+    err = rt.read(d_err, np.int32, (1,))[0]
+    if err & PBGI_ERROR_BVH_STACK:
+        raise PbgiError("Shadow-ray BVH traversal overflowed its stack (BVH_STACK_SIZE "
+                        f"{BVH_STACK_SIZE}); this is a bug, please report it.")
+    return out
+
+
 def direct_light(rt, scene: SceneArrays, position, normal, settings: BakeSettings, *,
                  bvh: TriangleBVH | None = None,
                  cancel: Callable[[], bool] | None = None,
@@ -192,47 +235,20 @@ def direct_light(rt, scene: SceneArrays, position, normal, settings: BakeSetting
     `batch_points` overrides the batch size (tests).
     """
     p, n = _check_points(position, normal)
-    count = p.shape[0]
-    if count == 0:
+    if p.shape[0] == 0:
         return np.zeros((0, 3), np.float32)
-    bvh = TriangleBVH.build(scene) if bvh is None else bvh
-    if bvh.depth > BVH_STACK_SIZE:
-        raise PbgiError(f"The shadow-ray BVH is {bvh.depth} levels deep, more than the "
-                        f"traversal stack of {BVH_STACK_SIZE}; split the scene.")
-    kernel = rt.kernel("direct.cl", "direct_light", kernel_defines())
     lights = light_records(scene.lights, soft_falloff)
     world = scene.world_color
-    per_point = [12, 12, 12]  # position, normal, result
-    d_nodes, d_tris, d_lights = _upload_bvh(rt, bvh, {"lights": lights}, per_point)
-    d_err = rt.empty(4)
-    cl.enqueue_copy(rt.queue, d_err, np.zeros(1, np.int32))
     if batch_points is None:
         batch_points = max(256, RAYS_PER_LAUNCH // max(rays_per_point(scene, settings), 1))
-    # 64 work-items a group: a multiple of a GPU warp, and measured faster on PoCL than letting
-    # the runtime choose; less where the device cannot run that many of this kernel.
-    local = min(64, int(kernel.get_work_group_info(cl.kernel_work_group_info.WORK_GROUP_SIZE,
-                                                   rt.device)))
-    batch_points, (d_pos, d_nrm, d_out) = _point_batches(rt, count, batch_points, per_point,
-                                                         local)
-    eps = np.float32(shadow_epsilon(scene, p))
-    out = np.empty((count, 3), np.float32)
-    for begin in range(0, count, batch_points):
-        if cancel is not None and cancel():
-            raise BakeCancelled("Direct lighting was cancelled.")
-        end = min(begin + batch_points, count)
-        size = -(-(end - begin) // local) * local
-        cl.enqueue_copy(rt.queue, d_pos, p[begin:end])
-        cl.enqueue_copy(rt.queue, d_nrm, n[begin:end])
-        kernel(rt.queue, (size,), (local,), np.int32(0), np.int32(end - begin), d_pos, d_nrm,
-               d_nodes, np.int32(bvh.node_count), d_tris, d_lights, np.int32(lights.shape[0]),
-               np.float32(world[0]), np.float32(world[1]), np.float32(world[2]), eps,
-               np.int32(settings.light_samples), np.int32(settings.world_samples), d_out, d_err)
-        cl.enqueue_copy(rt.queue, out[begin:end], d_out)  # blocking: the batch is done
-    err = rt.read(d_err, np.int32, (1,))[0]
-    if err & PBGI_ERROR_BVH_STACK:
-        raise PbgiError("Shadow-ray BVH traversal overflowed its stack (BVH_STACK_SIZE "
-                        f"{BVH_STACK_SIZE}); this is a bug, please report it.")
-    return out
+
+    def middle(extra, eps):
+        return (extra[0], np.int32(lights.shape[0]), np.float32(world[0]),
+                np.float32(world[1]), np.float32(world[2]), eps,
+                np.int32(settings.light_samples), np.int32(settings.world_samples))
+
+    return _run_point_kernel(rt, "direct_light", scene, p, n, bvh, {"lights": lights}, 3,
+                             batch_points, middle, cancel, "Direct lighting was cancelled.")
 
 
 BACK_FACE_SAMPLES = 32
@@ -248,40 +264,16 @@ def back_face_fraction(rt, scene: SceneArrays, position, normal, *,
     `max_open`: once that many rays met no back face the point stops and gets 0 (it is open:
     only fractions above 1 - max_open / samples matter to the caller); None = all rays."""
     p, n = _check_points(position, normal)
-    count = p.shape[0]
-    if count == 0:
+    if p.shape[0] == 0:
         return np.zeros(0, np.float32)
-    bvh = TriangleBVH.build(scene) if bvh is None else bvh
-    if bvh.depth > BVH_STACK_SIZE:
-        raise PbgiError(f"The shadow-ray BVH is {bvh.depth} levels deep, more than the "
-                        f"traversal stack of {BVH_STACK_SIZE}; split the scene.")
-    kernel = rt.kernel("direct.cl", "back_face_fraction", kernel_defines())
-    per_point = [12, 12, 4]  # position, normal, result
-    d_nodes, d_tris = _upload_bvh(rt, bvh, {}, per_point)
-    d_err = rt.empty(4)
-    cl.enqueue_copy(rt.queue, d_err, np.zeros(1, np.int32))
-    local = min(64, int(kernel.get_work_group_info(cl.kernel_work_group_info.WORK_GROUP_SIZE,
-                                                   rt.device)))
-    batch, (d_pos, d_nrm, d_out) = _point_batches(
-        rt, count, max(256, RAYS_PER_LAUNCH // max(samples, 1)), per_point, local)
-    eps = np.float32(shadow_epsilon(scene, p))
-    out = np.empty(count, np.float32)
-    for begin in range(0, count, batch):
-        if cancel is not None and cancel():
-            raise BakeCancelled("The bake was cancelled.")
-        end = min(begin + batch, count)
-        size = -(-(end - begin) // local) * local
-        cl.enqueue_copy(rt.queue, d_pos, p[begin:end])
-        cl.enqueue_copy(rt.queue, d_nrm, n[begin:end])
-        kernel(rt.queue, (size,), (local,), np.int32(0), np.int32(end - begin), d_pos, d_nrm,
-               d_nodes, np.int32(bvh.node_count), d_tris, eps, np.int32(samples),
-               np.int32(samples + 1 if max_open is None else max_open), d_out, d_err)
-        cl.enqueue_copy(rt.queue, out[begin:end], d_out)  # blocking: the batch is done
-    err = rt.read(d_err, np.int32, (1,))[0]
-    if err & PBGI_ERROR_BVH_STACK:
-        raise PbgiError("BVH traversal overflowed its stack (BVH_STACK_SIZE "
-                        f"{BVH_STACK_SIZE}); this is a bug, please report it.")
-    return out
+
+    def middle(_extra, eps):
+        return (eps, np.int32(samples), np.int32(samples + 1 if max_open is None else max_open))
+
+    out = _run_point_kernel(rt, "back_face_fraction", scene, p, n, bvh, {}, 1,
+                            max(256, RAYS_PER_LAUNCH // max(samples, 1)), middle, cancel,
+                            "The bake was cancelled.")
+    return out[:, 0]
 
 
 # ---------------------------------------------------------------------------------------------
