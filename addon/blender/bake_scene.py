@@ -181,7 +181,8 @@ def prepare_bake(scene, depsgraph, settings_override: dict[str, Any] | None = No
         # Receivers sit a little inside their faces (see `vertex_receivers`).
         vr = vertex_receivers(target.position.astype(np.float32), target.corner_point,
                               target.corner_normal, target.corner_albedo,
-                              corner_face_center=target.corner_face_center)
+                              corner_face_center=target.corner_face_center,
+                              corner_face_normal=target.corner_face_normal)
         count = vr.receivers.count
         slices.append(_TargetSlice(target, start, start + count, vr.corner_receiver))
         parts.append(vr.receivers)

@@ -41,6 +41,8 @@ class BakeTarget:
     - `corner_vertex`: int64 (C,), the original mesh's vertex of each corner (POINT domain).
     - `corner_face_center`: float64 (C, 3), center of each corner's face, relative to
       `Extraction.origin` (receivers move a little toward it: see `vertex_receivers`).
+    - `corner_face_normal`: float64 (C, 3), unit geometric normal of each corner's face
+      (receivers moving toward the face centers stay above these planes).
     - `vertex_count`: vertices of the original mesh.
     - `projected`: True when modifiers change the topology and corners were projected.
     - `triangle_start`, `triangle_stop`: the rows of `Extraction.scene`'s triangles that are
@@ -60,6 +62,7 @@ class BakeTarget:
     corner_albedo: np.ndarray
     corner_vertex: np.ndarray
     corner_face_center: np.ndarray
+    corner_face_normal: np.ndarray
     vertex_count: int
     projected: bool = False
     triangle_start: int = 0
@@ -483,6 +486,19 @@ def _face_centers(points: np.ndarray, corner_polygon: np.ndarray) -> np.ndarray:
     return (total / np.maximum(count, 1.0)[:, None])[corner_polygon]
 
 
+def _face_normals(points: np.ndarray, corner_polygon: np.ndarray) -> np.ndarray:
+    """float64 (C, 3): unit geometric normal (Newell's method) of each corner's face, from the
+    corner `points` (C, 3) in face order (a face's corners are consecutive, as in Blender)."""
+    start = np.flatnonzero(np.r_[True, corner_polygon[1:] != corner_polygon[:-1]])
+    nxt = np.arange(1, corner_polygon.shape[0] + 1)
+    last = np.r_[start[1:], corner_polygon.shape[0]] - 1
+    nxt[last] = start
+    total = np.zeros((int(corner_polygon.max()) + 1 if corner_polygon.size else 0, 3))
+    np.add.at(total, corner_polygon, np.cross(points, points[nxt]))
+    length = np.linalg.norm(total, axis=1, keepdims=True)
+    return (total / np.maximum(length, 1e-300))[corner_polygon]
+
+
 def _make_target(obj, arrays: _MeshArrays, matrix: np.ndarray, part: _Part,
                  material_albedo: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
                  ) -> BakeTarget:
@@ -504,6 +520,8 @@ def _make_target(obj, arrays: _MeshArrays, matrix: np.ndarray, part: _Part,
             corner_vertex=part.corner_vertex,
             corner_face_center=_face_centers(part.world_co[part.corner_vertex],
                                              arrays.corner_polygon),
+            corner_face_normal=_face_normals(part.world_co[part.corner_vertex],
+                                             arrays.corner_polygon),
             vertex_count=len(mesh.vertices), **surface)
     local_pos, local_normal, tri_index, local_center = _project_corners(mesh, arrays)
     normal = _unit(local_normal @ np.linalg.inv(lin))
@@ -517,6 +535,7 @@ def _make_target(obj, arrays: _MeshArrays, matrix: np.ndarray, part: _Part,
         position=local_pos @ lin.T + offset, corner_point=np.arange(cv.shape[0]),
         corner_normal=normal.astype(np.float32), corner_albedo=albedo,
         corner_vertex=cv.astype(np.int64), corner_face_center=local_center @ lin.T + offset,
+        corner_face_normal=normal.astype(np.float64),
         vertex_count=len(mesh.vertices), projected=True, **surface)
 
 

@@ -26,14 +26,20 @@ class VertexReceivers:
 
 
 def vertex_receivers(vertex_position, corner_vertex, corner_normal, corner_albedo,
-                     corner_face_center=None, normal_tolerance: float = 1e-4) -> VertexReceivers:
+                     corner_face_center=None, corner_face_normal=None,
+                     normal_tolerance: float = 1e-4) -> VertexReceivers:
     """Deduplicate mesh corners into receivers.
 
     `vertex_position`: float (V, 3) world positions; `corner_vertex`: int (C,) vertex of each
     corner; `corner_normal`: float (C, 3) world unit normals; `corner_albedo`: float (C, 3);
     `corner_face_center`: optional float (C, 3), center of each corner's face; the receivers'
-    `inset` points from the vertex toward the mean of those centers. Corners whose normals
-    round to the same multiples of `normal_tolerance` (per component) share a receiver.
+    `inset` points from the vertex toward the mean of those centers. `corner_face_normal`:
+    optional float (C, 3), unit geometric normal of each corner's face: the inset is then
+    lifted along the receiver's normal until it lies above every one of its faces' planes
+    (`lift_above_faces`), so a smooth-shaded vertex moving toward the centers of faces that
+    bend away (a sphere, a rounded box edge) stays outside the surface instead of sinking
+    under it, where its own mesh would shadow it. Corners whose normals round to the same
+    multiples of `normal_tolerance` (per component) share a receiver.
     """
     vp = _as("vertex_position", vertex_position, np.float32, (-1, 3))
     cv = _as("corner_vertex", corner_vertex, np.int64, (-1,))
@@ -60,8 +66,35 @@ def vertex_receivers(vertex_position, corner_vertex, corner_normal, corner_albed
         toward = np.zeros((first.shape[0], 3), np.float64)
         np.add.at(toward, inverse, fc - vp[cv].astype(np.float64))
         inset = toward / np.bincount(inverse, minlength=first.shape[0])[:, None]
+        if corner_face_normal is not None:
+            fn = _as("corner_face_normal", corner_face_normal, np.float64, (cv.shape[0], 3))
+            inset = lift_above_faces(inset, normal, fn, inverse)
     rec = Receivers(position=vp[cv[first]], normal=normal, albedo=ca[first], inset=inset)
     return VertexReceivers(rec, inverse.astype(np.int32))
+
+
+LIFT_MARGIN = 1e-3
+"""Extra lift, as a fraction of the inset's length: the moved point stays strictly above."""
+
+
+def lift_above_faces(inset: np.ndarray, normal: np.ndarray, corner_face_normal: np.ndarray,
+                     corner_receiver: np.ndarray) -> np.ndarray:
+    """`inset` (R, 3) plus the least multiple of `normal` (R, 3) that puts the moved point
+    above the plane of each of the receiver's faces. Every face of a corner contains the
+    vertex, so a displacement d is above face f when n_f . d >= 0; the lift is
+    max_f(-n_f . inset / n_f . normal) (faces seen edge-on from the normal are skipped), which
+    scales with the inset, so any fraction of the lifted inset stays above too. float64."""
+    fn = np.asarray(corner_face_normal, np.float64)
+    d = inset[corner_receiver]
+    n = np.asarray(normal, np.float64)[corner_receiver]
+    facing = np.einsum("ij,ij->i", fn, n)
+    below = -np.einsum("ij,ij->i", fn, d)
+    need = np.where(facing > 1e-3, below / np.maximum(facing, 1e-3), 0.0)
+    lift = np.zeros(inset.shape[0])
+    np.maximum.at(lift, corner_receiver, need)
+    length = np.linalg.norm(inset, axis=1)
+    lift = np.where(lift > 0, lift + LIFT_MARGIN * length, 0.0)
+    return inset + lift[:, None] * np.asarray(normal, np.float64)
 
 
 def point_domain_mean(corner_values, corner_vertex, vertex_count: int) -> np.ndarray:

@@ -49,6 +49,7 @@ import bpy  # noqa: E402
 from mathutils import Vector  # noqa: E402  (exists only after bpy)
 
 import scenes  # noqa: E402
+import suite  # noqa: E402
 from readback import attribute_rgba, image_rgba  # noqa: E402
 
 BAKE_ATTRIBUTE = "CyclesBake"
@@ -305,6 +306,10 @@ def _references():
         image_size=256, objects=("LeftWall",), note="COLOR pass of the checker-textured wall")
     add("checker_floor_b1", scenes.cornell_checker, ("INDIRECT",), 1, 2048, "cornell_checker",
         image_size=256, objects=("Floor",), note="floor lit by the checker wall's bleeding")
+    # The accuracy suite (tests/blender/suite.py): scenes unlike the Cornell box.
+    for name, (builder, pass_filter, bounces, samples) in suite.SUITE.items():
+        add(name, suite.BUILDERS[builder], pass_filter, bounces, samples, builder,
+            note="accuracy suite")
     return {r.name: r for r in refs}
 
 
