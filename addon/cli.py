@@ -27,6 +27,12 @@ outputs:
              camera (or a camera framing the scene), auto-exposed. It renders a copy of the
              scene; the user's scene, materials and saved files are not changed.
 
+compare:
+  %(prog)s compare SCENE.blend [--samples N] [--bounces N] [--output-dir DIR] [--save]
+             bakes the scene with pbgi and with Cycles' Diffuse bake (same passes and bounces),
+             prints a per-object error table (mean ratio, relative RMSE, worst corners) and
+             writes the PBGI_Compare_Error false-color attribute and <stem>_compare_error.png
+
 exit status: 0 when every file baked, 1 when any failed, 2 for bad arguments.
 """
 
@@ -198,8 +204,10 @@ def _framing_camera(scene, preview_scene):
 
 
 def render_preview(scene, object_names: list[str], attribute: str, out: Path,
-                   width: int = 640) -> None:
-    """Render the baked color attribute with Workbench (flat, 'attribute' colors) to `out`.
+                   width: int = 640, auto_exposure: bool = True) -> None:
+    """Render the baked color attribute (the objects' active one) with Workbench (flat,
+    'attribute' colors) to `out`, auto-exposed unless `auto_exposure` is False (colors
+    already in 0..1, such as the compare command's error colors).
 
     Renders a copy of `scene` (objects shared, render settings its own), removed afterwards,
     so the user's scene settings and materials stay as they were.
@@ -209,7 +217,7 @@ def render_preview(scene, object_names: list[str], attribute: str, out: Path,
 
     values = _baked_values(scene, object_names, attribute)
     level = float(np.percentile(values.max(1), 99)) if values.size else 0.0
-    exposure = math.log2(0.8 / level) if level > 1e-12 else 0.0
+    exposure = math.log2(0.8 / level) if level > 1e-12 and auto_exposure else 0.0
     preview = scene.copy()
     preview.name = f"{scene.name}_pbgi_preview"
     camera = None
@@ -264,9 +272,15 @@ def print_summary(results: list[FileResult], stream=None) -> None:
 
 def main(argv: list[str] | None = None, prog: str = "python -m addon.cli") -> int:
     """Entry point of both command lines; returns the exit status."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["compare"]:  # pbgi against Cycles on one scene (addon/blender/compare.py)
+        _ensure_registered()
+        from .blender import compare
+
+        return compare.main(argv[1:], prog)
     parser = build_parser(prog)
     try:
-        args = parser.parse_args(sys.argv[1:] if argv is None else list(argv))
+        args = parser.parse_args(argv)
     except SystemExit as exc:  # --help (0) or bad arguments (2): Blender's -c wants a number
         return int(exc.code or 0)
     _ensure_registered()

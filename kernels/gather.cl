@@ -206,17 +206,22 @@ inline void draw_leaf(RASTER_SPACE raster_cube *rc,
     }
 }
 
+/* Receiver r's offset position and tangent frame. receiver_normal holds two unit vectors per
+ * receiver: the shading normal N (row 2r) and the geometric normal of its face (row 2r + 1),
+ * returned as *G in the local frame (T, B, N) for raster_integrate. */
 inline void receiver_frame(int r, __global const float *receiver_position,
                            __global const float *receiver_normal, float offset, float3 *x,
-                           float3 *T, float3 *B, float3 *N)
+                           float3 *T, float3 *B, float3 *N, float3 *G)
 {
-    *N = normalize(vload3(r, receiver_normal));
+    *N = normalize(vload3(2 * r, receiver_normal));
     *x = vload3(r, receiver_position) + offset * *N;
     tangent_frame(*N, T, B);
+    float3 g = vload3(2 * r + 1, receiver_normal);
+    *G = (float3)(dot(g, *T), dot(g, *B), dot(g, *N));
 }
 
 inline void finish_receiver(const RASTER_SPACE raster_cube *rc,
-                            float completeness, const int *counters,
+                            float completeness, const int *counters, float3 G,
                             int gid, __constant const float *pixel_weight, __global float *out,
                             __global int *counters_out)
 {
@@ -229,7 +234,7 @@ inline void finish_receiver(const RASTER_SPACE raster_cube *rc,
      * the total surfel area at every receiver (each surfel counted exactly once). */
     vstore3((float3)(completeness), gid, out);
 #else
-    vstore3(raster_integrate(rc, pixel_weight) * M_1_PI_F, gid, out);
+    vstore3(raster_integrate(rc, pixel_weight, G) * M_1_PI_F, gid, out);
 #endif
 }
 
@@ -237,12 +242,12 @@ inline void finish_receiver(const RASTER_SPACE raster_cube *rc,
 #define GATHER_ARGS                                                                           \
     const int first, const int count,                                                          \
     __global const float *receiver_position, /* 3 * R */                                       \
-    __global const float *receiver_normal,   /* 3 * R */                                       \
+    __global const float *receiver_normal,   /* 6 * R: shading, geometric normal */            \
     __global const pbgi_node *nodes,                                                           \
     __global const float *node_power,        /* K * 3 * PBGI_POWER_TERMS */                    \
     __global const pbgi_surfel *surfels,     /* tree order */                                  \
     __global const float *surfel_radiance,   /* 3 * S, tree order */                           \
-    __constant const float *pixel_weight,    /* 2 * NPIX: cos-weighted, then plain sr */       \
+    __constant const float *pixel_weight,    /* 5 * NPIX: cos-weighted, sr, directions */      \
     const float max_solid_angle, const float offset,                                           \
     __global float *out,                     /* 3 * count: E / pi */                           \
     __global int *counters_out,              /* COUNTERS * count, with PBGI_COUNTERS */        \
@@ -276,9 +281,10 @@ __kernel void gather(GATHER_ARGS)
 {
     int gid = get_global_id(0);
     bool active = gid < count;
-    float3 x = (float3)(0.0f), T = x, B = x, N = (float3)(0.0f, 0.0f, 1.0f);
+    float3 x = (float3)(0.0f), T = x, B = x, N = (float3)(0.0f, 0.0f, 1.0f), G = N;
     if (active)
-        receiver_frame(first + gid, receiver_position, receiver_normal, offset, &x, &T, &B, &N);
+        receiver_frame(first + gid, receiver_position, receiver_normal, offset, &x, &T, &B, &N,
+                       &G);
     raster_cube rc;
     raster_clear(&rc);
     int counters[COUNTERS] = {0, 0, 0, 0, 0, 0};
@@ -320,7 +326,7 @@ __kernel void gather(GATHER_ARGS)
     }
     UNION_END();
     if (active)
-        finish_receiver(&rc, completeness, counters, gid, pixel_weight, out, counters_out);
+        finish_receiver(&rc, completeness, counters, G, gid, pixel_weight, out, counters_out);
 }
 
 #endif
@@ -339,9 +345,10 @@ __kernel void gather_chunked_local(GATHER_ARGS,
     int lid = get_local_id(0);
     int lsize = get_local_size(0);
     bool active = gid < count;
-    float3 x = (float3)(0.0f), T = x, B = x, N = (float3)(0.0f, 0.0f, 1.0f);
+    float3 x = (float3)(0.0f), T = x, B = x, N = (float3)(0.0f, 0.0f, 1.0f), G = N;
     if (active)
-        receiver_frame(first + gid, receiver_position, receiver_normal, offset, &x, &T, &B, &N);
+        receiver_frame(first + gid, receiver_position, receiver_normal, offset, &x, &T, &B, &N,
+                       &G);
     raster_cube rc;
     raster_clear(&rc);
     int counters[COUNTERS] = {0, 0, 0, 0, 0, 0};
@@ -440,7 +447,7 @@ __kernel void gather_chunked_local(GATHER_ARGS,
     }
     UNION_END();
     if (active)
-        finish_receiver(&rc, completeness, counters, gid, pixel_weight, out, counters_out);
+        finish_receiver(&rc, completeness, counters, G, gid, pixel_weight, out, counters_out);
 }
 #endif
 
@@ -506,8 +513,8 @@ __kernel void gather_chunked_constant(
     int r = lo + get_global_id(0);
     if (r >= count || next_chunk[r] != c)
         return;
-    float3 x, T, B, N;
-    receiver_frame(first + r, receiver_position, receiver_normal, offset, &x, &T, &B, &N);
+    float3 x, T, B, N, G;
+    receiver_frame(first + r, receiver_position, receiver_normal, offset, &x, &T, &B, &N, &G);
     __global raster_cube *rc = cubes + r;
     bool drew = false;
     int counters[COUNTERS] = {0, 0, 0, 0, 0, 0};
@@ -604,12 +611,16 @@ __kernel void gather_chunked_constant(
 /* Ends a batch: E / pi from each receiver's cube (or the area sum in test mode), counters. */
 __kernel void constant_finish(const int count, const int stride,
                               __global const raster_cube *cubes,
+                              __global const float *receiver_position,
+                              __global const float *receiver_normal,
                               __constant const float *pixel_weight, __global float *out,
                               __global const int *counters_state, __global int *counters_out)
 {
     int r = get_global_id(0);
     if (r >= count)
         return;
+    float3 x, T, B, N, G;
+    receiver_frame(r, receiver_position, receiver_normal, 0.0f, &x, &T, &B, &N, &G);
 #if PBGI_COUNTERS
     for (int k = 0; k < COUNTERS; ++k)
         counters_out[COUNTERS * r + k] = counters_state[SIDX(k, r, COUNTERS + 1)];
@@ -617,7 +628,7 @@ __kernel void constant_finish(const int count, const int stride,
 #if PBGI_COMPLETENESS
     vstore3((float3)(cubes[r].front_z[0]), r, out);
 #else
-    vstore3(raster_integrate(cubes + r, pixel_weight) * M_1_PI_F, r, out);
+    vstore3(raster_integrate(cubes + r, pixel_weight, G) * M_1_PI_F, r, out);
 #endif
 }
 #endif

@@ -40,6 +40,9 @@
 #define CLAMP_FRONT 0
 #endif
 #define SUBS 2 /* subsamples per pixel edge for exactly drawn disks */
+#ifndef GEO_SAME_COS
+#define GEO_SAME_COS 0.99999f /* geometric normal this close to the shading one: no mask */
+#endif
 #ifndef DISK_SPREAD
 #define DISK_SPREAD 1.25f
 #endif
@@ -99,15 +102,23 @@ inline void raster_add(RASTER_SPACE raster_cube *rc,
     }
 }
 
-/* Sum over pixels of the composited radiance times the pixel's cosine-weighted solid angle. */
+/* Sum over pixels of the composited radiance times the pixel's cosine-weighted solid angle.
+ * pixel_weight holds NPIX cosine-weighted solid angles, NPIX solid angles, then the NPIX unit
+ * directions of the pixel centers (local frame). Pixels whose center lies below the plane of
+ * the geometric normal g (local frame) are dropped, as Cycles drops diffuse directions below
+ * the geometric surface: at a smooth-shaded edge the shading normal leans over the edge, but
+ * light arrives only from above the face itself. */
 inline float3 raster_integrate(const RASTER_SPACE raster_cube *rc,
-                               __constant const float *pixel_weight)
+                               __constant const float *pixel_weight, float3 g)
 {
     float3 e = (float3)(0.0f);
+    const bool masked = g.z < GEO_SAME_COS;
     for (int p = 0; p < NPIX; ++p) {
         float fc = rc->front_cov[p];
         float bc = rc->back_cov[p];
         if (fc <= 0.0f && bc <= 0.0f)
+            continue;
+        if (masked && dot(vload3(p, pixel_weight + 2 * NPIX), g) <= 0.0f)
             continue;
         float3 f = (float3)(rc->front_rgb[3 * p], rc->front_rgb[3 * p + 1], rc->front_rgb[3 * p + 2]);
         float3 b = (float3)(rc->back_rgb[3 * p], rc->back_rgb[3 * p + 1], rc->back_rgb[3 * p + 2]);

@@ -671,16 +671,25 @@ def extract_scene(scene, depsgraph, *,
 
 
 def _scene_origin(parts: list[_Part]) -> np.ndarray:
-    """Center of all finite triangle vertices (float64); positions are stored relative to it."""
+    """The area-weighted median of the triangle centroids, per axis (float64); positions are
+    stored relative to it. A median, not the center of the bounds: one stray object far away
+    must not move the origin off the scene, where float32 would blur the scene's geometry."""
     if not parts:
         return np.zeros(3)
-    lo = np.full(3, np.inf)
-    hi = np.full(3, -np.inf)
-    for part in parts:
-        used = part.world_co[np.unique(part.corner_vertex[part.tri_corners])]
-        lo = np.minimum(lo, used.min(0))
-        hi = np.maximum(hi, used.max(0))
-    return 0.5 * (lo + hi)
+    tri = np.concatenate([part.world_co[part.corner_vertex[part.tri_corners]]
+                          for part in parts])
+    tri = tri[np.all(np.isfinite(tri), axis=(1, 2))]
+    if tri.shape[0] == 0:
+        return np.zeros(3)
+    centroid = tri.mean(axis=1)
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    weight = area + 1e-30  # zero-area triangles still count when nothing has area
+    origin = np.empty(3)
+    for axis in range(3):
+        order = np.argsort(centroid[:, axis], kind="stable")
+        cum = np.cumsum(weight[order])
+        origin[axis] = centroid[order[np.searchsorted(cum, 0.5 * cum[-1])], axis]
+    return origin
 
 
 def _scene_arrays(parts: list[_Part], materials: _MaterialTable, light_parts: list[dict],

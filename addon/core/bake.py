@@ -5,14 +5,15 @@ Lambertian surface would reflect (Cycles' Diffuse bake convention):
 
 1. surfels cover the scene; the cluster tree is built over them once.
 2. direct light D at every surfel: lamps and world with shadow rays, plus emission seen directly
-   (a gather of the emitted radiance).
+   (a gather of the emitted radiance, once per flat leaf of the tree as the bounces below).
 3. bounces: B_1 = albedo * D, B_{k+1} = albedo * gather(B_k) at the surfels (one gather per flat
    leaf of the tree, shared by its surfels: bounced light is smooth); the tree's SH power sums
    are recomputed each time, the topology is not.
 4. one final gather at the receivers of the summed radiance (emission if the direct pass is on,
    plus B_1 + ... + B_n if the indirect pass is on: the gather is linear in radiance), plus the
    lamps and world at the receivers for the direct pass; the COLOR pass multiplies by albedo.
-5. enclosed receivers: a receiver whose rays nearly all meet the back of a surface first (the
+5. enclosed surfels and receivers: surfels inside closed shells emit nothing (their light cannot
+   leave the shell, but clusters that mix them with the outside would let it out); a receiver whose rays nearly all meet the back of a surface first (the
    floor under a box standing on it) sees no light, but the raster cube's coverage of that
    closed surface has small gaps that let the room leak in; its gathered light is scaled
    down to 0 as that fraction goes from ENCLOSED_FROM to 1 (`enclosure_scale`).
@@ -144,7 +145,7 @@ def bake(scene: SceneArrays, receivers: Receivers, settings: BakeSettings | None
     bounce_gathers = settings.bounces - 1 if settings.use_indirect else 0
     weights = {"surfels": 1, "tree": 1, "direct at surfels": 3 if settings.use_indirect else 0,
                "emission at surfels": 2, "bounces": 4 * bounce_gathers,
-               "gather at receivers": 4, "enclosure": 1,
+               "gather at receivers": 4, "enclosure": 1, "enclosed surfels": 1,
                "direct at receivers": 2 if settings.use_direct else 0}
     if runtime is not None or device not in (None, "", "AUTO"):
         rt = runtime or get_runtime(device)
@@ -187,10 +188,20 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
                         traversal=settings.traversal, reorder=settings.reorder)
     stages.finish()
 
-    def run_gather(pos, nrm, radiance) -> np.ndarray:
-        return gatherer.gather(pos, nrm, radiance, cancel=cancel, progress=stages.report)
-
     bvh = TriangleBVH.build(scene) if (settings.use_indirect or settings.use_direct) else None
+    # Surfels inside closed shells (the floor under a box, the inside of a box with a lamp in
+    # it) send no light out of them: their radiance is scaled like that of enclosed receivers,
+    # so a cluster that mixes them with the outside does not leak their light.
+    stages.start("enclosed surfels")
+    surfel_open = enclosure_scale(back_face_fraction(
+        rt, scene, surfels.position, surfels.normal, bvh=bvh, cancel=cancel,
+        max_open=ENCLOSURE_MAX_OPEN))[:, None]
+    stages.finish()
+
+    def run_gather(pos, nrm, radiance, geo=None) -> np.ndarray:
+        return gatherer.gather(pos, nrm, radiance * surfel_open, geometric_normal=geo,
+                               cancel=cancel, progress=stages.report)
+
     emission = surfels.emission.astype(np.float32)
     has_emission = bool(np.any(emission > 0))
     radiance_sum = np.zeros_like(emission)
@@ -199,15 +210,16 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
         direct_s = direct_light(rt, scene, surfels.position, surfels.normal, settings,
                                 bvh=bvh, cancel=cancel)
         stages.finish()
+        if has_emission or bounce_gathers:
+            # Light that bounces is smooth: gather once per flat leaf, not at every surfel.
+            point_pos, point_nrm, surfel_point = bounce_points(tree)
         if has_emission:
             stages.start("emission at surfels")
-            direct_s = direct_s + run_gather(surfels.position, surfels.normal, emission)
+            at_points = run_gather(point_pos, point_nrm, emission)
+            direct_s = direct_s + at_points[surfel_point]
             stages.finish()
         bounce = surfels.albedo * direct_s
         radiance_sum += bounce
-        if bounce_gathers:
-            # Bounced light is smooth: gather once per flat leaf, not at every surfel.
-            point_pos, point_nrm, surfel_point = bounce_points(tree)
         for _ in range(bounce_gathers):
             stages.start("bounces")
             at_points = run_gather(point_pos, point_nrm, bounce)
@@ -222,10 +234,12 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
     value = np.zeros((receivers.count, 3), np.float32)
     if np.any(final_radiance > 0):
         stages.start("gather at receivers")
-        gathered = run_gather(position, receivers.normal, final_radiance)
+        gathered = run_gather(position, receivers.normal, final_radiance,
+                              receivers.geometric_normal)
         stages.finish()
         stages.start("enclosure")
-        back = back_face_fraction(rt, scene, position, receivers.normal, bvh=bvh, cancel=cancel,
+        back = back_face_fraction(rt, scene, position, receivers.geometric_normal, bvh=bvh,
+                                  cancel=cancel,
                                   max_open=ENCLOSURE_MAX_OPEN)
         value += gathered * enclosure_scale(back)[:, None]
         stages.finish()

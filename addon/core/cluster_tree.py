@@ -29,11 +29,12 @@ import numpy as np
 
 from .kdtree import KdTopology, build_kd_topology, node_bounds, reduce_to_nodes
 from .records import NODE_DTYPE, SURFEL_DTYPE
+from .scene import robust_size
 from .sh import clamped_cosine_sh
 from .surfels import Surfels
 
 LEAF_SIZE = 8
-NORMAL_WEIGHT = 0.5  # normal-space extent per unit of scene diagonal, for the splits
+NORMAL_WEIGHT = 0.5  # normal-space extent per unit of scene size (robust_size), for the splits
 
 
 @dataclass(frozen=True)
@@ -81,8 +82,8 @@ def build_cluster_tree(surfels: Surfels, leaf_size: int = LEAF_SIZE) -> ClusterT
     # Split on normals too (seed: similarity of position and normal): clusters at a corner of
     # two walls would mix two lobes, which band-2 SH approximates poorly; flat clusters have
     # one lobe, which the area vector evaluates exactly.
-    lo, hi = surfels.position.min(axis=0), surfels.position.max(axis=0)
-    normal_weight = NORMAL_WEIGHT * float(np.linalg.norm(hi - lo))
+    normal_weight = NORMAL_WEIGHT * robust_size(surfels.position,
+                                                float(surfels.area.sum(dtype=np.float64)))
     topo = build_kd_topology(np.concatenate(
         [surfels.position, normal_weight * surfels.normal], axis=1), leaf_size)
     order = topo.order

@@ -42,6 +42,7 @@ from .scene import (
     LIGHT_SUN,
     Lights,
     SceneArrays,
+    robust_size,
 )
 from .settings import BakeSettings
 
@@ -119,18 +120,19 @@ def kernel_defines() -> dict[str, object]:
 
 
 def shadow_epsilon(scene: SceneArrays, position: np.ndarray) -> float:
-    """Offset of shadow-ray origins along the normal: 1e-4 of the scene's diagonal (points
-    included), plus a few float32 ulps of the largest coordinate for scenes far from the origin.
-    """
+    """Offset of shadow-ray origins along the normal: 1e-4 of the scene's size
+    (`robust_size`: a stray object far away must not make the offset as large as the objects,
+    whose shadows would vanish), plus a few float32 ulps of the largest coordinate for scenes
+    far from the origin."""
     corners = [np.asarray(position, np.float64).reshape(-1, 3)]
     if scene.triangle_count:
         corners.append(np.array(scene.bounds(), np.float64))
     pts = np.concatenate(corners)
     if pts.shape[0] == 0:
         return 1e-7
-    diag = float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0)))
+    area = float(scene.triangle_area().sum()) if scene.triangle_count else 0.0
     far = float(np.abs(pts).max())
-    return max(1e-4 * diag + 8.0 * far * 2.0**-23, 1e-7)
+    return max(1e-4 * robust_size(pts, area) + 8.0 * far * 2.0**-23, 1e-7)
 
 
 def _check_points(position, normal) -> tuple[np.ndarray, np.ndarray]:

@@ -35,6 +35,7 @@ ERROR_STACK_OVERFLOW = 1
 ERROR_PENDING_OVERFLOW = 2
 POWER_FLOATS = 36  # per node: 3 channels x (9 SH coefficients + power vector), records.h
 INT_MAX = 2**31 - 1
+GEO_SAME_COS = 0.99999  # raster.h: a geometric normal this close to the shading one: no mask
 BATCH_CAP = 1 << 18  # receivers per launch at most: cancel and progress stay responsive
 TOO_BIG_FIX = ("Lower the surfel budget (Quality > Surfel Budget, BakeSettings.surfel_budget) "
                "or use a device with more memory.")
@@ -85,6 +86,33 @@ def pixel_weights(res: int) -> np.ndarray:
     top = _rect(_top_cos_integral, a0, a1, b0, b1)
     side = _rect(_side_cos_integral, a0, a1, b0, b1)
     return np.where(face == 0, top, side)
+
+
+def pixel_directions(res: int) -> np.ndarray:
+    """Unit direction of each raster-cube pixel's center in the receiver's local frame
+    (x along T, y along B, z along N), float64 (3 res^2, 3)."""
+    face, a0, a1, b0, b1 = pixel_bounds(res)
+    a, b = 0.5 * (a0 + a1), 0.5 * (b0 + b1)
+    one = np.ones_like(a)
+    d = np.select([face[:, None] == k for k in range(5)],
+                  [np.column_stack(c) for c in ((a, b, one), (one, a, b), (-one, a, b),
+                                                (a, one, b), (a, -one, b))])
+    return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+def pixel_table(res: int) -> np.ndarray:
+    """What the kernels read as `pixel_weight`: the cosine-weighted solid angles, the solid
+    angles, then the center directions (x, y, z per pixel). float32 (5 * 3 res^2,)."""
+    return np.concatenate([pixel_weights(res), pixel_solid_angles(res),
+                           pixel_directions(res).ravel()]).astype(np.float32)
+
+
+def receiver_normals(normal: np.ndarray, geometric_normal: np.ndarray | None) -> np.ndarray:
+    """The kernels' `receiver_normal` rows: shading normal, then geometric normal (the shading
+    normal again when None), per receiver. float32 (N, 6)."""
+    n = np.asarray(normal, np.float32).reshape(-1, 3)
+    g = n if geometric_normal is None else np.asarray(geometric_normal, np.float32)
+    return np.ascontiguousarray(np.concatenate([n, g.reshape(-1, 3)], axis=1))
 
 
 def pixel_solid_angles(res: int) -> np.ndarray:
@@ -162,6 +190,7 @@ class Gatherer:
         extra = int(pending_size) if traversal == "chunked_local" else 0
         self.stack_size = int(stack_size or max(16, 2 * tree.depth + 4) + extra)
         defines = {"RES": self.res, "STACK_SIZE": self.stack_size,
+                   "GEO_SAME_COS": f"{GEO_SAME_COS}f",
                    "PBGI_COUNTERS": int(self.counters)}
         if completeness_test:  # kernel test mode: sum of reached areas instead of light
             defines["PBGI_COMPLETENESS"] = 1
@@ -176,8 +205,7 @@ class Gatherer:
             defines.update(CHUNK_MAX=max(1, self.layout.max_chunk_nodes),
                            PENDING_SIZE=int(pending_size),
                            CHUNK_ORDER_SWEEP=int(chunk_order == "sweep"))
-        weights = np.concatenate([pixel_weights(self.res),
-                                  pixel_solid_angles(self.res)]).astype(np.float32)
+        weights = pixel_table(self.res)
         resident = self._resident_bytes(weights.nbytes)
         if traversal == "chunked_constant":  # checks and allocates its own records
             self._init_constant(defines, chunk_size, batch_size, resident)
@@ -220,7 +248,7 @@ class Gatherer:
 
     def _receiver_bytes(self) -> list[int]:
         """Device bytes per receiver of a batch, per buffer (stack and chunked_local)."""
-        return [12, 12, 12] + ([4 * len(COUNTER_NAMES)] if self.counters else [])
+        return [12, 24, 12] + ([4 * len(COUNTER_NAMES)] if self.counters else [])
 
     def _check_fits(self, resident: dict[str, int], headroom: int) -> None:
         """DeviceError (a PbgiError) before anything is allocated when the tree's records do
@@ -238,13 +266,16 @@ class Gatherer:
         return min(want, fit)
 
     def gather(self, position: np.ndarray, normal: np.ndarray, surfel_radiance: np.ndarray, *,
+               geometric_normal: np.ndarray | None = None,
                cancel: Callable[[], bool] | None = None,
                progress: Callable[[float], None] | None = None) -> np.ndarray:
         """E / pi at each point (float32 (N, 3)) from surfels of radiance `surfel_radiance`.
 
-        `position`, `normal`: float (N, 3) world space; `surfel_radiance`: float (S, 3) in
-        surfel order (the tree permutes it). With `counters`, `last_counters` holds int32
-        (N, 6) per point (COUNTER_NAMES), in the points' order.
+        `position`, `normal`: float (N, 3) world space; `geometric_normal`: optional float
+        (N, 3), the unit normal of each point's face: light from below that plane is dropped
+        (None: the shading normal). `surfel_radiance`: float (S, 3) in surfel order (the tree
+        permutes it). With `counters`, `last_counters` holds int32 (N, 6) per point
+        (COUNTER_NAMES), in the points' order.
         """
         rt = self.rt
         n = int(position.shape[0])
@@ -267,16 +298,17 @@ class Gatherer:
             np.asarray(surfel_radiance, np.float32)[self.tree.surfel_order])
         radiance_buf = rt.to_device(radiance_tree)
         pos32 = np.asarray(position, np.float32)
-        nrm32 = np.asarray(normal, np.float32)
+        nrm32 = receiver_normals(normal, geometric_normal)
         if self.traversal == "chunked_constant":
-            return self._gather_constant(position, normal, pos32, nrm32, surfel_radiance, order,
-                                         power, radiance_buf, cancel, progress)
+            return self._gather_constant(position, normal, geometric_normal, pos32, nrm32,
+                                         surfel_radiance, order, power, radiance_buf, cancel,
+                                         progress)
         power_buf = rt.to_device(power)
         error = np.zeros(1, np.int32)
         error_buf = rt.to_device(error)
         # Receivers go up a batch at a time into buffers of `batch` receivers (first = 0).
         batch = self._batch_capacity(n, self._receiver_bytes())
-        pos_buf, nrm_buf = rt.empty(batch * 12), rt.empty(batch * 12)
+        pos_buf, nrm_buf = rt.empty(batch * 12), rt.empty(batch * 24)
         out_buf = rt.empty(batch * 3 * 4)
         ncounters = len(COUNTER_NAMES)
         counters_buf = rt.empty(batch * ncounters * 4 if self.counters else 4)
@@ -325,7 +357,8 @@ class Gatherer:
             if self._fallback is None:
                 self._fallback = Gatherer(self.rt, self.tree, traversal="stack",
                                           **self._options)
-            result = self._fallback.gather(position, normal, surfel_radiance, cancel=cancel)
+            result = self._fallback.gather(position, normal, surfel_radiance,
+                                           geometric_normal=geometric_normal, cancel=cancel)
             self.last_counters = self._fallback.last_counters
             return result
         out[order] = result
@@ -366,7 +399,7 @@ class Gatherer:
         # eighth on CPUs, whose memory is the host's) next to the resident records.
         cube_bytes = 40 * 3 * self.res * self.res
         ls = self.local_size
-        per_receiver = [cube_bytes, 4 * self.pending_size, 4, 4, 12, 12, 12]
+        per_receiver = [cube_bytes, 4 * self.pending_size, 4, 4, 12, 12, 24]
         if self.counters:
             per_receiver += [4 * (len(COUNTER_NAMES) + 1), 4 * len(COUNTER_NAMES),
                              -(-(UNION_BITS // 8) // ls)]
@@ -414,12 +447,13 @@ class Gatherer:
                                         else 4),
                 counters_out=rt.empty(cap * 4 * len(COUNTER_NAMES) if self.counters else 4),
                 union=rt.empty(groups * (UNION_BITS // 8) if self.counters else 4),
-                pos=rt.empty(cap * 12), nrm=rt.empty(cap * 12))
+                pos=rt.empty(cap * 12), nrm=rt.empty(cap * 24))
             self._state_capacity = cap
         return self._state
 
-    def _gather_constant(self, position, normal, pos32, nrm32, surfel_radiance, order, power,
-                         radiance_buf, cancel, progress) -> np.ndarray:
+    def _gather_constant(self, position, normal, geometric_normal, pos32, nrm32,
+                         surfel_radiance, order, power, radiance_buf, cancel,
+                         progress) -> np.ndarray:
         """Batches of receivers, each swept over the chunks it needs, one launch per chunk;
         each batch's positions and normals go up into the state's `pos` / `nrm` buffers."""
         rt, queue = self.rt, self.rt.queue
@@ -493,8 +527,8 @@ class Gatherer:
                         cl.enqueue_nd_range_kernel(queue, k, (size,), (ls,))
                         launches += 1
                 self._finish_kernel(queue, (rounded,), (ls,), np.int32(count), np.int32(stride),
-                                    st["cube"], self.weights_buf, st["out"],
-                                    st["counters_state"], st["counters_out"])
+                                    st["cube"], st["pos"], st["nrm"], self.weights_buf,
+                                    st["out"], st["counters_state"], st["counters_out"])
                 cl.enqueue_copy(queue, result[done:done + count], st["out"])
                 if counters is not None:
                     cl.enqueue_copy(queue, counters[done:done + count], st["counters_out"])
@@ -528,8 +562,9 @@ class Gatherer:
                 self._fallback = Gatherer(self.rt, self.tree, traversal="stack",
                                           **self._options)
             pts = order[redo]
-            result[redo] = self._fallback.gather(position[pts], normal[pts], surfel_radiance,
-                                                 cancel=cancel)
+            result[redo] = self._fallback.gather(
+                position[pts], normal[pts], surfel_radiance, cancel=cancel,
+                geometric_normal=None if geometric_normal is None else geometric_normal[pts])
             if counters is not None:
                 counters[redo] = self._fallback.last_counters
         out = np.empty((n, 3), np.float32)

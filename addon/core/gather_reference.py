@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from .cluster_tree import ClusterTree
-from .gather import pixel_solid_angles, pixel_weights
+from .gather import GEO_SAME_COS, pixel_directions, pixel_solid_angles, pixel_weights
 from .sh import eval_lobe_corrected, eval_two_sided
 
 DEPTH_TOL = 0.02
@@ -71,8 +71,11 @@ class RasterCube:
             self.front_cov[p] = cov
             self.front_rgb[p] = cov * col
 
-    def integrate(self, weights: np.ndarray) -> np.ndarray:
+    def integrate(self, weights: np.ndarray, geometric: np.ndarray | None = None) -> np.ndarray:
+        """Cosine-weighted sum; pixels below the plane of `geometric` (local frame) dropped."""
         fc, bc = self.front_cov, self.back_cov
+        if geometric is not None and geometric[2] < GEO_SAME_COS:
+            weights = np.where(pixel_directions(self.res) @ geometric > 0, weights, 0.0)
         back_visible = np.minimum(bc, np.maximum(0.0, 1.0 - fc))
         scale = np.where(bc > 0, back_visible / np.where(bc > 0, bc, 1), 0.0)
         pix = self.front_rgb + self.back_rgb * scale[:, None]
@@ -185,7 +188,8 @@ def _exact_hit(is_triangle: bool, w: np.ndarray, a: np.ndarray, e1: np.ndarray,
 
 def gather_reference(tree: ClusterTree, position: np.ndarray, normal: np.ndarray,
                      surfel_radiance: np.ndarray, *, res: int = 8, max_solid_angle: float = 0.03,
-                     offset: float = 1e-4) -> np.ndarray:
+                     offset: float = 1e-4, geometric_normal: np.ndarray | None = None
+                     ) -> np.ndarray:
     """E / pi at each point, float64 (N, 3); arguments as `Gatherer.gather`."""
     nodes, surfels = tree.nodes, tree.surfels
     power = tree.node_power(surfel_radiance).astype(np.float64)
@@ -193,6 +197,7 @@ def gather_reference(tree: ClusterTree, position: np.ndarray, normal: np.ndarray
     weights = pixel_weights(res)
     near_omega = 2 * (2.0 / res) ** 2
     out = np.zeros((len(position), 3))
+    geo = np.asarray(normal if geometric_normal is None else geometric_normal, np.float64)
     for r_i, (x0, n0) in enumerate(zip(np.asarray(position, np.float64),
                                        np.asarray(normal, np.float64))):
         nn = n0 / np.linalg.norm(n0)
@@ -232,7 +237,7 @@ def gather_reference(tree: ClusterTree, position: np.ndarray, normal: np.ndarray
                 continue
             for s in range(int(nd["surfel_begin"]), int(nd["surfel_begin"] + nd["surfel_count"])):
                 _draw_surfel(rc, surfels[s], radiance[s], x, frame, nn, near_omega)
-        out[r_i] = rc.integrate(weights) / np.pi
+        out[r_i] = rc.integrate(weights, frame @ geo[r_i]) / np.pi
     return out
 
 

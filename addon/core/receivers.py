@@ -52,7 +52,13 @@ def vertex_receivers(vertex_position, corner_vertex, corner_normal, corner_albed
         return VertexReceivers(empty, np.zeros(0, np.int32))
     qn = np.round(cn / normal_tolerance).astype(np.int64)
     qa = np.round(ca * 4096).astype(np.int64)
-    key = np.column_stack([cv, qn, qa])
+    geo = None
+    if corner_face_normal is not None:
+        fn = _as("corner_face_normal", corner_face_normal, np.float64, (cv.shape[0], 3))
+        geo = geometric_normals(cn, fn)
+    qg = np.zeros((cv.shape[0], 3), np.int64) if geo is None else np.round(
+        geo / GEO_TOLERANCE).astype(np.int64)
+    key = np.column_stack([cv, qn, qa, qg])
     _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
     inverse = inverse.reshape(-1)
     # Average the normals of the corners that merged, so the result does not depend on order.
@@ -67,10 +73,28 @@ def vertex_receivers(vertex_position, corner_vertex, corner_normal, corner_albed
         np.add.at(toward, inverse, fc - vp[cv].astype(np.float64))
         inset = toward / np.bincount(inverse, minlength=first.shape[0])[:, None]
         if corner_face_normal is not None:
-            fn = _as("corner_face_normal", corner_face_normal, np.float64, (cv.shape[0], 3))
             inset = lift_above_faces(inset, normal, fn, inverse)
-    rec = Receivers(position=vp[cv[first]], normal=normal, albedo=ca[first], inset=inset)
+    rec = Receivers(position=vp[cv[first]], normal=normal, albedo=ca[first], inset=inset,
+                    geometric_normal=None if geo is None else geo[first])
     return VertexReceivers(rec, inverse.astype(np.int32))
+
+
+GEO_SPLIT_COS = float(np.cos(np.radians(20.0)))
+"""A corner whose face normal is more than 20 degrees from its shading normal keeps it as its
+geometric normal (a smooth-shaded box edge: the corners of the top and of the side differ, as
+in Cycles); closer ones use the shading normal, so curved smooth meshes still share one
+receiver per vertex."""
+GEO_TOLERANCE = 1e-3
+
+
+def geometric_normals(corner_normal: np.ndarray, corner_face_normal: np.ndarray) -> np.ndarray:
+    """Per corner, the normal whose plane bounds the light it receives: the face normal where
+    it differs from the shading normal by more than GEO_SPLIT_COS, else the shading normal.
+    float32 (C, 3)."""
+    cn = np.asarray(corner_normal, np.float64)
+    fn = np.asarray(corner_face_normal, np.float64)
+    apart = np.einsum("ij,ij->i", cn, fn) < GEO_SPLIT_COS
+    return np.where(apart[:, None], fn, cn).astype(np.float32)
 
 
 LIFT_MARGIN = 1e-3
@@ -80,21 +104,21 @@ LIFT_MARGIN = 1e-3
 def lift_above_faces(inset: np.ndarray, normal: np.ndarray, corner_face_normal: np.ndarray,
                      corner_receiver: np.ndarray) -> np.ndarray:
     """`inset` (R, 3) plus the least multiple of `normal` (R, 3) that puts the moved point
-    above the plane of each of the receiver's faces. Every face of a corner contains the
-    vertex, so a displacement d is above face f when n_f . d >= 0; the lift is
-    max_f(-n_f . inset / n_f . normal) (faces seen edge-on from the normal are skipped), which
-    scales with the inset, so any fraction of the lifted inset stays above too. float64."""
+    above the plane of each of the receiver's faces (`corner_receiver` (C,): the receiver of
+    each corner). Every face of a corner contains the vertex, so a displacement d is above
+    face f when n_f . d >= 0; the lift is max_f(-n_f . inset / n_f . normal) (faces seen
+    edge-on from the normal are skipped), which scales with the inset, so any fraction of the
+    lifted inset stays above too. float64."""
     fn = np.asarray(corner_face_normal, np.float64)
-    d = inset[corner_receiver]
-    n = np.asarray(normal, np.float64)[corner_receiver]
-    facing = np.einsum("ij,ij->i", fn, n)
-    below = -np.einsum("ij,ij->i", fn, d)
+    n = np.asarray(normal, np.float64)
+    facing = np.einsum("ij,ij->i", fn, n[corner_receiver])
+    below = -np.einsum("ij,ij->i", fn, inset[corner_receiver])
     need = np.where(facing > 1e-3, below / np.maximum(facing, 1e-3), 0.0)
     lift = np.zeros(inset.shape[0])
     np.maximum.at(lift, corner_receiver, need)
     length = np.linalg.norm(inset, axis=1)
     lift = np.where(lift > 0, lift + LIFT_MARGIN * length, 0.0)
-    return inset + lift[:, None] * np.asarray(normal, np.float64)
+    return inset + lift[:, None] * n
 
 
 def point_domain_mean(corner_values, corner_vertex, vertex_count: int) -> np.ndarray:

@@ -286,6 +286,17 @@ class SceneArrays:
                 albedo_maps=AlbedoMaps.load_arrays(f))
 
 
+def robust_size(points: np.ndarray, total_area: float) -> float:
+    """A length for the scene's scale: the diagonal of `points`' bounding box, but no more
+    than the square root of the surface area, so one stray object far away (a forgotten
+    triangle 10 km off) does not turn offsets and weights derived from it into kilometres."""
+    pts = np.asarray(points, np.float64).reshape(-1, 3)
+    if pts.shape[0] == 0:
+        return 0.0
+    diag = float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0)))
+    return min(diag, float(np.sqrt(total_area))) if total_area > 0 else diag
+
+
 @dataclass(frozen=True)
 class Receivers:
     """Shading points where the bake result is wanted (user order).
@@ -297,12 +308,16 @@ class Receivers:
       belongs to (vertex receivers). The bake moves each receiver a little along it, so a
       vertex on an edge does not lie in the plane of the neighboring wall (which it would see
       exactly edge-on). Zero = stay.
+    - `geometric_normal`: float32 (R, 3), optional: unit normal of the face the point lies on
+      (None: the shading normal). Light from below that plane does not count, as in Cycles:
+      at a smooth-shaded edge the shading normal leans over the edge.
     """
 
     position: np.ndarray
     normal: np.ndarray
     albedo: np.ndarray
     inset: np.ndarray | None = None
+    geometric_normal: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         p = _as("Receivers.position", self.position, np.float32, (-1, 3))
@@ -318,6 +333,10 @@ class Receivers:
             "Receivers.inset", self.inset, np.float32, (p.shape[0], 3))
         _finite("Receivers.inset", inset)
         object.__setattr__(self, "inset", inset)
+        geo = n.copy() if self.geometric_normal is None else _as(
+            "Receivers.geometric_normal", self.geometric_normal, np.float32, (p.shape[0], 3))
+        _finite("Receivers.geometric_normal", geo)
+        object.__setattr__(self, "geometric_normal", geo)
 
     @property
     def count(self) -> int:
@@ -330,4 +349,4 @@ class Receivers:
             z = np.zeros((0, 3), np.float32)
             return cls(z, z, z)
         return cls(**{k: np.concatenate([getattr(p, k) for p in parts])
-                      for k in ("position", "normal", "albedo", "inset")})
+                      for k in ("position", "normal", "albedo", "inset", "geometric_normal")})

@@ -30,6 +30,7 @@ from readback import attribute_rgba  # noqa: E402
 
 import addon  # noqa: E402
 from addon.blender import properties  # noqa: E402
+from addon.blender.compare import corner_positions  # noqa: E402
 from addon.core.compare import Comparison, compare  # noqa: E402
 
 PASS_SETTINGS = {"DIRECT": "use_pass_direct", "INDIRECT": "use_pass_indirect",
@@ -89,6 +90,7 @@ def evaluate(name: str, **overrides) -> tuple[Comparison, Comparison, float, flo
     the reference's noise floor, seconds)."""
     ref = refdata.load(name)
     objects = suite.BUILDERS[ref.meta["builder"]]()
+    check_corners(objects, ref)
     values, seconds = pbgi_bake(objects, **{**reference_settings(ref), **overrides})
     reference = {o: ref.mean(o) for o in ref.objects}
     positions = {o: ref.positions(o) for o in ref.objects}
@@ -96,6 +98,19 @@ def evaluate(name: str, **overrides) -> tuple[Comparison, Comparison, float, flo
     point = compare(point_domain({o: values[o] for o in ref.objects}, ref),
                     point_domain(reference, ref), positions)
     return corner, point, refdata.noise_floor(ref), seconds
+
+
+def check_corners(objects, ref: refdata.Reference) -> None:
+    """The rebuilt scene has the reference's corners, in its order (AssertionError naming the
+    object otherwise: a builder changed, or is not deterministic)."""
+    bpy.context.view_layer.update()
+    by_name = {o.name: o for o in objects}
+    for name in ref.objects:
+        here = corner_positions(by_name[name])
+        there = ref.positions(name)
+        assert here.shape == there.shape and np.allclose(here, there, atol=1e-4), (
+            f"{ref.name}: the corners of {name} differ from the reference's; re-render it "
+            f"(tests/reference/render_cycles.py {ref.name} --force)")
 
 
 def _value(text: str):

@@ -1,0 +1,116 @@
+"""The accuracy suite against its committed Cycles references, end to end through
+`bpy.ops.pbgi.bake()` at default settings (the reference's passes and bounces), plus the
+closed cases that need no reference: a lamp sealed in a box, a stray far object.
+
+Each reference has a guard (`GUARD`): the error measured when it was last improved plus a
+margin, so a change that makes a scene worse fails here; the issue's goal (5% relative RMSE)
+is printed beside it. Print the table with
+
+    .venv/bin/python -m pytest tests/blender/test_suite_vs_cycles.py -q -s
+"""
+
+from __future__ import annotations
+
+import math
+
+import bpy  # noqa: I001
+import numpy as np
+import pytest
+
+import scenes
+import suite
+from addon.blender.compare import corner_positions
+import suite_eval
+
+refdata = suite_eval.refdata  # tests/reference, put on sys.path by suite_eval
+
+GOAL = 0.05  # relative RMSE every suite scene should reach at default settings (issue 10)
+# Guards: measured relative RMSE (corner domain) at the commit that set them, plus a margin.
+GUARD = {
+    "hard_indirect_b1": 0.10,
+    "hard_direct": 0.025,
+    "hard_combined_b8": 0.07,
+    "interior_indirect_b8": 0.19,
+    "interior_combined_b8": 0.19,
+    "enclosed_indirect_b8": 0.06,
+}
+ROWS: list[str] = []
+
+
+@pytest.fixture(scope="module", autouse=True)
+def table(pbgi_registered):
+    yield
+    if ROWS:
+        print("\npbgi vs Cycles, accuracy suite (default settings)\n" + "\n".join(ROWS))
+
+
+def test_guards_cover_the_suite():
+    """Every suite reference has a guard and a committed reference."""
+    assert set(GUARD) == set(suite.SUITE)
+    assert set(suite.SUITE) <= set(refdata.available())
+
+
+@pytest.mark.parametrize("name", list(suite.SUITE))
+def test_suite_reference(name):
+    """Relative RMSE over all corners within the guard; the per-object table (with the worst
+    corners and where they are) is printed when it fails."""
+    corner, point, floor, seconds = suite_eval.evaluate(name)
+    ROWS.append(f"{name:24s} corner {corner.rel_rmse:7.2%}  point {point.rel_rmse:7.2%}  "
+                f"guard {GUARD[name]:.0%}  goal {GOAL:.0%}  noise floor {floor:.2%}  "
+                f"{seconds:.1f} s")
+    assert corner.rel_rmse <= GUARD[name], f"{name}:\n{corner.table()}"
+    assert point.rel_rmse <= GUARD[name], f"{name} (POINT domain):\n{point.table()}"
+
+
+def _room_with_box(lamp_inside: bool):
+    """A closed 4 x 4 x 2.5 m room of thin walls and a closed 0.6 m box on its floor; a point
+    light inside the box (sealed) or beside it (open)."""
+    scenes.reset_session()
+    white = scenes.diffuse_material("White", (0.8, 0.8, 0.8))
+    walls = suite.thin_walls_room((4.0, 4.0, 2.5), {name: white for name in (
+        "Floor", "Ceiling", "BackWall", "FrontWall", "LeftWall", "RightWall")}, quads=8)
+    suite.boxes_object("Box", [((1.7, 1.7, 0.0), (2.3, 2.3, 0.6))], white, 0.1)
+    where = (2.0, 2.0, 0.3) if lamp_inside else (1.0, 2.0, 0.3)
+    scenes.add_light("POINT", name="Lamp", location=where, energy=100.0, shadow_soft_size=0.0)
+    return walls
+
+
+def test_sealed_lamp_lights_nothing_outside():
+    """A lamp inside a closed box gives the room (outside the box: the floor under the box is
+    inside it, and lit) less than 1% of what the same lamp gives it in the open, direct and
+    2-bounce indirect light together (Cycles: exactly 0)."""
+    both = {}
+    for inside in (False, True):
+        walls = _room_with_box(inside)
+        values, _ = suite_eval.pbgi_bake(walls, use_pass_direct=True, use_pass_indirect=True,
+                                         bounces=2)
+        bpy.context.view_layer.update()
+        outside = []
+        for obj in walls:
+            p = corner_positions(obj)
+            under = np.all((p[:, :2] > 1.7 - 1e-3) & (p[:, :2] < 2.3 + 1e-3), axis=1)
+            outside.append(values[obj.name][~under])
+        both[inside] = np.concatenate(outside).mean()
+    ROWS.append(f"sealed lamp: room {both[True]:.5f} vs open {both[False]:.4f} "
+                f"({both[True] / both[False]:.3%}, limit 1%)")
+    assert both[True] <= 0.01 * both[False]
+
+
+def test_stray_object_far_away_changes_nothing():
+    """One triangle 10 km away (a forgotten object) bakes the hard-surface room as the same
+    triangle 20 m away does, within 1% relative RMSE: distance alone (float precision, offsets
+    and weights from the scene's extent) changes nothing. (Adding any object changes the
+    surfel size a little, which moves pbgi's own result by about 2-3% per corner; that part
+    is pbgi's discretization, measured by the suite, not the stray object's distance.)"""
+    objects = suite.hard_surface()
+    material = bpy.data.materials["White"]
+    stray = scenes.mesh_object("Stray", [(0.0, 0.0, 0.0), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0)],
+                               [(0, 1, 2)], material, location=(20.0, 0.0, 0.0))
+    near, _ = suite_eval.pbgi_bake(objects)
+    stray.location = (1e4, 0.0, 0.0)
+    far, _ = suite_eval.pbgi_bake(objects)
+    a = np.concatenate([near[o.name] for o in objects])
+    b = np.concatenate([far[o.name] for o in objects])
+    change = float(np.linalg.norm(b - a) / np.linalg.norm(a))
+    ROWS.append(f"stray triangle 10 km away vs 20 m away: change {change:.3%} (limit 1%)")
+    assert math.isfinite(change) and change <= 0.01
