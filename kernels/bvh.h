@@ -124,7 +124,8 @@ static inline int bvh_trace(float3 org, float3 dir, float tmax, int any_hit,
                     if (any_hit)
                         return 1;
                     best = t;
-                    facing = det > 0.0f ? 1 : -1;
+                    /* v0.w: TWO_SIDED (bvh.py), a back that counts as a front */
+                    facing = (det > 0.0f || tris[3 * (first + k)].w > 0.0f) ? 1 : -1;
                 }
             }
         } else {

@@ -3,7 +3,8 @@
 Pipeline (ALGORITHM.md sections 1-7), every quantity expressed as E / pi, the radiance a white
 Lambertian surface would reflect (Cycles' Diffuse bake convention):
 
-1. surfels cover the scene; the cluster tree is built over them once.
+1. surfels cover the scene (emissive ones twice, once facing backward: Cycles' emission shines
+   from both sides of a face); the cluster tree is built over them once.
 2. direct light D at every surfel: lamps and world with shadow rays, plus emission seen directly
    (a gather of the emitted radiance, once per flat leaf of the tree as the bounces below).
 3. bounces: B_1 = albedo * D, B_{k+1} = albedo * gather(B_k) at the surfels (one gather per flat
@@ -35,7 +36,7 @@ from .errors import BakeCancelled, DeviceError, PbgiError
 from .gather import Gatherer
 from .scene import Receivers, SceneArrays
 from .settings import BakeSettings
-from .surfels import make_surfels, target_surfel_area
+from .surfels import make_surfels, target_surfel_area, with_back_emission
 
 ProgressFn = Callable[[str, float], None]
 CancelFn = Callable[[], bool]
@@ -174,7 +175,7 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
              bounce_gathers: int) -> BakeResult:
     """The bake on one device (see the module docstring)."""
     stages.start("surfels")
-    surfels = make_surfels(scene, settings)
+    surfels = with_back_emission(make_surfels(scene, settings))
     stages.finish()
     if surfels.count == 0:
         raise PbgiError("Nothing to bake: the scene has no faces with area. Add mesh objects "

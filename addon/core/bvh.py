@@ -38,13 +38,24 @@ BVH_NODE_DTYPE = np.dtype(
 assert BVH_NODE_DTYPE.itemsize == 32
 
 
+TWO_SIDED = 1.0
+"""Value of a triangle row's v0.w that makes its back count as a front (bvh.h)."""
+
+
+def two_sided_triangles(scene: SceneArrays) -> np.ndarray:
+    """bool (T,): emissive triangles, which face both ways for the closest-hit query."""
+    return np.any(scene.material_emission[scene.triangle_material] > 0, axis=1)
+
+
 @dataclass(frozen=True)
 class TriangleBVH:
     """Shadow-ray acceleration structure over a scene's triangles.
 
     - `nodes`: BVH_NODE_DTYPE (K,), level order, root = 0; K = 0 for a scene without triangles.
-    - `triangles`: float32 (T, 3, 4), tree order: rows v0, e1 = v1 - v0, e2 = v2 - v0 (xyz; w = 0
-      pads each row to 16 bytes for aligned `float4` loads).
+    - `triangles`: float32 (T, 3, 4), tree order: rows v0, e1 = v1 - v0, e2 = v2 - v0 (xyz; w pads
+      each row to 16 bytes for aligned `float4` loads). Row v0's w is TWO_SIDED (1) for a
+      triangle whose back counts as a front for the closest-hit query (emissive triangles:
+      Cycles' emission shines from both sides, so their back is no closed shell's inside).
     - `triangle_order`: int64 (T,), tree order -> scene triangle index.
     - `depth`: int, number of levels (root alone = 1); the traversal stack needs fewer entries.
     """
@@ -85,4 +96,5 @@ class TriangleBVH:
         tv64 = tv.astype(np.float64)
         tris[:, 1, :3] = tv64[:, 1] - tv64[:, 0]
         tris[:, 2, :3] = tv64[:, 2] - tv64[:, 0]
+        tris[:, 0, 3] = np.where(two_sided_triangles(scene)[topo.order], TWO_SIDED, 0.0)
         return cls(nodes, tris, topo.order.astype(np.int64), int(topo.node_level.max()) + 1)

@@ -31,7 +31,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from .bvh import PBGI_ERROR_BVH_STACK, TriangleBVH
+from .bvh import PBGI_ERROR_BVH_STACK, TriangleBVH, two_sided_triangles
 from .cl_runtime import cl
 from .errors import BakeCancelled, PbgiError
 from .scene import (
@@ -400,9 +400,11 @@ def _occluded(org: np.ndarray, direction: np.ndarray, tmax: np.ndarray,
     return hit
 
 
-def _first_facing(org: np.ndarray, direction: np.ndarray, tris: np.ndarray) -> np.ndarray:
+def _first_facing(org: np.ndarray, direction: np.ndarray, tris: np.ndarray,
+                  two_sided: np.ndarray) -> np.ndarray:
     """int (R,): 1 / -1 when the nearest triangle along org + t dir, 0 < t < RAY_FAR, is met on
-    its front / back, 0 for no hit (the twin of bvh_first_facing)."""
+    its front / back (a `two_sided` triangle, bool (T,), always on its front), 0 for no hit
+    (the twin of bvh_first_facing)."""
     out = np.zeros(org.shape[0], np.int64)
     if tris.shape[0] == 0:
         return out
@@ -411,7 +413,8 @@ def _first_facing(org: np.ndarray, direction: np.ndarray, tris: np.ndarray) -> n
         nearest = np.argmin(t, axis=1)
         rows = np.arange(t.shape[0])
         hit = np.isfinite(t[rows, nearest])
-        out[s:s + t.shape[0]] = np.where(hit, np.where(det[rows, nearest] > 0, 1, -1), 0)
+        front = (det[rows, nearest] > 0) | two_sided[nearest]
+        out[s:s + t.shape[0]] = np.where(hit, np.where(front, 1, -1), 0)
     return out
 
 
@@ -430,7 +433,8 @@ def back_face_fraction_reference(scene: SceneArrays, position, normal,
     z = np.sqrt(np.maximum(1.0 - np.sum(d * d, axis=-1), 0.0))
     t, b = _onb(n)
     w = _unit(t[:, None] * d[..., :1] + b[:, None] * d[..., 1:] + n[:, None] * z[..., None])
-    facing = _first_facing(np.repeat(org, samples, axis=0), w.reshape(-1, 3), tris)
+    facing = _first_facing(np.repeat(org, samples, axis=0), w.reshape(-1, 3), tris,
+                           two_sided_triangles(scene))
     back = facing.reshape(count, samples) < 0
     fraction = back.mean(axis=1).astype(np.float32)
     if max_open is not None:  # the kernel stops at the max_open-th open ray: 0

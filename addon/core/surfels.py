@@ -57,6 +57,27 @@ class Surfels:
         return np.sqrt(self.area / np.float32(np.pi)).astype(np.float32)
 
 
+def with_back_emission(surfels: Surfels) -> Surfels:
+    """`surfels` plus, for every emissive one, a twin facing the other way that only emits
+    (albedo 0, same emission, area and piece): Cycles' Emission shader shines from both sides
+    of a face (a wall just behind an emissive panel is lit by the panel's back), while a
+    surfel shines only toward its normal. Twins come after the originals."""
+    emissive = np.flatnonzero(np.any(surfels.emission > 0, axis=1))
+    if emissive.size == 0:
+        return surfels
+
+    def both(a, twin=None):
+        return np.concatenate([a, a[emissive] if twin is None else twin])
+
+    return Surfels(position=both(surfels.position), normal=both(surfels.normal,
+                                                                -surfels.normal[emissive]),
+                   area=both(surfels.area), albedo=both(surfels.albedo,
+                                                        np.zeros((emissive.size, 3),
+                                                                 np.float32)),
+                   emission=both(surfels.emission), triangle=both(surfels.triangle),
+                   piece=None if surfels.piece is None else both(surfels.piece))
+
+
 def target_surfel_area(scene: SceneArrays, settings: BakeSettings) -> float:
     """Disk area a0 the settings ask for."""
     if settings.surfel_size > 0:

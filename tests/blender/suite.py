@@ -278,6 +278,8 @@ SUITE = {
     "hard_indirect_b1": ("hard_surface", ("INDIRECT",), 1, 2048),
     "hard_direct": ("hard_surface", ("DIRECT",), 1, 1024),
     "hard_combined_b8": ("hard_surface", COMBINED, 8, 2048),
+    "interior_direct": ("interior", ("DIRECT",), 1, 1024),
+    "interior_indirect_b1": ("interior", ("INDIRECT",), 1, 2048),
     "interior_indirect_b8": ("interior", ("INDIRECT",), 8, 4096),
     "interior_combined_b8": ("interior", COMBINED, 8, 4096),
     "enclosed_indirect_b8": ("enclosed_room", ("INDIRECT",), 8, 2048),

@@ -30,6 +30,8 @@ GUARD = {
     "hard_indirect_b1": 0.10,
     "hard_direct": 0.025,
     "hard_combined_b8": 0.07,
+    "interior_direct": 0.05,
+    "interior_indirect_b1": 0.2,
     "interior_indirect_b8": 0.19,
     "interior_combined_b8": 0.19,
     "enclosed_indirect_b8": 0.06,

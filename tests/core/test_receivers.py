@@ -239,3 +239,56 @@ def test_inset_moves_at_most_a_tenth_and_max_distance():
     np.testing.assert_array_equal(inset_receivers(rec, max_distance)[:50], rec.position[:50])
     default = Receivers(pos, direction, np.full((n, 3), 0.5))
     np.testing.assert_array_equal(inset_receivers(default, max_distance), default.position)
+
+
+def test_smooth_cube_corners_split_by_face_normal_and_stay_outside():
+    """Smooth cube with face normals: each corner's face normal is 55 degrees from the
+    vertex normal, so the three faces at a vertex get three receivers (Cycles' values differ
+    per face there), all with the smooth normal, each with its face as geometric normal; every
+    inset, at any fraction, stays on or above every one of its faces' planes (outside the
+    cube) instead of sinking toward the cube's center."""
+    cv, fn, _ = cube_corners()
+    vr = vertex_receivers(CUBE_VERTICES, cv, smooth_normals(cv), np.full((len(cv), 3), 0.5),
+                          corner_face_center=fn, corner_face_normal=fn)  # quad centers: fn
+    rec = vr.receivers
+    assert rec.count == 24
+    np.testing.assert_allclose(rec.geometric_normal[vr.corner_receiver], fn, atol=1e-6)
+    np.testing.assert_allclose(rec.normal[vr.corner_receiver], smooth_normals(cv), atol=1e-6)
+    for fraction in (0.1, 0.5, 1.0):
+        moved = rec.position[vr.corner_receiver] + fraction * rec.inset[vr.corner_receiver]
+        assert np.all(np.sum((moved - CUBE_VERTICES[cv]) * fn, axis=1) >= -1e-9)
+
+
+def test_lift_above_faces_on_a_convex_vertex():
+    """A vertex of a convex fan (four faces tilted 30 degrees down from the normal's plane):
+    the plain mean toward the face centers points below every face; lifted, it is above all
+    of them, by the least amount along the normal (one face exactly on its plane, plus the
+    margin)."""
+    from addon.core.receivers import LIFT_MARGIN, lift_above_faces
+
+    t = np.radians(30)
+    fn = np.array([[np.sin(t) * c, np.sin(t) * s, np.cos(t)]
+                   for c, s in ((1, 0), (0, 1), (-1, 0), (0, -1))])
+    centers = np.array([[-c * np.cos(t), -s * np.cos(t), -np.sin(t)] for c, s in
+                        ((1, 0), (0, 1), (-1, 0), (0, -1))]) * 0.5 + np.array([0.1, 0, 0])
+    inset = centers.mean(axis=0, keepdims=True)
+    normal = np.array([[0.0, 0.0, 1.0]])
+    assert np.all(fn @ inset[0] < 0)
+    lifted = lift_above_faces(inset, normal, fn, np.zeros(4, np.int64))
+    above = fn @ lifted[0]
+    assert np.all(above >= 0)
+    assert above.min() <= LIFT_MARGIN * np.linalg.norm(inset) + 1e-12
+    np.testing.assert_allclose(lifted[0, :2], inset[0, :2])
+
+
+def test_geometric_normals_split_only_far_from_the_shading_normal():
+    """Face normals within 20 degrees of the shading normal fold into it (curved smooth
+    meshes keep one receiver per vertex); farther ones are kept."""
+    from addon.core.receivers import geometric_normals
+
+    cn = np.tile([0.0, 0.0, 1.0], (2, 1))
+    fn = np.array([[np.sin(np.radians(15)), 0, np.cos(np.radians(15))],
+                   [np.sin(np.radians(30)), 0, np.cos(np.radians(30))]])
+    got = geometric_normals(cn, fn)
+    np.testing.assert_allclose(got[0], cn[0])
+    np.testing.assert_allclose(got[1], fn[1], rtol=1e-6)
