@@ -13,11 +13,10 @@ Lambertian surface would reflect (Cycles' Diffuse bake convention):
 4. one final gather at the receivers of the summed radiance (emission if the direct pass is on,
    plus B_1 + ... + B_n if the indirect pass is on: the gather is linear in radiance), plus the
    lamps and world at the receivers for the direct pass; the COLOR pass multiplies by albedo.
-5. enclosed surfels and receivers: surfels inside closed shells emit nothing (their light cannot
-   leave the shell, but clusters that mix them with the outside would let it out); a receiver whose rays nearly all meet the back of a surface first (the
-   floor under a box standing on it) sees no light, but the raster cube's coverage of that
-   closed surface has small gaps that let the room leak in; its gathered light is scaled
-   down to 0 as that fraction goes from ENCLOSED_FROM to 1 (`enclosure_scale`).
+5. closed shells (enclosure.py): surfels inside one (the floor under a box, the inside of a
+   box with a lamp in it) emit nothing out of it, and receivers inside one see no light;
+   the raster cube would let the outside leak in (and out) through small coverage gaps.
+   Surfels straddling a shell's boundary show their open part.
 """
 
 from __future__ import annotations
@@ -31,7 +30,8 @@ import numpy as np
 from .bvh import TriangleBVH
 from .cl_runtime import Runtime, get_runtime, list_devices
 from .cluster_tree import bounce_points, build_cluster_tree
-from .direct import BACK_FACE_SAMPLES, back_face_fraction, direct_light
+from .direct import direct_light
+from .enclosure import StraddlingSurfels, open_scale
 from .errors import BakeCancelled, DeviceError, PbgiError
 from .gather import Gatherer
 from .scene import Receivers, SceneArrays
@@ -86,22 +86,6 @@ class _Stages:
     def check_cancel(self) -> None:
         if self.cancel is not None and self.cancel():
             raise BakeCancelled("Bake cancelled")
-
-
-ENCLOSED_FROM = 0.9
-"""Back-face fraction above which a receiver counts as (partly) enclosed: see enclosure_scale."""
-
-
-# Rays that may miss back faces before a receiver is certainly below ENCLOSED_FROM.
-ENCLOSURE_MAX_OPEN = int(np.floor(BACK_FACE_SAMPLES * (1.0 - ENCLOSED_FROM))) + 1
-
-
-def enclosure_scale(back_fraction) -> np.ndarray:
-    """Weight of the gathered light at receivers whose rays meet back faces first with the
-    given fraction: 1 up to ENCLOSED_FROM, falling linearly to 0 at 1 (fully enclosed).
-    float32, the shape of `back_fraction`."""
-    f = np.asarray(back_fraction, np.float32)
-    return np.clip((1.0 - f) / (1.0 - ENCLOSED_FROM), 0.0, 1.0).astype(np.float32)
 
 
 INSET_FRACTION = 0.1
@@ -193,10 +177,10 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
     # Surfels inside closed shells (the floor under a box, the inside of a box with a lamp in
     # it) send no light out of them: their radiance is scaled like that of enclosed receivers,
     # so a cluster that mixes them with the outside does not leak their light.
+    # A surfel straddling a shell's boundary shows its open part (enclosure.py).
     stages.start("enclosed surfels")
-    surfel_open = enclosure_scale(back_face_fraction(
-        rt, scene, surfels.position, surfels.normal, bvh=bvh, cancel=cancel,
-        max_open=ENCLOSURE_MAX_OPEN))[:, None]
+    straddling = StraddlingSurfels.find(rt, scene, surfels, bvh, cancel)
+    surfel_open = straddling.open[:, None]
     stages.finish()
 
     def run_gather(pos, nrm, radiance, geo=None) -> np.ndarray:
@@ -208,8 +192,11 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
     radiance_sum = np.zeros_like(emission)
     if settings.use_indirect:
         stages.start("direct at surfels")
-        direct_s = direct_light(rt, scene, surfels.position, surfels.normal, settings,
-                                bvh=bvh, cancel=cancel)
+        direct_s = straddling.direct(
+            direct_light(rt, scene, surfels.position, surfels.normal, settings, bvh=bvh,
+                         cancel=cancel),
+            lambda p, n: direct_light(rt, scene, p, n, settings, bvh=bvh, cancel=cancel),
+            surfels.normal)
         stages.finish()
         if has_emission or bounce_gathers:
             # Light that bounces is smooth: gather once per flat leaf, not at every surfel.
@@ -239,10 +226,8 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
                               receivers.geometric_normal)
         stages.finish()
         stages.start("enclosure")
-        back = back_face_fraction(rt, scene, position, receivers.geometric_normal, bvh=bvh,
-                                  cancel=cancel,
-                                  max_open=ENCLOSURE_MAX_OPEN)
-        value += gathered * enclosure_scale(back)[:, None]
+        value += gathered * open_scale(rt, scene, position, receivers.geometric_normal, bvh,
+                                       cancel)[:, None]
         stages.finish()
     if settings.use_direct:
         stages.start("direct at receivers")

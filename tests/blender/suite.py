@@ -26,8 +26,8 @@ from __future__ import annotations
 
 import math
 
-import bmesh
 import bpy
+import bmesh
 from mathutils import Vector
 
 import scenes
@@ -207,7 +207,8 @@ def hard_surface():
     boxes_object("Table", table_boxes(-0.5, -0.3, 1.0, 0.6, 0.75), wood, 0.1,
                  location=(1.3, 1.2, 0.0))
     uv_sphere("Sphere", 0.3, (2.2, 3.1, 0.3), white)
-    scenes.add_light("AREA", name="Lamp", location=(2.0, 2.0, 2.49), energy=150.0, shape="SQUARE", size=0.6)
+    scenes.add_light("AREA", name="Lamp", location=(2.0, 2.0, 2.49), energy=150.0,
+                     shape="SQUARE", size=0.6)
     return scenes.mesh_objects()
 
 
@@ -247,7 +248,8 @@ def interior():
     panel = scenes.emission_material("Panel", color=(1.0, 0.9, 0.7), strength=8.0)
     scenes.mesh_object("Panel", *scenes.grid_verts_faces((-2.5, 4.99, 1.6), (1.2, 0, 0),
                                                          (0, 0, 0.3), 4, 1), panel)
-    scenes.add_light("POINT", name="Lamp", location=(2.0, 2.5, 2.4), energy=600.0, shadow_soft_size=0.05)
+    scenes.add_light("POINT", name="Lamp", location=(2.0, 2.5, 2.4), energy=600.0,
+                     shadow_soft_size=0.05)
     scenes.add_light("SUN", name="Sun", location=(0.0, 0.0, 10.0),
                      rotation=(math.radians(55.0), 0.0, math.radians(-20.0)),
                      energy=4.0, angle=math.radians(1.0))
@@ -266,7 +268,8 @@ def enclosed_room():
                  smooth=True, location=(0.9, 1.0, 0.0), rotation_z_deg=25.0)
     boxes_object("ShelfSlab", [((0.0, 2.6, 1.2), (1.6, 3.0, 1.24))], high, 0.1,
                  location=(1.0, 0.0, 0.0))
-    scenes.add_light("AREA", name="Lamp", location=(1.5, 1.5, 2.49), energy=60.0, shape="SQUARE", size=0.4)
+    scenes.add_light("AREA", name="Lamp", location=(1.5, 1.5, 2.49), energy=60.0,
+                     shape="SQUARE", size=0.4)
     return scenes.mesh_objects()
 
 

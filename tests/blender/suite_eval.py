@@ -24,14 +24,13 @@ for path in (HERE, HERE.parent / "reference", ROOT):
     if str(path) not in sys.path:
         sys.path.insert(0, str(path))
 
+import addon  # noqa: E402
 import refdata  # noqa: E402
 import suite  # noqa: E402
-from readback import attribute_rgba  # noqa: E402
-
-import addon  # noqa: E402
 from addon.blender import properties  # noqa: E402
 from addon.blender.compare import corner_positions  # noqa: E402
 from addon.core.compare import Comparison, compare  # noqa: E402
+from readback import attribute_rgba  # noqa: E402
 
 PASS_SETTINGS = {"DIRECT": "use_pass_direct", "INDIRECT": "use_pass_indirect",
                  "COLOR": "use_pass_color"}

@@ -19,8 +19,8 @@ import pytest
 
 import scenes
 import suite
-from addon.blender.compare import corner_positions
 import suite_eval
+from addon.blender.compare import corner_positions
 
 refdata = suite_eval.refdata  # tests/reference, put on sys.path by suite_eval
 

@@ -5,8 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from addon.core.bake import ENCLOSED_FROM, ENCLOSURE_MAX_OPEN, bake, enclosure_scale
+from addon.core.bake import bake
 from addon.core.direct import back_face_fraction, back_face_fraction_reference
+from addon.core.enclosure import ENCLOSED_FROM, ENCLOSURE_MAX_OPEN, enclosure_scale
 from addon.core.scene import Receivers
 from addon.core.settings import BakeSettings
 from geometry import inward_box, make_scene, quad

@@ -1,0 +1,110 @@
+"""Closed shells: which surfels and receivers lie inside one, and what light leaves it.
+
+How it works
+------------
+A point whose cosine-distributed rays nearly all meet the back of a surface first (the floor
+under a box standing on it, the inside of a closed box) is inside a closed shell
+(`back_face_fraction`, direct.py). The raster cube of a receiver there would see the room
+through small coverage gaps of the shell, and a lit surfel there (a lamp sealed in a box)
+would leak its light out through clusters that mix it with the outside; `enclosure_scale`
+turns the fraction into a weight that silences both, from ENCLOSED_FROM to fully enclosed.
+
+Surfels that straddle a shell's boundary (a floor piece half under a box) are judged by
+their visible part: when the piece's center is enclosed, three more points of the piece are
+tested, and the surfel takes the openness of its most open point and the direct light of its
+open points (`StraddlingSurfels`). Seen from outside, only the outside part of such a piece
+is visible, and it is lit: a box's bottom edge then sees a lit floor beside it, as in Cycles,
+instead of dark pieces whose centers happen to lie under the box.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from .bvh import TriangleBVH
+from .cl_runtime import Runtime
+from .direct import BACK_FACE_SAMPLES, back_face_fraction
+from .scene import SceneArrays
+from .surfels import Surfels
+
+ENCLOSED_FROM = 0.9
+"""Back-face fraction above which a point counts as (partly) enclosed: see enclosure_scale."""
+
+# Rays that may miss back faces before a point is certainly below ENCLOSED_FROM.
+ENCLOSURE_MAX_OPEN = int(np.floor(BACK_FACE_SAMPLES * (1.0 - ENCLOSED_FROM))) + 1
+
+# Barycentric points of a piece tested when its center is enclosed: halfway between the
+# center and each corner.
+STRADDLE_POINTS = np.array([[2 / 3, 1 / 6, 1 / 6], [1 / 6, 2 / 3, 1 / 6], [1 / 6, 1 / 6, 2 / 3]])
+
+
+def enclosure_scale(back_fraction) -> np.ndarray:
+    """Weight of the light at points whose rays meet back faces first with the given
+    fraction: 1 up to ENCLOSED_FROM, falling linearly to 0 at 1 (fully enclosed).
+    float32, the shape of `back_fraction`."""
+    f = np.asarray(back_fraction, np.float32)
+    return np.clip((1.0 - f) / (1.0 - ENCLOSED_FROM), 0.0, 1.0).astype(np.float32)
+
+
+def open_scale(rt: Runtime, scene: SceneArrays, position, normal, bvh: TriangleBVH | None,
+               cancel: Callable[[], bool] | None = None) -> np.ndarray:
+    """enclosure_scale of the points' back-face fractions. float32 (N,)."""
+    return enclosure_scale(back_face_fraction(rt, scene, position, normal, bvh=bvh,
+                                              cancel=cancel, max_open=ENCLOSURE_MAX_OPEN))
+
+
+@dataclass(frozen=True)
+class StraddlingSurfels:
+    """Surfels whose center is enclosed but some of whose piece may not be.
+
+    - `open`: float32 (S,), each surfel's openness: its center's, raised to its most open
+      point's for the straddling ones.
+    - `rows`: int64 (K,), the surfels whose center is enclosed and that stand for one piece.
+    - `points`: float32 (K, 3, 3), their STRADDLE_POINTS in world space.
+    - `point_open`: float32 (K, 3), the points' openness.
+    """
+
+    open: np.ndarray
+    rows: np.ndarray
+    points: np.ndarray
+    point_open: np.ndarray
+
+    @classmethod
+    def find(cls, rt: Runtime, scene: SceneArrays, surfels: Surfels, bvh: TriangleBVH | None,
+             cancel: Callable[[], bool] | None = None) -> StraddlingSurfels:
+        center = open_scale(rt, scene, surfels.position, surfels.normal, bvh, cancel)
+        piece = surfels.piece
+        rows = np.flatnonzero(center < 1.0)
+        if piece is not None and rows.size:
+            rows = rows[np.all(np.isfinite(piece[rows]), axis=(1, 2))]
+        else:
+            rows = np.zeros(0, np.int64)
+        points = np.einsum("qc,kcx->kqx", STRADDLE_POINTS,
+                           piece[rows].astype(np.float64)).astype(np.float32) if rows.size \
+            else np.zeros((0, 3, 3), np.float32)
+        point_open = np.zeros((rows.size, 3), np.float32)
+        if rows.size:
+            normal = np.repeat(surfels.normal[rows], 3, axis=0)
+            point_open = open_scale(rt, scene, points.reshape(-1, 3), normal, bvh,
+                                    cancel).reshape(-1, 3)
+            center[rows] = np.maximum(center[rows], point_open.max(axis=1))
+        return cls(center, rows, points, point_open)
+
+    def direct(self, direct_at_center: np.ndarray, direct_at: Callable[[np.ndarray,
+               np.ndarray], np.ndarray], normal: np.ndarray) -> np.ndarray:
+        """Direct light per surfel (float32 (S, 3)): at the center, except for straddling
+        surfels with an open point, which take the openness-weighted mean over their open
+        points. `direct_at(points (M, 3), normals (M, 3))` computes direct light."""
+        out = np.array(direct_at_center, np.float32, copy=True)
+        weight = self.point_open
+        keep = weight.sum(axis=1) > 0
+        if not np.any(keep):
+            return out
+        rows, points, weight = self.rows[keep], self.points[keep], weight[keep]
+        at = direct_at(points.reshape(-1, 3), np.repeat(normal[rows], 3, axis=0))
+        at = at.reshape(-1, 3, 3)
+        out[rows] = (at * weight[..., None]).sum(axis=1) / weight.sum(axis=1)[:, None]
+        return out
