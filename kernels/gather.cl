@@ -37,6 +37,10 @@
 #define NEAR_OMEGA (2.0f * PIX_D * PIX_D)
 #endif
 
+#ifndef FLAT_CLUSTER
+#define FLAT_CLUSTER 0.99f /* |area vector| / area from which a cluster is drawn on its plane */
+#endif
+
 #ifndef SPHERE_FACTOR
 #define SPHERE_FACTOR 4.0f
 #endif
@@ -82,6 +86,8 @@ inline int draw_surfel(RASTER_SPACE raster_cube *rc, __global const pbgi_surfel 
     float d = sqrt(d2);
     float cos_emit = -dot(n, c) / d;
     if (cos_emit < 0.0f) { /* back-facing: sends nothing this way, but hides what is behind */
+        if (s->flags & PBGI_SURFEL_TWO_SIDED)
+            return 0; /* its backward twin draws this side */
         cos_emit = -cos_emit;
         radiance = (float3)(0.0f);
     }
@@ -91,7 +97,7 @@ inline int draw_surfel(RASTER_SPACE raster_cube *rc, __global const pbgi_surfel 
     float omega = s->area * cos_emit / d2;
     float3 cl = (float3)(dot(c, T), dot(c, B), dot(c, N));
     if (d < NEAR_RADII * r || omega > NEAR_OMEGA) {
-        if (s->is_triangle) {
+        if (s->flags & PBGI_SURFEL_TRIANGLE) {
             float3 a = vload3(0, s->v0) - x, e1 = vload3(0, s->e1), e2 = vload3(0, s->e2);
             splat_exact(rc, true, (float3)(dot(a, T), dot(a, B), dot(a, N)),
                         (float3)(dot(e1, T), dot(e1, B), dot(e1, N)),
@@ -103,8 +109,10 @@ inline int draw_surfel(RASTER_SPACE raster_cube *rc, __global const pbgi_surfel 
         return 2;
     }
     if (cl.z > 0.0f) {
+        float3 nl = (float3)(dot(n, T), dot(n, B), dot(n, N));
         splat_square(rc, cl / d, omega, radiance, d,
-                     r * sqrt(fmax(0.0f, 1.0f - cos_emit * cos_emit)), pixel_solid_angle);
+                     r * sqrt(fmax(0.0f, 1.0f - cos_emit * cos_emit)), nl, r,
+                     pixel_solid_angle);
         return 1;
     }
     return 0;
@@ -153,6 +161,7 @@ inline int node_test(const pbgi_node *nd, float3 x, float3 N, float max_solid_an
 inline void node_splat(RASTER_SPACE raster_cube *rc,
                        const float *power, const float *y, float3 w, float area,
                        float omega, float dist, float3 he, float3 T, float3 B, float3 N,
+                       const float *nd_area_vector, float total_area,
                        __constant const float *pixel_solid_angle)
 {
     /* Per channel: 9 SH coefficients of power, then its power vector (records.h). */
@@ -161,9 +170,14 @@ inline void node_splat(RASTER_SPACE raster_cube *rc,
                          sh_eval_lobe(y, g, vload3(0, g + 9), w),
                          sh_eval_lobe(y, b, vload3(0, b + 9), w));
     float3 u = (float3)(-dot(w, T), -dot(w, B), -dot(w, N));
+    /* A flat cluster (its area vector as long as its area) is drawn on its plane. */
+    float3 v = vload3(0, nd_area_vector);
+    float vl = length(v);
+    float3 pn = vl >= FLAT_CLUSTER * total_area ?
+        (float3)(dot(v, T), dot(v, B), dot(v, N)) / vl : (float3)(0.0f);
     if (u.z > 0.0f)
-        splat_square(rc, u, omega, fmax(pc, 0.0f) / area, dist, dot(fabs(w), he),
-                     pixel_solid_angle);
+        splat_square(rc, u, omega, fmax(pc, 0.0f) / area, dist, dot(fabs(w), he), pn,
+                     length(he), pixel_solid_angle);
 }
 
 /* A node accepted as one splat, shared by both traversals (power: the node's terms, copied
@@ -177,7 +191,8 @@ inline void splat_counted(RASTER_SPACE raster_cube *rc, const pbgi_node *nd, con
 #if PBGI_COMPLETENESS
     *completeness += nd->sh_area[0] / (M_PI_F * 0.28209479177387814f);
 #else
-    node_splat(rc, power, y, w, area, omega, dist, he, T, B, N, pixel_solid_angle);
+    node_splat(rc, power, y, w, area, omega, dist, he, T, B, N, nd->area_vector,
+               nd->sh_area[0] * (1.0f / (M_PI_F * 0.28209479177387814f)), pixel_solid_angle);
 #if PBGI_COUNTERS
     counters[1] += 1;
 #endif

@@ -179,9 +179,24 @@ inline float overlap1(float lo0, float hi0, float lo1, float hi1)
  * over the pixel's solid angle, where the square's solid angle is shared among faces in proportion
  * to its area on each (whole faces, so the part below the horizon is dropped, not moved): the
  * coverages of one splat integrate to omega exactly, at face edges and corners too. */
-inline void splat_square(RASTER_SPACE raster_cube *rc, float3 u, float omega, float3 col, float z,
-                         float extent, __constant const float *pixel_solid_angle)
+/* Depth of a splat in pixel direction dir: on the splat's plane (unit normal pn, local frame,
+ * through the center u * z) when it has one (pn != 0), kept within `reach` of z; else z. A flat
+ * cluster or surfel seen at a grazing angle spans a long depth range, and one depth with that
+ * range as its extent would chain the pieces of a floor into one layer that swallows whatever
+ * stands behind a wall on it; on its plane each pixel gets the depth the surface has there. */
+inline float splat_depth(float3 dir, float3 u, float z, float3 pn, float reach)
 {
+    float dn = dot(dir, pn);
+    if (fabs(dn) < 1e-6f)
+        return pn.x == 0.0f && pn.y == 0.0f && pn.z == 0.0f ? z : z + reach;
+    return clamp(z * dot(u, pn) / dn, z - reach, z + reach);
+}
+
+inline void splat_square(RASTER_SPACE raster_cube *rc, float3 u, float omega, float3 col, float z,
+                         float extent, float3 pn, float reach,
+                         __constant const float *pixel_solid_angle)
+{
+    const bool planar = pn.x != 0.0f || pn.y != 0.0f || pn.z != 0.0f;
     float fa[5], fb[5], fh[5], share = 0.0f;
     for (int face = 0; face < 5; ++face) {
         float a, b;
@@ -217,7 +232,12 @@ inline void splat_square(RASTER_SPACE raster_cube *rc, float3 u, float omega, fl
             for (int ii = i0; ii <= i1; ++ii) {
                 float oa = overlap1(a - h, a + h, -1.0f + ii * PIX_D, -1.0f + (ii + 1) * PIX_D);
                 int p = face_pixel(face, ii, jj);
-                raster_add(rc, p, oa * ob * scale / pixel_solid_angle[p], col, z, extent);
+                float zp = z;
+                if (planar)
+                    zp = splat_depth(normalize(face_direction(face, -1.0f + (ii + 0.5f) * PIX_D,
+                                                              bmin + (jj + 0.5f) * PIX_D)),
+                                     u, z, pn, reach);
+                raster_add(rc, p, oa * ob * scale / pixel_solid_angle[p], col, zp, extent);
             }
         }
     }

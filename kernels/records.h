@@ -9,8 +9,8 @@ typedef struct {
     float radius;
     float normal[3];
     float area;
-    float v0[3];     /* the triangle piece (is_triangle = 1): v0, v0 + e1, v0 + e2 */
-    int is_triangle;
+    float v0[3];     /* the triangle piece (flags & PBGI_SURFEL_TRIANGLE): v0, v0 + e1, v0 + e2 */
+    int flags;       /* PBGI_SURFEL_TRIANGLE | PBGI_SURFEL_TWO_SIDED (records.py) */
     float e1[3];
     float e2[3];
 } pbgi_surfel;

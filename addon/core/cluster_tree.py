@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .kdtree import KdTopology, build_kd_topology, node_bounds, reduce_to_nodes
-from .records import NODE_DTYPE, SURFEL_DTYPE
+from .records import NODE_DTYPE, SURFEL_DTYPE, SURFEL_TRIANGLE, SURFEL_TWO_SIDED
 from .scene import robust_size
 from .sh import clamped_cosine_sh
 from .surfels import Surfels
@@ -100,11 +100,17 @@ def build_cluster_tree(surfels: Surfels, leaf_size: int = LEAF_SIZE) -> ClusterT
     if surfels.piece is not None:
         piece = surfels.piece[order].astype(np.float64)
         is_triangle = np.all(np.isfinite(piece.reshape(-1, 9)), axis=1)
-        rec["is_triangle"] = is_triangle
+        rec["flags"] |= np.where(is_triangle, SURFEL_TRIANGLE, 0)
         rec["v0"] = np.where(is_triangle[:, None], piece[:, 0], pos)
         rec["e1"] = np.where(is_triangle[:, None], piece[:, 1] - piece[:, 0], 0.0)
         rec["e2"] = np.where(is_triangle[:, None], piece[:, 2] - piece[:, 0], 0.0)
 
+    two_sided = (np.any(surfels.emission[order] > 0, axis=1) if surfels.twin is not None
+                 else np.zeros(order.shape[0], bool))  # emitters paired with their twins
+    rec["flags"] |= np.where(two_sided, SURFEL_TWO_SIDED, 0)
+    # Coverage (projected area) leaves out backward twins: the two-sided area of the surfel they
+    # copy already covers both sides. Their power counts (node_power uses surfel_sh).
+    covers = area if surfels.twin is None else np.where(surfels.twin[order], 0.0, area)
     sh = clamped_cosine_sh(nrm, area)
     lo, hi = node_bounds(topo, pos - radius[:, None], pos + radius[:, None])
     node_area = reduce_to_nodes(topo, area)
@@ -117,8 +123,8 @@ def build_cluster_tree(surfels: Surfels, leaf_size: int = LEAF_SIZE) -> ClusterT
     nodes["first_child"] = topo.node_first_child
     nodes["surfel_begin"] = topo.node_begin
     nodes["surfel_count"] = topo.node_count
-    nodes["sh_area"] = reduce_to_nodes(topo, sh)
-    nodes["area_vector"] = reduce_to_nodes(topo, nrm * area[:, None])
+    nodes["sh_area"] = reduce_to_nodes(topo, clamped_cosine_sh(nrm, covers))
+    nodes["area_vector"] = reduce_to_nodes(topo, nrm * covers[:, None])
     return ClusterTree(nodes=nodes, surfels=rec, surfel_order=order,
                        surfel_sh=sh.astype(np.float32), topology=topo)
 

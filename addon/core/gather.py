@@ -27,7 +27,7 @@ from .chunks import chunk_layout, wave_layout
 from .cl_runtime import FAULT_ENV, Runtime, cl, injected_fault
 from .cluster_tree import ClusterTree
 from .errors import BakeCancelled, DeviceError
-from .records import NODE_DTYPE
+from .records import NODE_DTYPE, record_defines
 from .reorder import METHODS, receiver_order
 from .settings import TRAVERSALS
 
@@ -189,7 +189,7 @@ class Gatherer:
         # traversal also starts each chunk with up to all of its pending nodes on the stack.
         extra = int(pending_size) if traversal == "chunked_local" else 0
         self.stack_size = int(stack_size or max(16, 2 * tree.depth + 4) + extra)
-        defines = {"RES": self.res, "STACK_SIZE": self.stack_size,
+        defines = {"RES": self.res, "STACK_SIZE": self.stack_size, **record_defines(),
                    "GEO_SAME_COS": f"{GEO_SAME_COS}f",
                    "PBGI_COUNTERS": int(self.counters)}
         if completeness_test:  # kernel test mode: sum of reached areas instead of light

@@ -11,6 +11,7 @@ import numpy as np
 
 from .cluster_tree import ClusterTree
 from .gather import GEO_SAME_COS, pixel_directions, pixel_solid_angles, pixel_weights
+from .records import SURFEL_TRIANGLE, SURFEL_TWO_SIDED
 from .sh import eval_lobe_corrected, eval_two_sided
 
 DEPTH_TOL = 0.02
@@ -18,10 +19,18 @@ NEAR_RADII = 4.0
 SUBS = 2
 SPHERE_FACTOR = 4.0
 DISK_SPREAD = 1.25
+FLAT_CLUSTER = 0.99
 
 
 def _overlap(lo0: float, hi0: float, lo1: float, hi1: float) -> float:
     return max(0.0, min(hi0, hi1) - max(lo0, lo1))
+
+
+def _splat_depth(w: np.ndarray, u: np.ndarray, z: float, pn: np.ndarray, reach: float) -> float:
+    dn = float(w @ pn)
+    if abs(dn) < 1e-6:
+        return z + reach
+    return float(np.clip(z * float(u @ pn) / dn, z - reach, z + reach))
 
 
 def tangent_frame(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -93,7 +102,9 @@ class RasterCube:
     def face_direction(face: int, a: float, b: float) -> np.ndarray:
         return np.array([(a, b, 1.0), (1.0, a, b), (-1.0, a, b), (a, 1.0, b), (a, -1.0, b)][face])
 
-    def splat_square(self, u, omega, col, z, extent) -> None:
+    def splat_square(self, u, omega, col, z, extent, pn=None, reach=0.0) -> None:
+        """A square of solid angle omega toward u; with a plane normal `pn` (local frame),
+        each pixel's depth is on that plane, within `reach` of z (raster.h splat_depth)."""
         d = self.d
         pieces, share = [], 0.0
         for face in range(5):
@@ -119,7 +130,11 @@ class RasterCube:
                 for ii in range(i0, i1 + 1):
                     oa = _overlap(a - h, a + h, -1 + ii * d, -1 + (ii + 1) * d)
                     p = self.pixel(face, ii, jj)
-                    self.add(p, oa * ob * scale / self.solid_angle[p], col, z, extent)
+                    zp = z
+                    if pn is not None:
+                        w = self.face_direction(face, -1 + (ii + 0.5) * d, bmin + (jj + 0.5) * d)
+                        zp = _splat_depth(w / np.linalg.norm(w), u, z, pn, reach)
+                    self.add(p, oa * ob * scale / self.solid_angle[p], col, zp, extent)
 
     def splat_exact(self, is_triangle: bool, p, v1, v2, r, col) -> None:
         """A near triangle piece (corner p, edges v1, v2) or disk (center p, normal v1,
@@ -229,7 +244,12 @@ def gather_reference(tree: ClusterTree, position: np.ndarray, normal: np.ndarray
                     if u[2] > 0:
                         col = np.maximum(eval_lobe_corrected(power[ni, :, :9], power[ni, :, 9:], w),
                                          0) / area
-                        rc.splat_square(u, omega, col, dist, float(np.abs(w) @ he))
+                        v = nd["area_vector"].astype(np.float64)
+                        total = float(nd["sh_area"][0]) / (np.pi * 0.28209479177387814)
+                        vl = float(np.linalg.norm(v))
+                        pn = frame @ v / vl if vl >= FLAT_CLUSTER * total else None
+                        rc.splat_square(u, omega, col, dist, float(np.abs(w) @ he), pn,
+                                        float(np.linalg.norm(he)))
                     continue
             if nd["first_child"] >= 0:
                 stack.append(int(nd["first_child"]) + 1)
@@ -250,6 +270,8 @@ def _draw_surfel(rc: RasterCube, s, radiance, x, frame, nn, near_omega) -> None:
     d = np.sqrt(d2)
     cos_emit = -(n @ c) / d
     if cos_emit < 0:  # back-facing: black, but it hides what is behind it
+        if int(s["flags"]) & SURFEL_TWO_SIDED:
+            return  # its backward twin draws this side
         cos_emit, radiance = -cos_emit, np.zeros(3)
     ndot = n @ nn
     if nn @ c + r * np.sqrt(max(0.0, 1 - ndot * ndot)) <= 0:
@@ -257,11 +279,12 @@ def _draw_surfel(rc: RasterCube, s, radiance, x, frame, nn, near_omega) -> None:
     omega = float(s["area"]) * cos_emit / d2
     cl = frame @ c
     if d < NEAR_RADII * r or omega > near_omega:
-        if s["is_triangle"]:
+        if int(s["flags"]) & SURFEL_TRIANGLE:
             rc.splat_exact(True, frame @ (s["v0"] - x), frame @ s["e1"].astype(np.float64),
                            frame @ s["e2"].astype(np.float64), 0.0, radiance)
         else:
             nl = frame @ n
             rc.splat_exact(False, cl, nl, nl, r, radiance)
     elif cl[2] > 0:
-        rc.splat_square(cl / d, omega, radiance, d, r * np.sqrt(max(0.0, 1 - cos_emit**2)))
+        rc.splat_square(cl / d, omega, radiance, d, r * np.sqrt(max(0.0, 1 - cos_emit**2)),
+                        frame @ n, r)

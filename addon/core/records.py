@@ -16,13 +16,19 @@ SURFEL_DTYPE = np.dtype([
     ("normal", np.float32, 3),
     ("area", np.float32),
     ("v0", np.float32, 3),
-    ("is_triangle", np.int32),
+    ("flags", np.int32),
     ("e1", np.float32, 3),
     ("e2", np.float32, 3),
 ])
-"""One surfel in tree order: world position, disk radius, unit normal, area; and, when it is a
-piece of one triangle (`is_triangle` = 1), that piece (v0, v0 + e1, v0 + e2), which the gather
-draws exactly up close instead of the disk (disks leave gaps at a surface's edges)."""
+"""One surfel in tree order: world position, disk radius, unit normal, area, `flags`; and, when
+it is a piece of one triangle (SURFEL_TRIANGLE), that piece (v0, v0 + e1, v0 + e2), which the
+gather draws exactly up close instead of the disk (disks leave gaps at a surface's edges)."""
+
+SURFEL_TRIANGLE = 1
+"""`flags` bit: the surfel is one triangle piece (v0, e1, e2 are set)."""
+SURFEL_TWO_SIDED = 2
+"""`flags` bit: one of an emissive surfel and its backward twin (surfels.with_back_emission);
+seen from behind it draws nothing, because its twin, facing the other way, draws that side."""
 
 NODE_DTYPE = np.dtype([
     ("lo", np.float32, 3),
@@ -44,3 +50,8 @@ POWER_TERMS = SH_COEFFS + 3
 """Per RGB channel: 9 SH coefficients of emitted power, then its power vector sum B A n."""
 
 C_STRUCTS = {"pbgi_surfel": SURFEL_DTYPE, "pbgi_node": NODE_DTYPE}
+
+
+def record_defines() -> dict[str, int]:
+    """The -D options that give the kernels the flag bits defined here."""
+    return {"PBGI_SURFEL_TRIANGLE": SURFEL_TRIANGLE, "PBGI_SURFEL_TWO_SIDED": SURFEL_TWO_SIDED}

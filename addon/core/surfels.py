@@ -38,6 +38,8 @@ class Surfels:
     - `triangle`: int32 (S,), a source triangle (the largest one for merged surfels).
     - `piece`: float32 (S, 3, 3) or None: the sub-triangle each surfel stands for; NaN rows for
       merged surfels, which are no single triangle.
+    - `twin`: bool (S,) or None: backward copies of emissive surfels (`with_back_emission`),
+      which emit but cover nothing (the surfel they copy covers both sides).
     """
 
     position: np.ndarray
@@ -47,6 +49,7 @@ class Surfels:
     emission: np.ndarray
     triangle: np.ndarray
     piece: np.ndarray | None = None
+    twin: np.ndarray | None = None
 
     @property
     def count(self) -> int:
@@ -75,7 +78,8 @@ def with_back_emission(surfels: Surfels) -> Surfels:
                                                         np.zeros((emissive.size, 3),
                                                                  np.float32)),
                    emission=both(surfels.emission), triangle=both(surfels.triangle),
-                   piece=None if surfels.piece is None else both(surfels.piece))
+                   piece=None if surfels.piece is None else both(surfels.piece),
+                   twin=np.arange(surfels.count + emissive.size) >= surfels.count)
 
 
 def target_surfel_area(scene: SceneArrays, settings: BakeSettings) -> float:
