@@ -1,7 +1,7 @@
 /* Direct light at points (surfels or receivers), with shadow rays through the triangle BVH.
  *
  * Output per point: E / pi in RGB (E = irradiance from lamps and world), the radiance a white
- * Lambertian surface would reflect (ALGORITHM.md section 0). addon/core/direct.py drives it and
+ * Lambertian surface would reflect (docs/design.md section 0). addon/core/direct.py drives it and
  * holds the numpy twin `direct_light_reference`, which follows this file step by step.
  *
  * Every light is "exact unshadowed irradiance x weighted visible fraction":
@@ -474,6 +474,13 @@ static float world_visibility(float3 n, float3 org, uint seed, int salt, int sam
     return (float)open / (float)samples;
 }
 
+/* Shadow-ray origin: p moved along n by ray_eps (from the scene's size) plus a few float32
+ * ulps of p's own largest coordinate (direct.py shadow_epsilon, ray_origins). */
+static inline float3 ray_origin(float3 p, float3 n, float ray_eps)
+{
+    return p + n * (ray_eps + PBGI_ULP_EPS * fmax(fabs(p.x), fmax(fabs(p.y), fabs(p.z))));
+}
+
 /* One work-item per point i in [point_begin, point_end); arrays are packed float3 (N, 3). */
 __kernel void direct_light(const int point_begin, const int point_end,
                            __global const float *position, __global const float *normal,
@@ -490,7 +497,7 @@ __kernel void direct_light(const int point_begin, const int point_end,
         return;
     const float3 p = vload3(i, position);
     const float3 n = normalize(vload3(i, normal));
-    const float3 org = p + n * ray_eps;
+    const float3 org = ray_origin(p, n, ray_eps);
     const uint seed = point_seed(p);
     float3 sum = (float3)(0.0f);
     for (int li = 0; li < light_count; ++li) {
@@ -522,7 +529,7 @@ __kernel void back_face_fraction(const int point_begin, const int point_end,
         return;
     const float3 p = vload3(i, position);
     const float3 n = normalize(vload3(i, normal));
-    const float3 org = p + n * ray_eps;
+    const float3 org = ray_origin(p, n, ray_eps);
     const float2 rot = sample_rotation(point_seed(p), -1);
     float3 t, b;
     onb(n, &t, &b);

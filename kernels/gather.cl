@@ -13,7 +13,7 @@
  *
  * Two traversals share the per-node test (node_test) and the drawing:
  * - gather: a private stack per work-item over the node array in global memory.
- * - gather_chunked_local: the seed's chunking (section 3.2) with the chunk in __local memory.
+ * - gather_chunked_local: the paper's chunking (docs/design.md section 6) with the chunk in __local memory.
  *   Nodes are laid out in chunks (addon/core/chunks.py) whose children come after their
  *   parents. A work-group sweeps the chunks in order, loading only the next chunk that one of
  *   its receivers has a pending node in (chunks nobody needs are skipped); each receiver
@@ -347,7 +347,7 @@ __kernel void gather(GATHER_ARGS)
 #endif
 
 #ifdef CHUNK_MAX
-/* The seed's chunked traversal with each chunk in __local memory (see the header). */
+/* The paper's chunked traversal with each chunk in __local memory (see the header). */
 __kernel void gather_chunked_local(GATHER_ARGS,
                                    __global const int *node_chunk,  /* K: chunk of each node */
                                    __global const int *chunk_begin) /* C + 1: node ranges */
@@ -467,7 +467,7 @@ __kernel void gather_chunked_local(GATHER_ARGS,
 #endif
 
 #ifdef CONSTANT_CHUNKS
-/* The seed's chunked traversal with each chunk bound as a __constant buffer (section 3.2):
+/* The paper's chunked traversal with each chunk bound as a __constant buffer (docs/design.md section 6):
  * one launch per chunk that a receiver of the batch needs, in chunk order (the host skips the
  * others, reading each chunk's range of receivers that deferred a node into it). Between
  * launches a receiver keeps in global memory its queue of deferred nodes (PENDING_SIZE

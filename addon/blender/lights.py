@@ -1,6 +1,6 @@
 """Blender lamps and the world as the engine's `Lights` table and constant world color.
 
-Conventions (shared/ALGORITHM.md section 0 and `addon.core.scene.Lights`): power = color *
+Conventions (docs/design.md section 0 and `addon.core.scene.Lights`): power = color *
 energy in watts (sun: strength in W/m^2), times 2^exposure and the blackbody color when the
 light uses them; direction = the light matrix's -Z; area lights' `axis_u`/`axis_v` are the
 half-extents along the light's world X/Y, object scale included; radius = `shadow_soft_size`.

@@ -1,4 +1,4 @@
-"""Operators: `pbgi.bake` and `pbgi.clear` (INTERFACE.md). Thin: checks in `poll`, the work in
+"""Operators: `pbgi.bake` and `pbgi.clear` (docs/interface.md). Thin: checks in `poll`, the work in
 `bake_scene`, and engine errors turned into `self.report` in one place (`_run`)."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The scene settings `bpy.types.Scene.pbgi` (names and defaults: shared/INTERFACE.md).
+"""The scene settings `bpy.types.Scene.pbgi` (names and defaults: docs/interface.md).
 
 `snapshot()` copies them into a plain dict so a bake (and a CLI override) never writes to the
 user's settings; `to_bake_settings()` maps a snapshot onto the engine's `BakeSettings`.
@@ -227,9 +227,9 @@ class PBGI_SceneSettings(bpy.types.PropertyGroup):
                 "chunked on GPUs, stack on CPUs"),
                ("STACK", "Stack", "A private stack per receiver over the whole tree"),
                ("CHUNKED_LOCAL", "Chunked (local memory)", "The tree cut into chunks of 64 "
-                "nodes that each work-group loads into local memory in turn (the seed's "
+                "nodes that each work-group loads into local memory in turn (the paper's "
                 "chunking)"),
-               ("CHUNKED_CONSTANT", "Chunked (constant memory)", "The seed's own variant: one "
+               ("CHUNKED_CONSTANT", "Chunked (constant memory)", "The paper's own variant: one "
                 "launch per chunk, bound as constant memory, receivers' state kept in global "
                 "memory between launches (slower than local memory: BENCHMARKS.md)")],
         default="AUTO",
@@ -243,7 +243,7 @@ class PBGI_SceneSettings(bpy.types.PropertyGroup):
     reorder_method: EnumProperty(
         name="Reorder Method",
         description="How receivers are sorted when Reorder Receivers is on",
-        items=[("KDTREE", "Kd-Tree", "Kd-tree over position and normal (the seed's method)"),
+        items=[("KDTREE", "Kd-Tree", "Kd-tree over position and normal (the paper's method)"),
                ("MORTON", "Morton Curve", "Morton curve over position, normal octant last")],
         default="MORTON",
     )

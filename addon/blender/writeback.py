@@ -121,7 +121,7 @@ IMAGE_FOLDER = "//pbgi/"
 
 
 def image_name(object_name: str, attribute_name: str) -> str:
-    """The baked image of an object: `<object>_<attribute_name>` (INTERFACE.md)."""
+    """The baked image of an object: `<object>_<attribute_name>` (docs/interface.md)."""
     return f"{object_name}_{attribute_name}"
 
 

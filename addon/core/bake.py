@@ -1,6 +1,6 @@
 """The whole bake: scene arrays and receivers in, one RGB value per receiver out.
 
-Pipeline (ALGORITHM.md sections 1-7), every quantity expressed as E / pi, the radiance a white
+Pipeline (docs/design.md sections 1-7), every quantity expressed as E / pi, the radiance a white
 Lambertian surface would reflect (Cycles' Diffuse bake convention):
 
 1. surfels cover the scene (emissive ones twice, once facing backward: Cycles' emission shines

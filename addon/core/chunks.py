@@ -1,4 +1,4 @@
-"""Chunked node layout for the seed's chunked traversal (section 3.2, ALGORITHM.md section 6).
+"""Chunked node layout for the paper's chunked traversal (section 3.2, docs/design.md section 6).
 
 How it works
 ------------

@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import DeviceError
+from .records import record_defines
 
 KERNEL_DIR = Path(__file__).resolve().parents[2] / "kernels"
 
@@ -227,6 +228,8 @@ class Runtime:
         self._memory = _DeviceMemory()
 
     def build_options(self, defines: dict[str, object]) -> tuple[str, ...]:
+        """-D options: the record flags every kernel may see (records.py), then `defines`."""
+        defines = {**record_defines(), **defines}
         opts = []
         for key in sorted(defines):
             value = defines[key]

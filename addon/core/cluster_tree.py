@@ -79,7 +79,7 @@ def build_cluster_tree(surfels: Surfels, leaf_size: int = LEAF_SIZE) -> ClusterT
     """Build the tree over `surfels` (see the module docstring)."""
     if surfels.count == 0:
         raise ValueError("build_cluster_tree: no surfels (the scene has no surface area)")
-    # Split on normals too (seed: similarity of position and normal): clusters at a corner of
+    # Split on normals too (the paper: similarity of position and normal): clusters at a corner of
     # two walls would mix two lobes, which band-2 SH approximates poorly; flat clusters have
     # one lobe, which the area vector evaluates exactly.
     normal_weight = NORMAL_WEIGHT * robust_size(surfels.position,

@@ -8,7 +8,7 @@ nothing recompiles), checking `cancel()` between batches. Each batch's points go
 results come back, through buffers sized from the device (`Runtime.batch_items`), so any number
 of points fits; the BVH stays whole on the device and is refused up front if it cannot fit.
 Each point gets, in RGB, E / pi: the radiance a white Lambertian surface reflects under the
-lamps and the world (ALGORITHM.md section 0). The kernel's header comment gives the per-light
+lamps and the world (docs/design.md section 0). The kernel's header comment gives the per-light
 method: exact unshadowed irradiance times a visible fraction from stratified shadow rays, with
 a per-point hash rotation of the sample set, so results are deterministic and do not depend on
 batching.
@@ -116,14 +116,26 @@ def kernel_defines() -> dict[str, object]:
         "AREA_NGON": AREA_NGON,
         "SPOT_RINGS": SPOT_RINGS,
         "SPOT_SECTORS": SPOT_SECTORS,
+        "PBGI_ULP_EPS": f"{ULP_EPS!r}f",
     }
+
+
+ULP_EPS = 8.0 * 2.0**-23
+"""Per point, shadow-ray origins also move this many times its largest coordinate (a few float32
+ulps): the kernels add it to `shadow_epsilon` (`ray_origins` is the twin)."""
+
+
+def ray_origins(p: np.ndarray, n: np.ndarray, eps: float) -> np.ndarray:
+    """Shadow-ray origins p + n (eps + ULP_EPS max|p|), per point (the twin of ray_origin)."""
+    p = np.asarray(p, np.float64)
+    return p + n * (eps + ULP_EPS * np.abs(p).max(axis=1, keepdims=True))
 
 
 def shadow_epsilon(scene: SceneArrays, position: np.ndarray) -> float:
     """Offset of shadow-ray origins along the normal: 1e-4 of the scene's size
     (`robust_size`: a stray object far away must not make the offset as large as the objects,
-    whose shadows would vanish), plus a few float32 ulps of the largest coordinate for scenes
-    far from the origin."""
+    whose shadows would vanish). Each point adds a few float32 ulps of its own coordinates
+    (`ray_origins`), so one object far from the origin does not move every ray."""
     corners = [np.asarray(position, np.float64).reshape(-1, 3)]
     if scene.triangle_count:
         corners.append(np.array(scene.bounds(), np.float64))
@@ -131,8 +143,7 @@ def shadow_epsilon(scene: SceneArrays, position: np.ndarray) -> float:
     if pts.shape[0] == 0:
         return 1e-7
     area = float(scene.triangle_area().sum()) if scene.triangle_count else 0.0
-    far = float(np.abs(pts).max())
-    return max(1e-4 * robust_size(pts, area) + 8.0 * far * 2.0**-23, 1e-7)
+    return max(1e-4 * robust_size(pts, area), 1e-7)
 
 
 def _check_points(position, normal) -> tuple[np.ndarray, np.ndarray]:
@@ -427,7 +438,7 @@ def back_face_fraction_reference(scene: SceneArrays, position, normal,
     count = p.shape[0]
     tv = scene.triangle_vertices.astype(np.float64)
     tris = np.stack([tv[:, 0], tv[:, 1] - tv[:, 0], tv[:, 2] - tv[:, 0]], axis=1)
-    org = p + n * float(shadow_epsilon(scene, p.astype(np.float32)))
+    org = ray_origins(p, n, float(np.float32(shadow_epsilon(scene, p.astype(np.float32)))))
     rot = _sample_rotation(_point_seed(p.astype(np.float32)), -1)
     d = _concentric_disk(_samples2(samples, rot))
     z = np.sqrt(np.maximum(1.0 - np.sum(d * d, axis=-1), 0.0))
@@ -578,7 +589,7 @@ def direct_light_reference(scene: SceneArrays, position, normal, settings: BakeS
     sphere = ~soft_falloff_of(lights, soft_falloff)
     p = p32.astype(np.float64)
     n = _unit(n32.astype(np.float64))
-    org = p + n * float(np.float32(shadow_epsilon(scene, p32)))
+    org = ray_origins(p, n, float(np.float32(shadow_epsilon(scene, p32))))
     seed = _point_seed(p32)
     ks = settings.light_samples
     far = np.full((count, 1), RAY_FAR)

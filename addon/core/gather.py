@@ -27,7 +27,7 @@ from .chunks import chunk_layout, wave_layout
 from .cl_runtime import FAULT_ENV, Runtime, cl, injected_fault
 from .cluster_tree import ClusterTree
 from .errors import BakeCancelled, DeviceError
-from .records import NODE_DTYPE, record_defines
+from .records import NODE_DTYPE
 from .reorder import METHODS, receiver_order
 from .settings import TRAVERSALS
 
@@ -147,7 +147,7 @@ class Gatherer:
     | `local_size` | work-group size | 8 on CPUs; on GPUs 128 chunked, 64 stack |
     | `counters` | also return per-receiver counters (COUNTER_NAMES) | False |
 
-    `chunked_constant` is the seed's variant: one launch per chunk, the chunk's nodes and power
+    `chunked_constant` is the paper's variant: one launch per chunk, the chunk's nodes and power
     bound as `__constant` buffers, the receivers' raster cubes and deferred-node queues kept in
     global memory between launches (`_gather_constant`).
     """
@@ -189,7 +189,7 @@ class Gatherer:
         # traversal also starts each chunk with up to all of its pending nodes on the stack.
         extra = int(pending_size) if traversal == "chunked_local" else 0
         self.stack_size = int(stack_size or max(16, 2 * tree.depth + 4) + extra)
-        defines = {"RES": self.res, "STACK_SIZE": self.stack_size, **record_defines(),
+        defines = {"RES": self.res, "STACK_SIZE": self.stack_size,
                    "GEO_SAME_COS": f"{GEO_SAME_COS}f",
                    "PBGI_COUNTERS": int(self.counters)}
         if completeness_test:  # kernel test mode: sum of reached areas instead of light
@@ -367,7 +367,7 @@ class Gatherer:
             self.last_counters[order] = counters
         return out
 
-    # The seed's __constant chunks ---------------------------------------------------------
+    # The paper's __constant chunks ---------------------------------------------------------
     def _init_constant(self, defines: dict, chunk_size: int, batch_size: int | None,
                        resident: dict[str, int]) -> None:
         """Chunks sorted into waves, each chunk's nodes (and, per gather, power) padded to an

@@ -11,7 +11,7 @@ the build costs O(n log n) per level and about log2(n / leaf_size) levels, with 
 over nodes.
 
 Nodes come out in level order (breadth first) and the two children of a node are adjacent.
-This is the layout the chunked traversal wants (ALGORITHM.md section 6); stack traversal does
+This is the layout the chunked traversal wants (docs/design.md section 6); stack traversal does
 not care. The same topology serves the cluster tree (over surfels), the shadow-ray BVH (over
 triangle centroids) and receiver reordering (over positions and normals).
 """

@@ -93,7 +93,9 @@ def geometric_normals(corner_normal: np.ndarray, corner_face_normal: np.ndarray)
     float32 (C, 3)."""
     cn = np.asarray(corner_normal, np.float64)
     fn = np.asarray(corner_face_normal, np.float64)
-    apart = np.einsum("ij,ij->i", cn, fn) < GEO_SPLIT_COS
+    # A degenerate face (no normal) keeps the shading normal.
+    apart = (np.einsum("ij,ij->i", cn, fn) < GEO_SPLIT_COS) & (
+        np.einsum("ij,ij->i", fn, fn) > 0.25)
     return np.where(apart[:, None], fn, cn).astype(np.float32)
 
 

@@ -1,9 +1,10 @@
-"""Receiver reordering (seed section 3.1): similar receivers in the same work-group.
+"""Receiver reordering (the paper's section 3.1, docs/design.md section 5): similar receivers
+in the same work-group.
 
 Receivers with similar position and normal traverse nearly the same nodes, so a work-group of
 them diverges less and shares memory traffic. The seed measures similarity as
 S = w1 |p1 - p2| + w2 / (n1 . n2 + K); a kd-tree over (position, w * normal) groups by the same
-two terms (`kdtree` method, the seed's), and a Morton curve over quantized position with the
+two terms (`kdtree` method, the paper's), and a Morton curve over quantized position with the
 normal's octant as the lowest bits is the cheap alternative (`morton`). Both return a
 permutation `order` (dispatch order -> receiver index); results come back in dispatch order and
 are scattered with `out[order] = result`.

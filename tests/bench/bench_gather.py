@@ -9,7 +9,7 @@ it builds surfels, the tree and one bounce of real radiance (albedo x direct lig
 one gather per variant (kernel time from first launch to last read-back; the receiver sort and
 the node power sums are timed apart): the stack traversal unordered, kd-tree reordered and
 Morton reordered, the chunked __local traversal (several chunk sizes, both chunk orders) and
-the seed's __constant chunks (one launch per needed chunk, receiver state in global memory),
+the paper's __constant chunks (one launch per needed chunk, receiver state in global memory),
 unordered and reordered, at several work-group sizes (with --quick, sizes over 1M surfels
 (--reduced-above) run only the baseline and the best of each family). It prints, per variant,
 seconds per bounce, receivers per second, the speedup over the unordered stack baseline of the
@@ -74,7 +74,7 @@ def variants(quick: bool, is_gpu: bool, big: bool = False) -> list[dict]:
                     out.append(dict(traversal="chunked_local", reorder=reorder, local_size=ls,
                                     chunk_size=chunk_size, chunk_order=order,
                                     pending_size=384))
-        # The seed's __constant chunks (one launch per chunk; 256 nodes fill 60 of the 64 KiB).
+        # The paper's __constant chunks (one launch per chunk; 256 nodes fill 60 of the 64 KiB).
         for chunk_size in ([64, 128] if quick else [64, 128, 256]):
             for reorder in ("none", "morton") if quick else ("none", "kdtree", "morton"):
                 out.append(dict(traversal="chunked_constant", reorder=reorder, local_size=ls,

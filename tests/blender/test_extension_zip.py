@@ -44,7 +44,7 @@ ZIP_TOP_LEVEL = {"__init__.py", "blender_manifest.toml", "addon", "kernels", "wh
 # Never copied into the temporary source tree: large, and excluded by the manifest anyway.
 COPY_SKIP_TOP = {".git", ".venv", "wheels", "dist", "out", ".whl", ".pytest_cache", ".ruff_cache"}
 
-# The settings of INTERFACE.md, `bpy.types.Scene.pbgi`.
+# The settings of docs/interface.md, `bpy.types.Scene.pbgi`.
 CONTRACT_SETTINGS = {
     "target",
     "use_pass_direct",
@@ -242,7 +242,7 @@ def check_install(seen: dict, *, uninstalled: bool = True) -> None:
     assert seen["bake_rna"], log
     assert installed["scene_pbgi"], f"bpy.types.Scene.pbgi missing\n{log}"
     missing = sorted(CONTRACT_SETTINGS - set(installed["settings"]))
-    assert not missing, f"Scene.pbgi lacks the INTERFACE.md settings {missing}\n{log}"
+    assert not missing, f"Scene.pbgi lacks the docs/interface.md settings {missing}\n{log}"
     if not uninstalled:
         return
 

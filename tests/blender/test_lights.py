@@ -119,8 +119,9 @@ def test_lights_are_relative_to_the_scene_origin(fresh_scene):
     bpy.ops.mesh.primitive_cube_add(location=(1.0e6, 0.0, 0.0))
     _light("POINT", location=(1.0e6 + 0.125, 0.0, 3.0))
     ex = extract_scene(fresh_scene, bpy.context.evaluated_depsgraph_get())
-    assert ex.origin[0] == pytest.approx(1.0e6)
-    assert ex.scene.lights.position[0] == pytest.approx((0.125, 0.0, 3.0), abs=1e-6)
+    assert np.all(np.abs(ex.origin - (1.0e6, 0.0, 0.0)) <= 1.0)  # inside the cube
+    want = np.array([1.0e6 + 0.125, 0.0, 3.0]) - ex.origin
+    assert ex.scene.lights.position[0] == pytest.approx(want, abs=1e-6)
 
 
 def test_instanced_light(fresh_scene):

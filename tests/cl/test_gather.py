@@ -1,6 +1,6 @@
 """The gather kernel against its numpy twin, against closed forms, and the whole bake pipeline.
 
-Closed forms (ALGORITHM.md section 9): completeness (every surfel counted once), point under a
+Closed forms (docs/design.md section 9): completeness (every surfel counted once), point under a
 coaxial disk, disk-to-disk form factor, an occluder against a ray-cast reference, the furnace.
 """
 

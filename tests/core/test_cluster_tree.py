@@ -1,4 +1,4 @@
-"""The cluster tree over surfels (`addon.core.cluster_tree`, ALGORITHM.md section 3).
+"""The cluster tree over surfels (`addon.core.cluster_tree`, docs/design.md section 3).
 
 Node summaries (SH of projected area, area vector, power terms, center) are checked against
 sums over each node's own surfels computed here directly, node by node; bounds contain every

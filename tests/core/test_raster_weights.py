@@ -1,4 +1,4 @@
-"""Exact per-pixel weights of the raster cube (`addon.core.gather`, ALGORITHM.md section 4).
+"""Exact per-pixel weights of the raster cube (`addon.core.gather`, docs/design.md section 4).
 
 The hemisphere cube is a top face (z = 1) plus four half side faces; `pixel_weights` are the
 cosine-weighted solid angles (sum pi), `pixel_solid_angles` the plain ones (sum 2 pi). Each is

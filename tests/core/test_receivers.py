@@ -1,4 +1,4 @@
-"""Vertex receivers and the corner map (`addon.core.receivers`, ALGORITHM.md section 8), and
+"""Vertex receivers and the corner map (`addon.core.receivers`, docs/design.md section 8), and
 how the bake insets them (`addon.core.bake.inset_receivers`).
 
 One receiver per distinct (vertex, corner normal, albedo): a flat-shaded cube has 3 per vertex,

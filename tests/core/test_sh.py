@@ -1,4 +1,4 @@
-"""Spherical harmonics of projected area (`addon.core.sh`, ALGORITHM.md section 3).
+"""Spherical harmonics of projected area (`addon.core.sh`, docs/design.md section 3).
 
 The basis is orthonormal; `clamped_cosine_sh` is the band-0..2 projection of A max(0, n . w)
 (peak 1.0625 A, grazing +0.09375 A); the lobe-corrected evaluation is exact for flat clusters

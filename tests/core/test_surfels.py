@@ -1,4 +1,4 @@
-"""Surfel generation (`addon.core.surfels`, ALGORITHM.md section 2).
+"""Surfel generation (`addon.core.surfels`, docs/design.md section 2).
 
 Each surfel's area is an exact share of its mesh: per object (and per material) the areas sum
 to the mesh area whatever the tessellation (big triangles subdivided, tiny ones merged,
@@ -282,7 +282,7 @@ def test_surfel_size_gives_that_diameter(size):
 
 def test_budget_count_independent_of_tessellation():
     """Whatever the tessellation of a plane (1 to 70 cells per side), surfel_budget B gives
-    between B / 2 and 2 B surfels (ALGORITHM.md 2: size independent of the tessellation)."""
+    between B / 2 and 2 B surfels (docs/design.md 2: size independent of the tessellation)."""
     budget = 1000
     worst = []
     for n in range(1, 71):

@@ -1,0 +1,107 @@
+"""The accuracy suite: pbgi's bake next to Cycles' at equal error, every suite scene, one run.
+
+    .venv/bin/python tests/bench/bench_suite.py [NAMES ...] [--samples 4,16,64,256]
+        [--json out/bench_suite.json]
+
+For each suite reference (tests/blender/suite.py; default: all), pbgi bakes the scene with
+`bpy.ops.pbgi.bake()` at the default settings and the reference's passes and bounces (the time
+is the operator call: extraction, engine, write-back), and Cycles bakes the same Diffuse pass at
+each of `--samples` (`render_cycles.bake_diffuse`, the reference settings of
+`scenes.set_cycles`, a seed the references do not use; the time is the bake operator). Errors
+are relative RMSE over all corners against the committed reference. The table gives, per scene,
+pbgi's error and seconds, Cycles' error at each sample count, and the seconds Cycles needs for
+pbgi's error (log-log interpolation, the reference's noise taken out; `bench_cornell.py`), with
+the speedup pbgi / Cycles at equal error. Not a pytest test.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+REPO = HERE.parents[1]
+for path in (REPO, REPO / "tests" / "blender", REPO / "tests" / "reference", HERE):
+    sys.path.insert(0, str(path))
+
+import bpy  # noqa: E402, I001
+import numpy as np  # noqa: E402
+
+import bench_cornell  # noqa: E402
+import refdata  # noqa: E402
+import render_cycles  # noqa: E402
+import scenes  # noqa: E402
+import suite  # noqa: E402
+import suite_eval  # noqa: E402
+
+CYCLES_SEED = 11  # the references use seeds 1 to 4
+
+
+def run_scene(name: str, samples_list: tuple[int, ...]) -> dict:
+    ref = refdata.load(name)
+    build = suite.BUILDERS[ref.meta["builder"]]
+    reference = {o: ref.mean(o) for o in ref.objects}
+    objects = build()
+    values, pbgi_seconds = suite_eval.pbgi_bake(objects, **suite_eval.reference_settings(ref))
+    pbgi = {"method": "pbgi", "samples": None, "seconds": pbgi_seconds,
+            "rmse": refdata.relative_rmse(values, ref), "noise_floor": refdata.noise_floor(ref)}
+    rows = [pbgi]
+    for samples in samples_list:
+        objects = build()
+        baked = [o for o in objects if o.name in reference]
+        scenes.set_cycles(bpy.context.scene, samples, CYCLES_SEED, int(ref.meta["bounces"]))
+        cyc, seconds = render_cycles.bake_diffuse(baked, tuple(ref.meta["pass_filter"]))
+        rows.append({"method": "Cycles", "samples": samples, "seconds": seconds,
+                     "rmse": refdata.relative_rmse(
+                         {k: v.astype(np.float64) for k, v in cyc.items()}, ref)})
+    return {"name": name, "rows": rows, "estimate": bench_cornell._matching_estimate(rows, pbgi)}
+
+
+def format_table(results: list[dict]) -> str:
+    samples = [r["samples"] for r in results[0]["rows"][1:]] if results else []
+    head = (f"{'scene':24s} {'pbgi err':>8s} {'pbgi s':>7s} "
+            + " ".join(f"{'C' + str(s):>8s}" for s in samples)
+            + f" {'C s @ pbgi err':>14s} {'speedup':>8s}")
+    lines = [head]
+    for res in results:
+        pbgi, cyc = res["rows"][0], res["rows"][1:]
+        est = res["estimate"]
+        tail = (f"{est['seconds']:14.2f} {bench_cornell._times(est['speedup']):>8s}"
+                + (" (extrapolated)" if est["extrapolated"] else "")) if est else " " * 23
+        lines.append(f"{res['name']:24s} {pbgi['rmse']:8.2%} {pbgi['seconds']:7.2f} "
+                     + " ".join(f"{r['rmse']:8.2%}" for r in cyc) + f" {tail}")
+    lines.append("Cycles columns: relative RMSE at that many samples (its seconds are in the "
+                 "JSON); speedup = Cycles seconds at pbgi's error / pbgi seconds.")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("names", nargs="*", help="suite references (default: all)")
+    parser.add_argument("--samples", default="4,16,64,256",
+                        help="Cycles sample counts, comma-separated")
+    parser.add_argument("--json", default=str(REPO / "out" / "bench_suite.json"))
+    args = parser.parse_args(argv)
+    samples = tuple(int(s) for s in args.samples.split(","))
+    suite_eval.ensure_registered()
+    started = time.perf_counter()
+    results = [run_scene(name, samples) for name in (args.names or list(suite.SUITE))]
+    table = format_table(results)
+    print(table)
+    out = Path(args.json)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({"results": results, "table": table,
+                               "machine": {"platform": platform.platform(),
+                                           "cpus": os.cpu_count()},
+                               "seconds": time.perf_counter() - started}, indent=1))
+    print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
