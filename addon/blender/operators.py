@@ -8,6 +8,7 @@ import traceback
 import bpy
 
 from ..core.errors import BakeCancelled, PbgiError
+from ..core.settings import QUALITY_PRESETS
 from . import preferences, preflight, preview, state, writeback
 from .bake_scene import BakeReport, bake_scene, console_progress, finish_bake, prepare_bake
 from .bake_thread import BakeThread
@@ -177,4 +178,31 @@ class PBGI_OT_clear(bpy.types.Operator):
         return {"FINISHED"}
 
 
-classes = (PBGI_OT_bake, PBGI_OT_clear)
+class PBGI_OT_quality_preset(bpy.types.Operator):
+    """Set the quality settings (max solid angle, surfel budget, raster resolution, light
+    samples) to a preset"""
+
+    bl_idname = "pbgi.quality_preset"
+    bl_label = "Quality Preset"
+    bl_options = {"REGISTER", "UNDO"}
+
+    preset: bpy.props.EnumProperty(
+        name="Preset",
+        items=[("DEFAULT", "Default", "The default quality: fast, a few percent from Cycles"),
+               ("HIGH", "High", "Finer clusters, 3x the surfels, 16 x 16 raster faces, 64 "
+                                "shadow rays per soft lamp: several times slower, closer")],
+        default="DEFAULT")
+
+    @classmethod
+    def poll(cls, context) -> bool:
+        return context.scene is not None and hasattr(context.scene, "pbgi")
+
+    def execute(self, context):
+        settings = context.scene.pbgi
+        settings.surfel_size = 0.0  # the budget decides the density
+        for name, value in QUALITY_PRESETS[self.preset].items():
+            setattr(settings, name, value)
+        return {"FINISHED"}
+
+
+classes = (PBGI_OT_bake, PBGI_OT_clear, PBGI_OT_quality_preset)

@@ -148,6 +148,9 @@ class PBGI_PT_quality(_PBGIPanel, bpy.types.Panel):
     def draw(self, context) -> None:
         layout = self._layout()
         settings = context.scene.pbgi
+        row = layout.row(align=True)
+        row.operator("pbgi.quality_preset", text="Default").preset = "DEFAULT"
+        row.operator("pbgi.quality_preset", text="High").preset = "HIGH"
         layout.prop(settings, "max_solid_angle")
         layout.prop(settings, "surfel_size")
         sub = layout.column()

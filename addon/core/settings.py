@@ -72,3 +72,17 @@ class BakeSettings:
             raise ValueError(f"traversal: expected one of {TRAVERSALS}, got {self.traversal!r}")
         if self.reorder not in REORDER_METHODS:
             raise ValueError(f"reorder: expected one of {REORDER_METHODS}, got {self.reorder!r}")
+
+
+_DEFAULTS = BakeSettings()
+QUALITY_PRESETS: dict[str, dict[str, int | float]] = {
+    "DEFAULT": {"max_solid_angle": _DEFAULTS.max_solid_angle,
+                "surfel_budget": _DEFAULTS.surfel_budget,
+                "raster_resolution": _DEFAULTS.raster_resolution,
+                "light_samples": _DEFAULTS.light_samples},
+    "HIGH": {"max_solid_angle": 0.01, "surfel_budget": 300_000, "raster_resolution": 16,
+             "light_samples": 64},
+}
+"""Named sets of the quality settings (`BakeSettings` field names). DEFAULT is the defaults;
+HIGH trades 4-15x the time for about a third less error on the accuracy suite (finer
+clusters, three times the surfels, 16 x 16 raster faces, 64 shadow rays per soft lamp)."""

@@ -16,6 +16,8 @@ object name and corner order) and returns the mesh objects to bake, sorted by na
   west room lets a sun in; the east room has a point light under its ceiling and the west room
   an emissive panel on its back wall; a table with thin legs, a shelf and a sphere. Rooms and
   corners far from the lights stay dim: light leaking through walls shows there.
+- `two_rooms()`: two rooms sealed from each other by a 10 cm wall, a lamp in one (no
+  reference: Cycles bakes the other one black).
 - `enclosed_room()`: a closed 3 x 3 x 2.5 m room of albedo 0.8 (multi-bounce light dominates)
   lit by a small area light, with a smooth box and a thin shelf slab: the 8-bounce case.
 
@@ -270,6 +272,25 @@ def enclosed_room():
                  location=(1.0, 0.0, 0.0))
     scenes.add_light("AREA", name="Lamp", location=(1.5, 1.5, 2.49), energy=60.0,
                      shape="SQUARE", size=0.4)
+    return scenes.mesh_objects()
+
+
+def two_rooms():
+    """Two 4 x 5 x 2.8 m rooms of thick boxes (20 cm slabs and outer walls) sealed from each
+    other by a 10 cm wall, a 600 W point light under the ceiling of the east one (x > 0): no
+    light can reach the west one. No reference needed: Cycles bakes it black."""
+    scenes.reset_session()
+    white = scenes.diffuse_material("Plaster", WHITE)
+    t, z1, cell = 0.2, 2.8, 0.3
+    boxes_object("FloorSlab", [((-4 - t, -t, -t), (4 + t, 5 + t, 0.0))], white, cell)
+    boxes_object("CeilingSlab", [((-4 - t, -t, z1), (4 + t, 5 + t, z1 + t))], white, cell)
+    boxes_object("OuterWalls", [((-4 - t, 5.0, 0.0), (4 + t, 5 + t, z1)),
+                                ((-4 - t, 0.0, 0.0), (-4.0, 5.0, z1)),
+                                ((4.0, 0.0, 0.0), (4 + t, 5.0, z1)),
+                                ((-4 - t, -t, 0.0), (4 + t, 0.0, z1))], white, cell)
+    boxes_object("InnerWall", [((-0.05, 0.0, 0.0), (0.05, 5.0, z1))], white, cell)
+    scenes.add_light("POINT", name="Lamp", location=(2.0, 2.5, 2.4), energy=600.0,
+                     shadow_soft_size=0.05)
     return scenes.mesh_objects()
 
 

@@ -27,15 +27,16 @@ refdata = suite_eval.refdata  # tests/reference, put on sys.path by suite_eval
 GOAL = 0.05  # relative RMSE every suite scene should reach at default settings (issue 10)
 # Guards: measured relative RMSE (corner domain) at the commit that set them, plus a margin.
 GUARD = {
-    "hard_indirect_b1": 0.10,
-    "hard_direct": 0.025,
-    "hard_combined_b8": 0.07,
-    "interior_direct": 0.05,
-    "interior_indirect_b1": 0.2,
-    "interior_indirect_b8": 0.19,
-    "interior_combined_b8": 0.19,
-    "enclosed_indirect_b8": 0.06,
+    "hard_indirect_b1": 0.065,      # 5.73% at the commit that set these
+    "hard_direct": 0.025,           # 1.91%
+    "hard_combined_b8": 0.06,       # 5.28%
+    "interior_direct": 0.015,       # 0.97%
+    "interior_indirect_b1": 0.105,  # 9.23%
+    "interior_indirect_b8": 0.175,  # 16.07%
+    "interior_combined_b8": 0.078,  # 6.84%
+    "enclosed_indirect_b8": 0.048,  # 4.16%
 }
+DARK_ROOM_GUARD = 0.04  # 3.0% measured; the goal is 1%
 ROWS: list[str] = []
 
 
@@ -77,6 +78,29 @@ def _room_with_box(lamp_inside: bool):
     return walls
 
 
+HIGH_GUARD = 0.045  # hard_indirect_b1 with the High preset: 3.75% measured
+
+
+def test_high_preset_is_closer(pbgi_registered):
+    """`pbgi.quality_preset(preset='HIGH')` sets the preset's values, and bakes the
+    hard-surface room closer to Cycles than the defaults (guarded at HIGH_GUARD)."""
+    from addon.core.settings import QUALITY_PRESETS
+
+    ref = refdata.load("hard_indirect_b1")
+    objects = suite.hard_surface()
+    assert bpy.ops.pbgi.quality_preset(preset="HIGH") == {"FINISHED"}
+    high = {name: getattr(bpy.context.scene.pbgi, name) for name in QUALITY_PRESETS["HIGH"]}
+    assert high == pytest.approx(QUALITY_PRESETS["HIGH"])
+    values, seconds = suite_eval.pbgi_bake(objects, **suite_eval.reference_settings(ref),
+                                           **high)
+    rmse = refdata.relative_rmse(values, ref)
+    ROWS.append(f"hard_indirect_b1, High preset: {rmse:.2%} (guard {HIGH_GUARD:.1%}) "
+                f"{seconds:.1f} s")
+    assert rmse <= HIGH_GUARD
+    assert bpy.ops.pbgi.quality_preset(preset="DEFAULT") == {"FINISHED"}
+    assert bpy.context.scene.pbgi.max_solid_angle == pytest.approx(0.03)
+
+
 def test_sealed_lamp_lights_nothing_outside():
     """A lamp inside a closed box gives the room (outside the box: the floor under the box is
     inside it, and lit) less than 1% of what the same lamp gives it in the open, direct and
@@ -96,6 +120,26 @@ def test_sealed_lamp_lights_nothing_outside():
     ROWS.append(f"sealed lamp: room {both[True]:.5f} vs open {both[False]:.4f} "
                 f"({both[True] / both[False]:.3%}, limit 1%)")
     assert both[True] <= 0.01 * both[False]
+
+
+def test_dark_room_behind_a_wall_stays_dark():
+    """Two rooms sealed from each other by a 10 cm wall, a 600 W lamp in one: Cycles leaves the
+    other room black. pbgi's indirect light there, relative to the lit room's, is the light
+    that leaks through the wall (guarded at DARK_ROOM_GUARD)."""
+    objects = suite.two_rooms()
+    values, _ = suite_eval.pbgi_bake(objects)
+    bpy.context.view_layer.update()
+    dark, lit = [], []
+    for obj in objects:
+        p = corner_positions(obj)
+        inside = ((p[:, 1] > 1e-3) & (p[:, 1] < 5 - 1e-3) & (p[:, 2] > -1e-3)
+                  & (p[:, 2] < 2.8 + 1e-3) & (np.abs(p[:, 0]) < 4 + 1e-3))
+        dark.append(values[obj.name][inside & (p[:, 0] < -0.051)])
+        lit.append(values[obj.name][inside & (p[:, 0] > 0.051)])
+    ratio = float(np.concatenate(dark).mean() / np.concatenate(lit).mean())
+    ROWS.append(f"dark room behind a 10 cm wall: {ratio:.2%} of the lit room "
+                f"(Cycles 0; guard {DARK_ROOM_GUARD:.0%})")
+    assert ratio <= DARK_ROOM_GUARD
 
 
 def test_stray_object_far_away_changes_nothing():
