@@ -88,6 +88,11 @@ class _Stages:
             raise BakeCancelled("Bake cancelled")
 
 
+SMOOTH_SOLID_ANGLE = 5.0
+"""The gathers of the third and later bounces accept clusters of up to this many times
+`max_solid_angle`: measured on the accuracy suite at 8 bounces, the same error (interior 16.1%
+-> 15.9%, closed room 4.2% -> 3.7%) in about 60% of the time."""
+
 INSET_FRACTION = 0.1
 INSET_RADII = 2.0
 """A receiver moves INSET_FRACTION of the way toward its faces' center, but at most INSET_RADII
@@ -183,9 +188,9 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
     surfel_open = straddling.open[:, None]
     stages.finish()
 
-    def run_gather(pos, nrm, radiance, geo=None) -> np.ndarray:
+    def run_gather(pos, nrm, radiance, geo=None, accept=None) -> np.ndarray:
         return gatherer.gather(pos, nrm, radiance * surfel_open, geometric_normal=geo,
-                               cancel=cancel, progress=stages.report)
+                               max_solid_angle=accept, cancel=cancel, progress=stages.report)
 
     emission = surfels.emission.astype(np.float32)
     has_emission = bool(np.any(emission > 0))
@@ -208,9 +213,12 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
             stages.finish()
         bounce = surfels.albedo * direct_s
         radiance_sum += bounce
-        for _ in range(bounce_gathers):
+        # Light bounced twice or more is smooth: coarser clusters (SMOOTH_SOLID_ANGLE times
+        # the setting) after the first bounce gather.
+        smooth = min(1.0, SMOOTH_SOLID_ANGLE * settings.max_solid_angle)
+        for k in range(bounce_gathers):
             stages.start("bounces")
-            at_points = run_gather(point_pos, point_nrm, bounce)
+            at_points = run_gather(point_pos, point_nrm, bounce, accept=smooth if k else None)
             bounce = surfels.albedo * at_points[surfel_point]
             radiance_sum += bounce
             stages.finish()

@@ -267,6 +267,7 @@ class Gatherer:
 
     def gather(self, position: np.ndarray, normal: np.ndarray, surfel_radiance: np.ndarray, *,
                geometric_normal: np.ndarray | None = None,
+               max_solid_angle: float | None = None,
                cancel: Callable[[], bool] | None = None,
                progress: Callable[[float], None] | None = None) -> np.ndarray:
         """E / pi at each point (float32 (N, 3)) from surfels of radiance `surfel_radiance`.
@@ -274,8 +275,9 @@ class Gatherer:
         `position`, `normal`: float (N, 3) world space; `geometric_normal`: optional float
         (N, 3), the unit normal of each point's face: light from below that plane is dropped
         (None: the shading normal). `surfel_radiance`: float (S, 3) in surfel order (the tree
-        permutes it). With `counters`, `last_counters` holds int32 (N, 6) per point
-        (COUNTER_NAMES), in the points' order.
+        permutes it). `max_solid_angle` overrides the Gatherer's for this gather (a kernel
+        argument: smooth bounced light can take coarser clusters). With `counters`,
+        `last_counters` holds int32 (N, 6) per point (COUNTER_NAMES), in the points' order.
         """
         rt = self.rt
         n = int(position.shape[0])
@@ -299,10 +301,12 @@ class Gatherer:
         radiance_buf = rt.to_device(radiance_tree)
         pos32 = np.asarray(position, np.float32)
         nrm32 = receiver_normals(normal, geometric_normal)
+        accept = np.float32(self.max_solid_angle if max_solid_angle is None
+                            else max_solid_angle)
         if self.traversal == "chunked_constant":
             return self._gather_constant(position, normal, geometric_normal, pos32, nrm32,
-                                         surfel_radiance, order, power, radiance_buf, cancel,
-                                         progress)
+                                         surfel_radiance, order, power, radiance_buf, accept,
+                                         cancel, progress)
         power_buf = rt.to_device(power)
         error = np.zeros(1, np.int32)
         error_buf = rt.to_device(error)
@@ -335,7 +339,7 @@ class Gatherer:
                 self.kernel(rt.queue, (global_size,), (self.local_size,), np.int32(0),
                             np.int32(count), pos_buf, nrm_buf, self.nodes_buf, power_buf,
                             self.surfels_buf, radiance_buf, self.weights_buf,
-                            np.float32(self.max_solid_angle), np.float32(self.offset), out_buf,
+                            accept, np.float32(self.offset), out_buf,
                             counters_buf, error_buf, *extra)
                 cl.enqueue_copy(rt.queue, result[done:done + count], out_buf)
                 if counters is not None:
@@ -358,7 +362,8 @@ class Gatherer:
                 self._fallback = Gatherer(self.rt, self.tree, traversal="stack",
                                           **self._options)
             result = self._fallback.gather(position, normal, surfel_radiance,
-                                           geometric_normal=geometric_normal, cancel=cancel)
+                                           geometric_normal=geometric_normal,
+                                           max_solid_angle=float(accept), cancel=cancel)
             self.last_counters = self._fallback.last_counters
             return result
         out[order] = result
@@ -452,7 +457,7 @@ class Gatherer:
         return self._state
 
     def _gather_constant(self, position, normal, geometric_normal, pos32, nrm32,
-                         surfel_radiance, order, power, radiance_buf, cancel,
+                         surfel_radiance, order, power, radiance_buf, accept, cancel,
                          progress) -> np.ndarray:
         """Batches of receivers, each swept over the chunks it needs, one launch per chunk;
         each batch's positions and normals go up into the state's `pos` / `nrm` buffers."""
@@ -477,7 +482,7 @@ class Gatherer:
         k.set_args(np.int32(0), np.int32(0), np.int32(0), np.int32(stride), st["pos"], st["nrm"],
                    self._node_subs[0], self._power_subs[0], np.int32(0), np.int32(0),
                    np.int32(0), self.node_chunk_buf, self.surfels_buf, radiance_buf,
-                   self.weights_buf, np.float32(self.max_solid_angle), np.float32(self.offset),
+                   self.weights_buf, accept, np.float32(self.offset),
                    st["cube"], st["queue"], st["qlen"], st["next"], self.chunk_range_buf,
                    st["counters_state"], st["union"], np.int32(ls), error_buf)
         begin = self.layout.chunk_begin
@@ -564,6 +569,7 @@ class Gatherer:
             pts = order[redo]
             result[redo] = self._fallback.gather(
                 position[pts], normal[pts], surfel_radiance, cancel=cancel,
+                max_solid_angle=float(accept),
                 geometric_normal=None if geometric_normal is None else geometric_normal[pts])
             if counters is not None:
                 counters[redo] = self._fallback.last_counters
