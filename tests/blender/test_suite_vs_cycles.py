@@ -29,12 +29,12 @@ GOAL = 0.05  # relative RMSE every suite scene should reach at default settings 
 GUARD = {
     "hard_indirect_b1": 0.065,      # 5.73% at the commit that set these
     "hard_direct": 0.025,           # 1.91%
-    "hard_combined_b8": 0.06,       # 5.28%
+    "hard_combined_b8": 0.055,      # 4.91%
     "interior_direct": 0.015,       # 0.97%
     "interior_indirect_b1": 0.105,  # 9.23%
-    "interior_indirect_b8": 0.175,  # 16.07%
-    "interior_combined_b8": 0.078,  # 6.84%
-    "enclosed_indirect_b8": 0.048,  # 4.16%
+    "interior_indirect_b8": 0.17,   # 15.91%
+    "interior_combined_b8": 0.075,  # 6.81%
+    "enclosed_indirect_b8": 0.042,  # 3.65%
 }
 DARK_ROOM_GUARD = 0.04  # 3.0% measured; the goal is 1%
 ROWS: list[str] = []
