@@ -290,6 +290,7 @@ def test_panel_draws(pbgi_registered, target, indirect, reorder, running, previe
         settings.show_preview = False
     assert "pbgi.bake" in log and "pbgi.clear" in log
     assert "pbgi.self_test" in log and "pbgi.refresh_devices" in log
+    assert log.count("pbgi.quality_preset") == 2  # the Default and High buttons
     assert "attribute_name" in log and "image_size" in log  # both shown, one greyed out
     assert ("progress" in log) == running
     drawn = set(log)

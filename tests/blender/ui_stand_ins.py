@@ -20,7 +20,10 @@ class RecordingLayout:
         self.log.append(name)
 
     def operator(self, idname, **_kwargs):
+        """Records `idname`; returns the operator's properties, as Blender does (a stand-in
+        that takes any attribute: `.preset = "HIGH"`)."""
         self.log.append(idname)
+        return type("OperatorProperties", (), {})()
 
     def label(self, text="", **_kwargs):
         assert isinstance(text, str)
