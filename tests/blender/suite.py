@@ -4,7 +4,8 @@ Every builder starts from an empty factory session (`scenes.reset_session`), bui
 deterministically (same corners in the same order every time: the references are keyed by
 object name and corner order) and returns the mesh objects to bake, sorted by name.
 
-- `hard_surface()`: a closed 4 x 4 x 2.5 m room of thin walls (red left, green right, white
+- `hard_surface()` (UV maps "UVMap" on the walls, SmoothBox and FlatBox for the image
+  target): a closed 4 x 4 x 2.5 m room of thin walls (red left, green right, white
   otherwise) lit by a square area light under the ceiling, holding hard-surface objects a
   downloaded asset would have: a smooth-shaded box ("SmoothBox", every face `use_smooth`, the
   edges welded, so the edge vertices carry averaged normals), a flat-shaded tall box with a
@@ -134,8 +135,36 @@ def thin_walls_room(size, materials, quads=16):
         nu = _divisions(Vector(u).length, max(sx, sy, sz) / quads)
         nv = _divisions(Vector(v).length, max(sx, sy, sz) / quads)
         verts, faces = scenes.grid_verts_faces(origin, u, v, nu, nv)
-        walls.append(scenes.mesh_object(name, verts, faces, materials[name]))
+        walls.append(scenes.mesh_object(name, verts, faces, materials[name],
+                                        uvs=scenes.cornell_script.grid_face_uvs(nu, nv)))
     return walls
+
+
+def box_projection_uvs(obj, padding=0.02):
+    """UV map "UVMap" for a single axis-aligned box (local space): each face goes to the cell
+    of its normal's direction (+x, -x, +y, -y, +z, -z) in a 3 x 2 atlas, projected along that
+    axis and scaled to the cell, so no two faces overlap (the image target's test)."""
+    import numpy as np
+
+    mesh = obj.data
+    co = np.empty(len(mesh.vertices) * 3)
+    mesh.vertices.foreach_get("co", co)
+    co = co.reshape(-1, 3)
+    lo, hi = co.min(axis=0), co.max(axis=0)
+    cells = scenes.cornell_script.atlas_cells(6, padding=padding)
+    layer = mesh.uv_layers.new(name="UVMap")
+    uv = np.zeros((len(mesh.loops), 2))
+    for poly in mesh.polygons:
+        n = np.array(poly.normal)
+        axis = int(np.argmax(np.abs(n)))
+        cell = cells[2 * axis + (0 if n[axis] > 0 else 1)]
+        a, b = (axis + 1) % 3, (axis + 2) % 3
+        for loop in poly.loop_indices:
+            p = co[mesh.loops[loop].vertex_index]
+            s = (p[a] - lo[a]) / (hi[a] - lo[a])
+            t = (p[b] - lo[b]) / (hi[b] - lo[b])
+            uv[loop] = (cell[0] + (cell[2] - cell[0]) * s, cell[1] + (cell[3] - cell[1]) * t)
+    layer.data.foreach_set("uv", uv.astype(np.float32).ravel())
 
 
 def table_boxes(x, y, width, depth, height, top=0.04, leg=0.04):
@@ -201,10 +230,11 @@ def hard_surface():
     mats = dict(Floor=white, Ceiling=white, BackWall=white, FrontWall=white, LeftWall=red,
                 RightWall=green)
     thin_walls_room((4.0, 4.0, 2.5), mats, quads=16)
-    boxes_object("SmoothBox", [((-0.3, -0.3, 0.0), (0.3, 0.3, 0.6))], white, 0.05, smooth=True,
-                 location=(2.6, 1.2, 0.0), rotation_z_deg=-20.0)
-    boxes_object("FlatBox", [((-0.25, -0.25, 0.0), (0.25, 0.25, 1.1))], white, 0.1,
-                 location=(1.0, 2.9, 0.0), rotation_z_deg=15.0)
+    box_projection_uvs(boxes_object("SmoothBox", [((-0.3, -0.3, 0.0), (0.3, 0.3, 0.6))], white,
+                                    0.05, smooth=True, location=(2.6, 1.2, 0.0),
+                                    rotation_z_deg=-20.0))
+    box_projection_uvs(boxes_object("FlatBox", [((-0.25, -0.25, 0.0), (0.25, 0.25, 1.1))],
+                                    white, 0.1, location=(1.0, 2.9, 0.0), rotation_z_deg=15.0))
     bevel_box("BevelBox", (0.5, 0.5, 0.5), (3.1, 2.9, 0.0), white, rotation_z_deg=30.0)
     boxes_object("Table", table_boxes(-0.5, -0.3, 1.0, 0.6, 0.75), wood, 0.1,
                  location=(1.3, 1.2, 0.0))

@@ -160,3 +160,36 @@ def test_stray_object_far_away_changes_nothing():
     change = float(np.linalg.norm(b - a) / np.linalg.norm(a))
     ROWS.append(f"stray triangle 10 km away vs 20 m away: change {change:.3%} (limit 1%)")
     assert math.isfinite(change) and change <= 0.01
+
+
+TEXTURE_GUARD = 0.05  # 3.93% measured
+
+
+def test_hard_surface_into_textures_matches_cycles(tmp_path):
+    """Image target: the hard-surface room's UV-mapped walls and boxes baked into 128 x 128
+    images (indirect, 1 bounce, margin 0) against Cycles' texture bake of the same texels
+    (relative RMSE over the texels Cycles baked, within TEXTURE_GUARD)."""
+    from addon.blender.bake_scene import bake_scene
+    from readback import image_rgba
+
+    ref = refdata.load("hard_texture_b1")
+    suite.hard_surface()
+    bake_scene(bpy.context.scene, bpy.context.evaluated_depsgraph_get(),
+               {"target": "IMAGE_TEXTURES", "image_size": 128, "margin": 0},
+               image_folder=str(tmp_path))
+    num = den = noise = 0.0
+    per_object = []
+    for name in ref.objects:
+        a = ref.arrays[f"{name}/a"].astype(np.float64)
+        b = ref.arrays[f"{name}/b"].astype(np.float64)
+        mask = ref.arrays[f"{name}/mask"]
+        cy = 0.5 * (a + b)
+        ours = image_rgba(bpy.data.images[f"{name}_PBGI"])[..., :3].astype(np.float64)
+        err = float(((ours[mask] - cy[mask]) ** 2).sum())
+        num, den = num + err, den + float((cy[mask] ** 2).sum())
+        noise += float(((a[mask] - b[mask]) ** 2).sum()) / 4
+        per_object.append(f"{name} {np.sqrt(err / (cy[mask] ** 2).sum()):.2%}")
+    rel, floor = float(np.sqrt(num / den)), float(np.sqrt(noise / den))
+    ROWS.append(f"hard_texture_b1 (image target 128^2): {rel:.2%} (noise floor {floor:.2%}, "
+                f"guard {TEXTURE_GUARD:.0%}): " + ", ".join(per_object))
+    assert rel <= TEXTURE_GUARD

@@ -307,6 +307,9 @@ def _references():
     add("checker_floor_b1", scenes.cornell_checker, ("INDIRECT",), 1, 2048, "cornell_checker",
         image_size=256, objects=("Floor",), note="floor lit by the checker wall's bleeding")
     # The accuracy suite (tests/blender/suite.py): scenes unlike the Cornell box.
+    add("hard_texture_b1", suite.hard_surface, ("INDIRECT",), 1, 1024, "hard_surface",
+        image_size=128, objects=("Floor", "BackWall", "SmoothBox", "FlatBox"),
+        note="accuracy suite: 128 x 128 images of the UV-mapped objects, margin 0")
     for name, (builder, pass_filter, bounces, samples) in suite.SUITE.items():
         add(name, suite.BUILDERS[builder], pass_filter, bounces, samples, builder,
             note="accuracy suite")
