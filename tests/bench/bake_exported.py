@@ -6,7 +6,7 @@ OpenCL device, timing every stage; writes each bake's RGB per receiver and a JSO
 Each scene is baked twice; the second bake's time is reported (the first builds the kernels).
 Errors against the Cycles references are computed on the development machine
 (`bench_suite.py --exported OUT_DIR`) from the RGB files, which keeps this script free of the
-references.
+references and of bpy.
 """
 
 from __future__ import annotations

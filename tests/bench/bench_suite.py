@@ -62,6 +62,31 @@ def run_scene(name: str, samples_list: tuple[int, ...]) -> dict:
     return {"name": name, "rows": rows, "estimate": bench_cornell._matching_estimate(rows, pbgi)}
 
 
+def exported_table(export_dir: Path, baked_dir: Path, cpu_json: Path) -> str:
+    """Errors of bakes made by `bake_exported.py` (RGB per receiver in `baked_dir`, corner maps
+    in `export_dir`) against the references, next to their seconds and to the seconds Cycles
+    needs for that error on this machine (interpolated from `cpu_json`, a bench_suite run)."""
+    timing = {r["name"]: r for r in json.loads((baked_dir / "bake_exported.json").read_text())}
+    cpu = {r["name"]: r for r in json.loads(cpu_json.read_text())["results"]}
+    lines = [f"{'scene':24s} {'error':>7s} {'seconds':>8s} {'Cycles s @ err':>14s} "
+             f"{'speedup':>8s}  device"]
+    for name, row in timing.items():
+        ref = refdata.load(name)
+        rgb = np.load(baked_dir / f"{name}.rgb.npy")
+        with np.load(export_dir / f"{name}.job.npz", allow_pickle=False) as f:
+            slices = json.loads(str(f["slices"]))
+            values = {obj: rgb[start:stop][f[f"corner_receiver_{k}"]]
+                      for k, (obj, start, stop) in enumerate(slices)}
+        rmse = refdata.relative_rmse(values, ref)
+        est = bench_cornell._matching_estimate(
+            cpu[name]["rows"], {"rmse": rmse, "noise_floor": refdata.noise_floor(ref),
+                                "seconds": row["seconds"]}) if name in cpu else None
+        tail = (f"{est['seconds']:14.2f} {bench_cornell._times(est['speedup']):>8s}" if est
+                else " " * 23)
+        lines.append(f"{name:24s} {rmse:7.2%} {row['seconds']:8.3f} {tail}  {row['device']}")
+    return "\n".join(lines)
+
+
 def format_table(results: list[dict]) -> str:
     samples = [r["samples"] for r in results[0]["rows"][1:]] if results else []
     head = (f"{'scene':24s} {'pbgi err':>8s} {'pbgi s':>7s} "
@@ -86,7 +111,16 @@ def main(argv=None) -> int:
     parser.add_argument("--samples", default="4,16,64,256",
                         help="Cycles sample counts, comma-separated")
     parser.add_argument("--json", default=str(REPO / "out" / "bench_suite.json"))
+    parser.add_argument("--exported", type=Path, metavar="DIR",
+                        help="instead: score bake_exported.py's output in DIR (corner maps from "
+                             "--export-dir, Cycles' times from --cpu-json)")
+    parser.add_argument("--export-dir", type=Path, default=REPO / "out" / "suite_export")
+    parser.add_argument("--cpu-json", type=Path,
+                        default=HERE / "results" / "pocl_suite.json")
     args = parser.parse_args(argv)
+    if args.exported is not None:
+        print(exported_table(args.export_dir, args.exported, args.cpu_json))
+        return 0
     samples = tuple(int(s) for s in args.samples.split(","))
     suite_eval.ensure_registered()
     started = time.perf_counter()
