@@ -58,6 +58,7 @@ def pbgi_bake(objects, **settings) -> tuple[dict[str, np.ndarray], float]:
     out = {}
     for obj in objects:
         attr = obj.data.color_attributes[scene.pbgi.attribute_name]
+        assert (attr.domain, attr.data_type) == ("CORNER", "FLOAT_COLOR")
         out[obj.name] = attribute_rgba(attr)[:, :3].astype(np.float64)
     return out, seconds
 

@@ -10,20 +10,13 @@ corners and the reference's corners are the same, in the same order. Print the t
 
 from __future__ import annotations
 
-import sys
-import time
-from pathlib import Path
-
-import bpy  # noqa: I001
 import numpy as np
 import pytest
 
 import scenes
-from addon.blender import properties
-from readback import attribute_rgba
+import suite_eval
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "reference"))
-import refdata  # noqa: E402
+refdata = suite_eval.refdata  # tests/reference, put on sys.path by suite_eval
 
 CORNELL_RMSE = 0.05     # relative RMSE of the Cornell indirect pass (issue 2)
 MEAN_TOLERANCE = 0.02   # relative, on means: direct per light, disks, furnace (issue 2)
@@ -59,23 +52,7 @@ def _row(case, measured, limit, seconds=None, note=""):
     ROWS.append((case, measured, limit, "" if seconds is None else f"{seconds:.1f}", note))
 
 
-def bake(objects, **settings) -> tuple[dict[str, np.ndarray], float]:
-    """Reset scene.pbgi to its defaults, apply `settings`, run the operator; returns
-    ({object name: float64 (n_corners, 3)}, seconds)."""
-    scene = bpy.context.scene
-    for name in properties.SETTING_NAMES:
-        scene.pbgi.property_unset(name)
-    for key, value in settings.items():
-        setattr(scene.pbgi, key, value)
-    start = time.perf_counter()
-    assert bpy.ops.pbgi.bake() == {"FINISHED"}
-    seconds = time.perf_counter() - start
-    out = {}
-    for obj in objects:
-        attr = obj.data.color_attributes[scene.pbgi.attribute_name]
-        assert (attr.domain, attr.data_type) == ("CORNER", "FLOAT_COLOR")
-        out[obj.name] = attribute_rgba(attr)[:, :3].astype(np.float64)
-    return out, seconds
+bake = suite_eval.pbgi_bake  # defaults reset, `settings` applied, ({object: corners}, seconds)
 
 
 def _concat(values, ref):
