@@ -165,15 +165,14 @@ def bake_file(path: Path, args: argparse.Namespace) -> FileResult:
 def _baked_values(scene, object_names: list[str], attribute: str):
     import numpy as np
 
+    from .blender.writeback import read_colors
+
     chunks = []
     for name in object_names:
         obj = scene.objects.get(name)
         attr = obj.data.color_attributes.get(attribute) if obj is not None else None
-        if attr is None:
-            continue
-        buf = np.empty(len(attr.data) * 4, np.float32)
-        attr.data.foreach_get("color", buf)
-        chunks.append(buf.reshape(-1, 4)[:, :3])
+        if attr is not None:
+            chunks.append(read_colors(attr))
     return np.concatenate(chunks) if chunks else np.zeros((0, 3), np.float32)
 
 

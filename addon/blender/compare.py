@@ -29,6 +29,7 @@ import numpy as np
 
 from ..core.compare import Comparison, compare, error_colors
 from ..core.errors import PbgiError
+from .writeback import read_colors
 
 PBGI_ATTRIBUTE = "PBGI_Compare"
 CYCLES_ATTRIBUTE = "PBGI_Compare_Cycles"
@@ -50,13 +51,6 @@ def build_parser(prog: str) -> argparse.ArgumentParser:
     parser.add_argument("--save", action="store_true",
                         help="write <stem>_compare.blend with the three attributes")
     return parser
-
-
-def _corner_values(obj, name: str) -> np.ndarray:
-    attr = obj.data.color_attributes[name]
-    buf = np.empty(len(attr.data) * 4, np.float32)
-    attr.data.foreach_get("color", buf)
-    return buf.reshape(-1, 4)[:, :3].astype(np.float64)
 
 
 def corner_positions(obj) -> np.ndarray:
@@ -171,8 +165,8 @@ def compare_scene(scene, samples: int, override: dict | None = None
     bounces = int(values.get("bounces", pbgi.bounces))
     with _Saved(scene, objects):
         cycles_seconds = cycles_bake(scene, objects, passes, samples, bounces)
-    ours = {o.name: _corner_values(o, PBGI_ATTRIBUTE) for o in objects}
-    theirs = {o.name: _corner_values(o, CYCLES_ATTRIBUTE) for o in objects}
+    ours = {o.name: read_colors(o.data.color_attributes[PBGI_ATTRIBUTE]) for o in objects}
+    theirs = {o.name: read_colors(o.data.color_attributes[CYCLES_ATTRIBUTE]) for o in objects}
     result = compare(ours, theirs, {o.name: corner_positions(o) for o in objects})
     for obj in objects:
         _write_colors(obj, ERROR_ATTRIBUTE, error_colors(ours[obj.name], theirs[obj.name]))

@@ -98,6 +98,13 @@ def write_color_attribute(mesh, name: str, domain: str, corner_rgb: np.ndarray,
     mesh.update()
 
 
+def read_colors(attr) -> np.ndarray:
+    """The RGB of a color attribute, float32 (n, 3) in its domain's order (linear)."""
+    buf = np.empty(len(attr.data) * 4, np.float32)
+    attr.data.foreach_get("color", buf)
+    return buf.reshape(-1, 4)[:, :3]
+
+
 def clear_attributes(mesh) -> list[str]:
     """Remove every attribute pbgi made on `mesh`; returns the names removed."""
     removed = []

@@ -99,7 +99,7 @@ def build_cluster_tree(surfels: Surfels, leaf_size: int = LEAF_SIZE) -> ClusterT
     rec["radius"] = radius
     if surfels.piece is not None:
         piece = surfels.piece[order].astype(np.float64)
-        is_triangle = np.all(np.isfinite(piece.reshape(-1, 9)), axis=1)
+        is_triangle = surfels.is_piece[order]
         rec["flags"] |= np.where(is_triangle, SURFEL_TRIANGLE, 0)
         rec["v0"] = np.where(is_triangle[:, None], piece[:, 0], pos)
         rec["e1"] = np.where(is_triangle[:, None], piece[:, 1] - piece[:, 0], 0.0)

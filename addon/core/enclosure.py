@@ -76,21 +76,15 @@ class StraddlingSurfels:
     def find(cls, rt: Runtime, scene: SceneArrays, surfels: Surfels, bvh: TriangleBVH | None,
              cancel: Callable[[], bool] | None = None) -> StraddlingSurfels:
         center = open_scale(rt, scene, surfels.position, surfels.normal, bvh, cancel)
-        piece = surfels.piece
-        rows = np.flatnonzero(center < 1.0)
-        if piece is not None and rows.size:
-            rows = rows[np.all(np.isfinite(piece[rows]), axis=(1, 2))]
-        else:
-            rows = np.zeros(0, np.int64)
+        rows = np.flatnonzero((center < 1.0) & surfels.is_piece)
+        if rows.size == 0:
+            return cls(center, rows, np.zeros((0, 3, 3), np.float32), np.zeros((0, 3), np.float32))
         points = np.einsum("qc,kcx->kqx", STRADDLE_POINTS,
-                           piece[rows].astype(np.float64)).astype(np.float32) if rows.size \
-            else np.zeros((0, 3, 3), np.float32)
-        point_open = np.zeros((rows.size, 3), np.float32)
-        if rows.size:
-            normal = np.repeat(surfels.normal[rows], 3, axis=0)
-            point_open = open_scale(rt, scene, points.reshape(-1, 3), normal, bvh,
-                                    cancel).reshape(-1, 3)
-            center[rows] = np.maximum(center[rows], point_open.max(axis=1))
+                           surfels.piece[rows].astype(np.float64)).astype(np.float32)
+        normal = np.repeat(surfels.normal[rows], 3, axis=0)
+        point_open = open_scale(rt, scene, points.reshape(-1, 3), normal, bvh,
+                                cancel).reshape(-1, 3)
+        center[rows] = np.maximum(center[rows], point_open.max(axis=1))
         return cls(center, rows, points, point_open)
 
     def direct(self, direct_at_center: np.ndarray, direct_at: Callable[[np.ndarray,

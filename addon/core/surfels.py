@@ -56,6 +56,13 @@ class Surfels:
         return int(self.area.shape[0])
 
     @property
+    def is_piece(self) -> np.ndarray:
+        """bool (S,): the surfel stands for one triangle piece (`piece` row is finite)."""
+        if self.piece is None:
+            return np.zeros(self.count, bool)
+        return np.all(np.isfinite(self.piece.reshape(-1, 9)), axis=1)
+
+    @property
     def radius(self) -> np.ndarray:
         return np.sqrt(self.area / np.float32(np.pi)).astype(np.float32)
 

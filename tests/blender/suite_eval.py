@@ -30,6 +30,7 @@ import suite  # noqa: E402
 from addon.blender import properties  # noqa: E402
 from addon.blender.compare import corner_positions  # noqa: E402
 from addon.core.compare import Comparison, compare  # noqa: E402
+from addon.core.receivers import point_domain_mean  # noqa: E402
 from readback import attribute_rgba  # noqa: E402
 
 PASS_SETTINGS = {"DIRECT": "use_pass_direct", "INDIRECT": "use_pass_indirect",
@@ -78,9 +79,7 @@ def point_domain(values: dict[str, np.ndarray], ref: refdata.Reference) -> dict:
     for name, v in values.items():
         _, vertex = np.unique(np.round(ref.positions(name), 6), axis=0, return_inverse=True)
         vertex = vertex.reshape(-1)
-        total = np.zeros((vertex.max() + 1, 3))
-        np.add.at(total, vertex, v)
-        out[name] = (total / np.bincount(vertex)[:, None])[vertex]
+        out[name] = point_domain_mean(v, vertex, int(vertex.max()) + 1)[vertex]
     return out
 
 
