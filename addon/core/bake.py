@@ -52,7 +52,9 @@ class BakeResult:
     """Bake output.
 
     - `rgb`: float32 (R, 3), one row per receiver in the receivers' order.
-    - `stats`: 'surfels', 'receivers', 'nodes', 'device', 'seconds' (stage -> seconds).
+    - `stats`: 'surfels', 'receivers', 'nodes', 'device', 'seconds' (stage -> seconds) and,
+      for light bakes, 'gather_seconds': of the gathers' time, what sorting the receivers
+      ('receiver order') and the batches of uploads, kernels and reads ('gather batches') took.
     """
 
     rgb: np.ndarray
@@ -210,9 +212,14 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
     surfel_open = straddling.open[:, None]
     stages.finish()
 
+    gather_seconds = {"receiver order": 0.0, "gather batches": 0.0}
+
     def run_gather(pos, nrm, radiance, geo=None, accept=None) -> np.ndarray:
-        return gatherer.gather(pos, nrm, radiance * surfel_open, geometric_normal=geo,
-                               max_solid_angle=accept, cancel=cancel, progress=stages.report)
+        out = gatherer.gather(pos, nrm, radiance * surfel_open, geometric_normal=geo,
+                              max_solid_angle=accept, cancel=cancel, progress=stages.report)
+        gather_seconds["receiver order"] += gatherer.last_order_seconds
+        gather_seconds["gather batches"] += gatherer.last_kernel_seconds
+        return out
 
     emission = surfels.emission.astype(np.float32)
     has_emission = bool(np.any(emission > 0))
@@ -271,7 +278,8 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
         # (or a channel) without a diffuse component bakes 0: an emission-only emitter too.
         value = np.where(receivers.albedo > 0, value, 0.0)
     stats = {"surfels": surfels.count, "receivers": receivers.count, "nodes": tree.node_count,
-             "device": rt.info.label, "seconds": dict(stages.seconds)}
+             "device": rt.info.label, "seconds": dict(stages.seconds),
+             "gather_seconds": gather_seconds}
     if progress is not None:
         progress("done", 1.0)
     return BakeResult(np.maximum(value, 0).astype(np.float32), stats)

@@ -216,13 +216,16 @@ class Runtime:
     """A context and queue on one device, with the program and kernel cache and an account of
     the device memory its buffers hold."""
 
-    def __init__(self, device: str | None = None):
+    def __init__(self, device: str | None = None, *, profile: bool = False):
         self.info, self.device = _pick(device)
+        props = cl.command_queue_properties.PROFILING_ENABLE if profile else 0
         try:
             self.context = cl.Context([self.device])
-            self.queue = cl.CommandQueue(self.context)
+            self.queue = cl.CommandQueue(self.context, properties=props)
         except Exception as exc:
             raise DeviceError(f"Could not open OpenCL device {self.info.label}: {exc}") from exc
+        self.profile = profile
+        self._events: list[tuple[str, object, int]] = []
         self._programs: dict[tuple[str, tuple[str, ...]], object] = {}
         self._kernels: dict[tuple[str, tuple[str, ...], str], object] = {}
         self._lock = threading.Lock()
@@ -313,8 +316,9 @@ class Runtime:
         data = np.ascontiguousarray(array)
         if data.nbytes == 0:
             data = np.zeros(1, data.dtype if data.dtype.itemsize else np.uint8)
-        mf = cl.mem_flags
-        return self._buffer(data.nbytes, mf.READ_ONLY | mf.COPY_HOST_PTR, data)
+        buf = self._buffer(data.nbytes, cl.mem_flags.READ_ONLY)
+        self.write(buf, data)
+        return buf
 
     def empty(self, nbytes: int):
         """An uninitialized read-write device buffer of `nbytes` (at least 4)."""
@@ -395,17 +399,54 @@ class Runtime:
             if injected_fault("launch", self.info) or injected_fault(f"launch-{name}", self.info):
                 raise cl.Error(f"OUT_OF_RESOURCES (injected by {FAULT_ENV})")
             if set_args:
-                kernel(self.queue, global_size, local_size, *args)
+                event = kernel(self.queue, global_size, local_size, *args)
             else:
-                cl.enqueue_nd_range_kernel(self.queue, kernel, global_size, local_size)
+                event = cl.enqueue_nd_range_kernel(self.queue, kernel, global_size, local_size)
         except cl.Error as exc:
             raise DeviceError(f"The {name} kernel failed on {self.info.label}: {exc}") from exc
+        self._note(name, event, 0)
+
+    # Transfers: every copy between host and device goes through these, so a profiling
+    # runtime can account for them (`profile_report`). All block until the copy is done.
+    def write(self, buffer, array: np.ndarray, **kwargs) -> None:
+        """Copy the host `array` into the device `buffer` (`dst_offset=` bytes allowed)."""
+        self._note("host->device", cl.enqueue_copy(self.queue, buffer, array, **kwargs),
+                   array.nbytes)
+
+    def read_into(self, out: np.ndarray, buffer, **kwargs) -> np.ndarray:
+        """Copy the device `buffer` (from `src_offset=` bytes) into the host array `out`."""
+        if out.nbytes:
+            self._note("device->host", cl.enqueue_copy(self.queue, out, buffer, **kwargs),
+                       out.nbytes)
+        return out
 
     def read(self, buffer, dtype, shape) -> np.ndarray:
-        out = np.empty(shape, dtype)
-        if out.nbytes:
-            cl.enqueue_copy(self.queue, out, buffer)
-        return out
+        """A new host array of `dtype` and `shape` read from the start of `buffer`."""
+        return self.read_into(np.empty(shape, dtype), buffer)
+
+    def fill(self, buffer, pattern: np.ndarray, nbytes: int | None = None) -> None:
+        """Repeat the one-element `pattern` over the first `nbytes` (default all) of `buffer`."""
+        size = buffer.size if nbytes is None else int(nbytes)
+        self._note("fill", cl.enqueue_fill_buffer(self.queue, buffer, pattern, 0, size), 0)
+
+    # Profiling -------------------------------------------------------------------------------
+    def _note(self, what: str, event, nbytes: int) -> None:
+        if self.profile and event is not None:
+            self._events.append((what, event, int(nbytes)))
+
+    def profile_report(self) -> dict[str, dict[str, float]]:
+        """Device time of what ran since the last report, per kernel name and transfer kind:
+        {name: {"calls", "seconds", "bytes"}} from OpenCL profiling events (a runtime made
+        with `profile=True`; empty otherwise). Waits for the queue; forgets the events."""
+        self.queue.finish()
+        report: dict[str, dict[str, float]] = {}
+        for what, event, nbytes in self._events:
+            row = report.setdefault(what, {"calls": 0, "seconds": 0.0, "bytes": 0})
+            row["calls"] += 1
+            row["seconds"] += (event.profile.end - event.profile.start) * 1e-9
+            row["bytes"] += nbytes
+        self._events.clear()
+        return report
 
 
 _RUNTIMES: dict[str, Runtime] = {}

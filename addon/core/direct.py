@@ -211,7 +211,7 @@ def _run_point_kernel(rt, name: str, scene: SceneArrays, p: np.ndarray, n: np.nd
     per_point = [12, 12, 4 * out_floats]  # position, normal, result
     d_nodes, d_tris, *d_extra = _upload_bvh(rt, bvh, extra, per_point)
     d_err = rt.empty(4)
-    cl.enqueue_copy(rt.queue, d_err, np.zeros(1, np.int32))
+    rt.write(d_err, np.zeros(1, np.int32))
     # 64 work-items a group: a multiple of a GPU warp, and measured faster on PoCL than letting
     # the runtime choose; less where the device cannot run that many of this kernel.
     local = min(64, int(kernel.get_work_group_info(cl.kernel_work_group_info.WORK_GROUP_SIZE,
@@ -225,11 +225,11 @@ def _run_point_kernel(rt, name: str, scene: SceneArrays, p: np.ndarray, n: np.nd
         end = min(begin + batch, count)
         size = -(-(end - begin) // local) * local
         try:
-            cl.enqueue_copy(rt.queue, d_pos, p[begin:end])
-            cl.enqueue_copy(rt.queue, d_nrm, n[begin:end])
+            rt.write(d_pos, p[begin:end])
+            rt.write(d_nrm, n[begin:end])
             rt.launch(kernel, (size,), (local,), np.int32(0), np.int32(end - begin), d_pos,
                       d_nrm, d_nodes, np.int32(bvh.node_count), d_tris, *args, d_out, d_err)
-            cl.enqueue_copy(rt.queue, out[begin:end], d_out)  # blocking: the batch is done
+            rt.read_into(out[begin:end], d_out)  # blocking: the batch is done
         except cl.Error as exc:
             raise DeviceError(f"The {name} kernel failed on {rt.info.label}: {exc}") from exc
     err = rt.read(d_err, np.int32, (1,))[0]

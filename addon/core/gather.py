@@ -348,22 +348,22 @@ class Gatherer:
             global_size = -(-count // self.local_size) * self.local_size
             try:
                 rows = order[done:done + count]
-                cl.enqueue_copy(rt.queue, pos_buf, np.ascontiguousarray(pos32[rows]))
-                cl.enqueue_copy(rt.queue, nrm_buf, np.ascontiguousarray(nrm32[rows]))
+                rt.write(pos_buf, np.ascontiguousarray(pos32[rows]))
+                rt.write(nrm_buf, np.ascontiguousarray(nrm32[rows]))
                 rt.launch(self.kernel, (global_size,), (self.local_size,), np.int32(0),
                           np.int32(count), pos_buf, nrm_buf, self.nodes_buf, power_buf,
                           self.surfels_buf, radiance_buf, self.weights_buf,
                           accept, np.float32(self.offset), reach, out_buf,
                           counters_buf, error_buf, *extra)
-                cl.enqueue_copy(rt.queue, result[done:done + count], out_buf)
+                rt.read_into(result[done:done + count], out_buf)
                 if counters is not None:
-                    cl.enqueue_copy(rt.queue, counters[done:done + count], counters_buf)
+                    rt.read_into(counters[done:done + count], counters_buf)
             except cl.Error as exc:
                 raise DeviceError(f"Gather kernel failed on {rt.info.label}: {exc}") from exc
             done += count
             if progress is not None:
                 progress(done / n)
-        cl.enqueue_copy(rt.queue, error, error_buf)
+        rt.read_into(error, error_buf)
         self.last_kernel_seconds = time.perf_counter() - t_kernel
         if error[0] & ERROR_STACK_OVERFLOW:
             raise DeviceError(f"Gather traversal stack overflowed ({self.stack_size} entries)")
@@ -477,12 +477,12 @@ class Gatherer:
                          progress) -> np.ndarray:
         """Batches of receivers, each swept over the chunks it needs, one launch per chunk;
         each batch's positions and normals go up into the state's `pos` / `nrm` buffers."""
-        rt, queue = self.rt, self.rt.queue
+        rt = self.rt
         n = int(position.shape[0])
         padded = np.zeros((self.layout.chunk_count * self._power_slots, POWER_FLOATS),
                           np.float32)
         padded[self._power_slot] = power.reshape(power.shape[0], -1)
-        cl.enqueue_copy(queue, self.const_power_buf, padded)
+        rt.write(self.const_power_buf, padded)
         st = self._constant_state(n)
         stride = self._state_capacity
         error = np.zeros(1, np.int32)
@@ -516,22 +516,20 @@ class Gatherer:
                 count = min(stride, n - done)
                 rounded = -(-count // ls) * ls
                 rows = order[done:done + count]
-                cl.enqueue_copy(queue, st["pos"], np.ascontiguousarray(pos32[rows]))
-                cl.enqueue_copy(queue, st["nrm"], np.ascontiguousarray(nrm32[rows]))
+                rt.write(st["pos"], np.ascontiguousarray(pos32[rows]))
+                rt.write(st["nrm"], np.ascontiguousarray(nrm32[rows]))
                 rt.launch(self._init_kernel, (rounded,), (ls,), np.int32(count), np.int32(stride),
                           st["cube"], st["queue"], st["qlen"], st["next"], st["counters_state"])
-                cl.enqueue_fill_buffer(queue, self.chunk_range_buf, empty_range, 0,
-                                       self.chunk_range_buf.size)
-                cl.enqueue_copy(queue, self.chunk_range_buf, np.array([0, count - 1], np.int32))
+                rt.fill(self.chunk_range_buf, empty_range)
+                rt.write(self.chunk_range_buf, np.array([0, count - 1], np.int32))
                 if self.counters:
-                    cl.enqueue_fill_buffer(queue, st["union"], np.zeros(1, np.uint32), 0,
-                                           st["union"].size)
+                    rt.fill(st["union"], np.zeros(1, np.uint32))
                 k.set_arg(1, np.int32(count))
                 for w in range(len(waves) - 1):
                     cb, ce = int(waves[w]), int(waves[w + 1])
                     ranges = np.empty((ce - cb, 2), np.int32)
                     # Blocks until the earlier waves are done: their deferrals are all in.
-                    cl.enqueue_copy(queue, ranges, self.chunk_range_buf, src_offset=8 * cb)
+                    rt.read_into(ranges, self.chunk_range_buf, src_offset=8 * cb)
                     for j in np.flatnonzero(ranges[:, 0] <= ranges[:, 1]):
                         c = cb + int(j)
                         lo = int(ranges[j, 0]) // ls * ls
@@ -547,19 +545,19 @@ class Gatherer:
                 rt.launch(self._finish_kernel, (rounded,), (ls,), np.int32(count),
                           np.int32(stride), st["cube"], st["pos"], st["nrm"], self.weights_buf,
                           st["out"], st["counters_state"], st["counters_out"])
-                cl.enqueue_copy(queue, result[done:done + count], st["out"])
+                rt.read_into(result[done:done + count], st["out"])
                 if counters is not None:
-                    cl.enqueue_copy(queue, counters[done:done + count], st["counters_out"])
+                    rt.read_into(counters[done:done + count], st["counters_out"])
                     self._group_union(counters[done:done + count], st, count)
                     state = np.empty(stride * (ncounters + 1), np.int32)
-                    cl.enqueue_copy(queue, state, st["counters_state"])
+                    rt.read_into(state, st["counters_state"])
                     state = (state.reshape(ncounters + 1, stride) if self._interleaved
                              else state.reshape(stride, ncounters + 1).T)
                     loads += int(state[ncounters, :count].sum())
-                cl.enqueue_copy(queue, error, error_buf)
+                rt.read_into(error, error_buf)
                 if error[0] & ERROR_PENDING_OVERFLOW:
                     qlen = np.empty(count, np.int32)
-                    cl.enqueue_copy(queue, qlen, st["qlen"])
+                    rt.read_into(qlen, st["qlen"])
                     overflowed.append(done + np.flatnonzero(qlen < 0))
                 done += count
                 if progress is not None:
@@ -598,6 +596,6 @@ class Gatherer:
         """Column 5: set bits of each work-group's visited-node map, read from the device."""
         groups = -(-count // self.local_size)
         bits = np.empty((groups, UNION_BITS // 32), np.uint32)
-        cl.enqueue_copy(self.rt.queue, bits, st["union"])
+        self.rt.read_into(bits, st["union"])
         ones = np.unpackbits(bits.view(np.uint8), axis=1).sum(axis=1)
         counters[:, 5] = ones[np.arange(count) // self.local_size]

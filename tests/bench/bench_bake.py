@@ -1,0 +1,286 @@
+"""The whole core bake, stage by stage, on one OpenCL device: wall time per stage, device time
+per kernel and per transfer kind (OpenCL profiling events), peak host and device memory.
+
+    python tests/bench/bench_bake.py [--device NVIDIA] [--scenes cornell,interior,torus]
+        [--image-size 4096] [--subdivide 2] [--repeat 2] [--json out/bench_bake.json]
+
+No bpy: the scenes are arrays (`addon.core.bake.bake` is what the Blender edge calls after
+extraction), so this runs on the GPU machine too.
+
+- `cornell`: the sample Cornell box (`tests/bench/data/cornell_box.npz`, exported from
+  `sample_blends/cornell_box.blend`), one receiver per distinct vertex and normal, default
+  settings (direct + indirect + color, 1 bounce).
+- `interior`: the accuracy suite's apartment interior (`tests/bench/data/interior.scene.npz`,
+  exported by `export_suite.py`), every triangle split into 4^`--subdivide` (the mesh a user
+  would have after subdividing, >= 100k vertex receivers at 2), 8 bounces.
+- `torus`: a 200k-triangle torus on a floor, lit by a sun and a point lamp, baked into a
+  `--image-size`^2 image (texel receivers: `rasterize_uv`, `texel_receivers`, `extend_margin`
+  are the "texels" stage), 1 bounce.
+
+Each scene is baked `--repeat` times; the fastest is reported (the first also builds the
+kernels). Host memory is the tracemalloc peak of one further bake (numpy reports its arrays to
+tracemalloc), device memory the runtime's peak of live buffers. Prints a table per scene and
+writes JSON (`--json`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import time
+import tracemalloc
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+REPO = HERE.parents[1]
+sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(HERE))
+
+from addon.core.bake import bake  # noqa: E402
+from addon.core.cl_runtime import Runtime  # noqa: E402
+from addon.core.receivers import vertex_receivers  # noqa: E402
+from addon.core.scene import (  # noqa: E402
+    LIGHT_POINT,
+    LIGHT_SUN,
+    Lights,
+    Receivers,
+    SceneArrays,
+    make_light,
+)
+from addon.core.settings import BakeSettings  # noqa: E402
+from addon.core.surfels import target_surfel_area  # noqa: E402
+from addon.core.texels import extend_margin, rasterize_uv, texel_receivers  # noqa: E402
+from bench_texels import torus  # noqa: E402
+
+DATA = HERE / "data"
+MARGIN = 16
+EDGE_CLEARANCE_RADII = 0.5  # as the Blender edge's image target
+
+
+def subdivide(scene: SceneArrays, levels: int) -> SceneArrays:
+    """Every triangle split into 4^levels (midpoint subdivision, normals interpolated), as a
+    mesh subdivided without smoothing; materials and objects follow their triangles."""
+    if levels <= 0:
+        return scene
+    if scene.albedo_maps is not None:
+        raise SystemExit("subdivide: scenes with texture maps are not supported")
+    v, n = scene.triangle_vertices, scene.triangle_normals
+    mat, obj = scene.triangle_material, scene.triangle_object
+    for _ in range(levels):
+        m = [(v[:, a] + v[:, b]) * 0.5 for a, b in ((0, 1), (1, 2), (2, 0))]
+        mn = [(n[:, a] + n[:, b]) for a, b in ((0, 1), (1, 2), (2, 0))]
+        mn = [x / np.maximum(np.linalg.norm(x, axis=1, keepdims=True), 1e-30) for x in mn]
+        v = np.concatenate([np.stack(t, 1) for t in (
+            (v[:, 0], m[0], m[2]), (m[0], v[:, 1], m[1]), (m[2], m[1], v[:, 2]),
+            (m[0], m[1], m[2]))])
+        n = np.concatenate([np.stack(t, 1) for t in (
+            (n[:, 0], mn[0], mn[2]), (mn[0], n[:, 1], mn[1]), (mn[2], mn[1], n[:, 2]),
+            (mn[0], mn[1], mn[2]))])
+        mat, obj = np.tile(mat, 4), np.tile(obj, 4)
+    return replace(scene, triangle_vertices=v.astype(np.float32),
+                   triangle_normals=n.astype(np.float32), triangle_material=mat,
+                   triangle_object=obj)
+
+
+def scene_vertex_receivers(scene: SceneArrays) -> Receivers:
+    """One receiver per distinct (vertex, corner normal, albedo) of the scene's triangles, as
+    the Blender edge's vertex target makes them (vertices welded by position)."""
+    corners = scene.triangle_vertices.reshape(-1, 3)
+    key = np.round(corners.astype(np.float64) * 1e5).astype(np.int64)
+    _, corner_vertex, = np.unique(key, axis=0, return_inverse=True)[:2]
+    corner_vertex = corner_vertex.reshape(-1)
+    vertex_position = np.zeros((int(corner_vertex.max()) + 1, 3), np.float32)
+    vertex_position[corner_vertex] = corners
+    tv = scene.triangle_vertices
+    face_normal = np.cross(tv[:, 1] - tv[:, 0], tv[:, 2] - tv[:, 0])
+    face_normal /= np.maximum(np.linalg.norm(face_normal, axis=1, keepdims=True), 1e-30)
+    albedo = scene.material_albedo[scene.triangle_material]
+    return vertex_receivers(
+        vertex_position, corner_vertex, scene.triangle_normals.reshape(-1, 3),
+        np.repeat(albedo, 3, axis=0), np.repeat(tv.mean(axis=1), 3, axis=0),
+        np.repeat(face_normal, 3, axis=0)).receivers
+
+
+def torus_scene(triangles: int) -> tuple[SceneArrays, np.ndarray, np.ndarray]:
+    """The torus of `bench_texels.py` (lifted onto a 6 x 6 m floor) lit by a sun and a point
+    lamp; also its UVs (T, 3, 2) and the number of its triangles (the first rows)."""
+    position, normal, uv = torus(triangles)
+    position = position + np.array([0.0, 0.0, 0.36], np.float32)
+    floor = np.array([[[-3, -3, 0], [3, -3, 0], [3, 3, 0]], [[-3, -3, 0], [3, 3, 0], [-3, 3, 0]]],
+                     np.float32)
+    up = np.broadcast_to(np.array([0, 0, 1], np.float32), floor.shape)
+    t = position.shape[0]
+    lights = Lights.concatenate([
+        make_light(LIGHT_SUN, direction=(0.4, 0.3, -1.0), power=(3.0, 2.8, 2.5),
+                   sun_half_angle=0.01, name="Sun"),
+        make_light(LIGHT_POINT, position=(0.0, 0.0, 2.0), power=(200.0, 200.0, 200.0),
+                   radius=0.1, name="Lamp")])
+    scene = SceneArrays(
+        triangle_vertices=np.concatenate([position, floor]).astype(np.float32),
+        triangle_normals=np.concatenate([normal, up]).astype(np.float32),
+        triangle_material=np.concatenate([np.zeros(t, np.int32), np.ones(2, np.int32)]),
+        material_albedo=np.array([[0.8, 0.3, 0.2], [0.7, 0.7, 0.7]], np.float32),
+        material_emission=np.zeros((2, 3), np.float32), lights=lights,
+        world_color=np.array([0.05, 0.06, 0.08], np.float32),
+        triangle_object=np.concatenate([np.zeros(t, np.int32), np.ones(2, np.int32)]),
+        object_names=("Torus", "Floor"), material_names=("Clay", "Floor"))
+    return scene, uv, t
+
+
+class Job:
+    """One scene to bake: its arrays, receivers (or how to make them) and settings."""
+
+    def __init__(self, name: str, scene: SceneArrays, settings: BakeSettings,
+                 receivers: Receivers | None = None, texels=None):
+        self.name, self.scene, self.settings = name, scene, settings
+        self.receivers = receivers
+        self.texels = texels  # (uv, triangle count, image size) for the image target
+
+    def make_receivers(self) -> tuple[Receivers, object]:
+        """The receivers (texel receivers are made here: the "texels" stage)."""
+        if self.texels is None:
+            return self.receivers, None
+        uv, t, size = self.texels
+        coverage = rasterize_uv(uv, size)
+        radius0 = float(np.sqrt(target_surfel_area(self.scene, self.settings) / np.pi))
+        rec = texel_receivers(coverage, self.scene.triangle_vertices[:t],
+                              self.scene.triangle_normals[:t],
+                              albedo=np.broadcast_to(self.scene.material_albedo[0],
+                                                     (coverage.count, 3)),
+                              min_edge_distance=EDGE_CLEARANCE_RADII * radius0)
+        return rec, coverage
+
+
+def jobs(names: list[str], args) -> list[Job]:
+    out = []
+    for name in names:
+        if name == "cornell":
+            scene = SceneArrays.load_npz(DATA / "cornell_box.npz")
+            out.append(Job(name, scene, BakeSettings(), scene_vertex_receivers(scene)))
+        elif name == "interior":
+            scene = subdivide(SceneArrays.load_npz(DATA / "interior.scene.npz"), args.subdivide)
+            out.append(Job(name, scene, BakeSettings(bounces=8), scene_vertex_receivers(scene)))
+        elif name == "torus":
+            scene, uv, t = torus_scene(args.triangles)
+            out.append(Job(name, scene, BakeSettings(), texels=(uv, t, args.image_size)))
+        else:
+            raise SystemExit(f"unknown scene {name!r} (cornell, interior, torus)")
+    return out
+
+
+def run_once(job: Job, rt: Runtime) -> dict:
+    """One bake of `job`: wall seconds per stage (texels included), device seconds per stage
+    and per kernel / transfer, peak device bytes."""
+    rt.profile_report()  # forget what ran before
+    rt.reset_peak()
+    device_by_stage: dict[str, float] = {}
+    per_kernel: dict[str, dict] = {}
+    current = ["texels" if job.texels else "receivers"]
+
+    def collect(stage: str) -> None:
+        report = rt.profile_report()
+        device_by_stage[stage] = device_by_stage.get(stage, 0.0) + sum(
+            r["seconds"] for r in report.values())
+        for what, row in report.items():
+            acc = per_kernel.setdefault(what, {"calls": 0, "seconds": 0.0, "bytes": 0})
+            for k in acc:
+                acc[k] += row[k]
+
+    def progress(stage: str, _fraction: float) -> None:
+        if stage != current[0]:
+            collect(current[0])
+            current[0] = stage
+
+    start = time.perf_counter()
+    receivers, coverage = job.make_receivers()
+    t_texels = time.perf_counter() - start
+    result = bake(job.scene, receivers, job.settings, runtime=rt, progress=progress)
+    if coverage is not None:
+        t0 = time.perf_counter()
+        image = np.zeros((coverage.size * coverage.size, 3), np.float32)
+        image[coverage.texel] = result.rgb
+        filled = np.zeros(coverage.size * coverage.size, bool)
+        filled[coverage.texel] = True
+        extend_margin(image.reshape(coverage.size, coverage.size, 3),
+                      filled.reshape(coverage.size, coverage.size), MARGIN)
+        t_texels += time.perf_counter() - t0
+    total = time.perf_counter() - start
+    collect(current[0])
+    stages = {"texels": t_texels} if coverage is not None else {}
+    stages.update(result.stats["seconds"])
+    return {"total": total, "stages": stages, "device_by_stage": device_by_stage,
+            "per_kernel": per_kernel, "gather_seconds": result.stats.get("gather_seconds", {}),
+            "device_peak_bytes": rt.device_bytes_peak, "receivers": receivers.count,
+            "surfels": result.stats["surfels"], "triangles": job.scene.triangle_count}
+
+
+def host_peak(job: Job, rt: Runtime) -> int:
+    """Peak bytes of host allocations (tracemalloc) during one more bake."""
+    tracemalloc.start()
+    try:
+        receivers, _ = job.make_receivers()
+        bake(job.scene, receivers, job.settings, runtime=rt)
+        return tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+
+
+def table(name: str, run: dict) -> str:
+    total = run["total"]
+    mib_device, mib_host = run["device_peak_bytes"] / 2**20, run["host_peak_bytes"] / 2**20
+    lines = [f"{name}: {run['receivers']} receivers, {run['surfels']} surfels, "
+             f"{run['triangles']} triangles; total {total:.3f} s; peak device "
+             f"{mib_device:.1f} MiB, host {mib_host:.1f} MiB",
+             f"  {'stage':24s} {'wall s':>8s} {'share':>6s} {'device s':>9s} {'host s':>8s}"]
+    for stage, sec in run["stages"].items():
+        dev = run["device_by_stage"].get(stage, 0.0)
+        lines.append(f"  {stage:24s} {sec:8.3f} {sec / total:6.1%} {dev:9.3f} "
+                     f"{max(sec - dev, 0.0):8.3f}")
+    for what, sec in run["gather_seconds"].items():
+        lines.append(f"  {'  of gathers: ' + what:24s} {sec:8.3f} {sec / total:6.1%}")
+    lines.append(f"  {'kernel / transfer':32s} {'calls':>6s} {'device s':>9s} {'MiB':>8s}")
+    for what, row in sorted(run["per_kernel"].items(), key=lambda kv: -kv[1]["seconds"]):
+        lines.append(f"  {what:32s} {row['calls']:6d} {row['seconds']:9.4f} "
+                     f"{row['bytes'] / 2**20:8.1f}")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--device", default=None, help="device id or name part (default best)")
+    parser.add_argument("--scenes", default="cornell,interior,torus")
+    parser.add_argument("--image-size", type=int, default=4096)
+    parser.add_argument("--triangles", type=int, default=200_000)
+    parser.add_argument("--subdivide", type=int, default=2)
+    parser.add_argument("--repeat", type=int, default=2)
+    parser.add_argument("--json", type=Path, default=REPO / "out" / "bench_bake.json")
+    args = parser.parse_args(argv)
+    rt = Runtime(args.device, profile=True)
+    print(f"device: {rt.info.label}", flush=True)
+    results = {}
+    texts = []
+    for job in jobs([s for s in args.scenes.split(",") if s], args):
+        runs = [run_once(job, rt) for _ in range(max(args.repeat, 1))]
+        best = min(runs, key=lambda r: r["total"])
+        best["host_peak_bytes"] = host_peak(job, rt)
+        best["settings"] = {"bounces": job.settings.bounces,
+                            "image_size": job.texels[2] if job.texels else None}
+        results[job.name] = best
+        texts.append(table(job.name, best))
+        print(texts[-1], flush=True)
+    args.json.parent.mkdir(parents=True, exist_ok=True)
+    args.json.write_text(json.dumps({"device": rt.info.label, "machine": platform.node(),
+                                     "python": platform.python_version(),
+                                     "numpy": np.__version__, "scenes": results,
+                                     "table": "\n\n".join(texts)}, indent=1))
+    print(f"wrote {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
