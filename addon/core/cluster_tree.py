@@ -15,8 +15,8 @@ How it works
 3. Power per node: the SH of P(w) = sum_i B_i A_i max(0, n_i . w) per RGB channel, with B_i the
    surfel's outgoing radiance, and its power vector, evaluated the same way. Both are linear in
    the surfels, so a parent is the sum of its children and `node_power()` recomputes all of
-   them from new radiances in one prefix-sum pass; the bounce loop calls it once per bounce
-   with the topology unchanged.
+   them from new radiances; the bounce loop calls it once per bounce
+   with the topology unchanged (leaf sums, then children into parents, `reduce_to_nodes`).
 
 Seen from a viewer at distance r in direction w, a node covers the solid angle A(w) / r^2 and
 has radiance P(w) / A(w).
@@ -25,6 +25,7 @@ has radiance P(w) / A(w).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -69,11 +70,16 @@ class ClusterTree:
 
         `surfel_radiance`: float (S, 3) outgoing radiance in *surfel order*.
         """
-        rad = np.asarray(surfel_radiance, np.float64)[self.surfel_order]
-        terms = np.concatenate([self.surfel_sh, self.surfels["normal"] *
-                                self.surfels["area"][:, None]], axis=1).astype(np.float64)
-        per_surfel = rad[:, :, None] * terms[:, None, :]
+        rad = np.asarray(surfel_radiance, np.float32)[self.surfel_order]
+        per_surfel = rad[:, :, None] * self._power_terms[:, None, :]  # float32 (S, 3, 12)
         return reduce_to_nodes(self.topology, per_surfel).astype(np.float32)
+
+    @cached_property
+    def _power_terms(self) -> np.ndarray:
+        """float32 (S, 12), tree order: each surfel's SH (9) and area vector (3), the terms
+        its radiance multiplies in `node_power` (computed once per tree)."""
+        return np.concatenate([self.surfel_sh, self.surfels["normal"] *
+                               self.surfels["area"][:, None]], axis=1).astype(np.float32)
 
 
 def build_cluster_tree(surfels: Surfels, leaf_size: int = LEAF_SIZE) -> ClusterTree:

@@ -132,11 +132,23 @@ def node_bounds(topology: KdTopology, lo_items: np.ndarray, hi_items: np.ndarray
 
 
 def reduce_to_nodes(topology: KdTopology, item_values: np.ndarray) -> np.ndarray:
-    """Sum of `item_values` (float (N, ...) in tree order) over each node's range. (K, ...)."""
-    csum = np.concatenate([np.zeros((1,) + item_values.shape[1:], np.float64),
-                           np.cumsum(item_values, axis=0, dtype=np.float64)])
-    b = topology.node_begin
-    return csum[b + topology.node_count] - csum[b]
+    """Sum of `item_values` (float (N, ...) in tree order) over each node's range, float64
+    (K, ...): leaves add their items (one `reduceat`, in float64), parents their two children,
+    deepest level first. Cheaper than a prefix sum over all items, and it is called once per
+    bounce for the tree's power."""
+    values = np.asarray(item_values)
+    out = np.zeros((topology.node_total,) + values.shape[1:], np.float64)
+    leaf = np.flatnonzero(topology.is_leaf & (topology.node_count > 0))
+    if leaf.size:
+        starts = topology.node_begin[leaf]
+        srt = np.argsort(starts)  # reduceat wants increasing starts; leaves partition the items
+        out[leaf[srt]] = np.add.reduceat(values, starts[srt], axis=0, dtype=np.float64)
+    for level in range(int(topology.node_level.max(initial=0)), -1, -1):
+        inner = np.flatnonzero((topology.node_level == level) & ~topology.is_leaf)
+        if inner.size:
+            child = topology.node_first_child[inner]
+            out[inner] = out[child] + out[child + 1]
+    return out
 
 
 def spread_bits(v: np.ndarray) -> np.ndarray:

@@ -224,13 +224,15 @@ def edge_clearance(bary: np.ndarray, altitude: np.ndarray, clearance: float) -> 
     each edge line (at most a third of the triangle's altitude there, the centroid's): those
     that already are stay as they are, the others move toward the centroid.
     `bary` float (R, 3); `altitude` float (R, 3), the triangle's altitude onto the edge
-    opposite each corner. float64 (R, 3)."""
-    w = np.asarray(bary, np.float64)
+    opposite each corner. float32 for float32 `bary`, else float64 (R, 3)."""
+    w = np.asarray(bary)
+    w = w if w.dtype == np.float32 else w.astype(np.float64)
+    altitude = np.asarray(altitude, w.dtype)
     t = np.minimum(clearance / np.maximum(altitude, 1e-30), 1.0 / 3.0)
     excess = np.maximum(w - t, 0.0)
     room = excess.sum(axis=1, keepdims=True)
     scale = (1.0 - t.sum(axis=1, keepdims=True)) / np.maximum(room, 1e-30)
-    return np.where(room > 0, t + excess * scale, 1.0 / 3.0)
+    return np.where(room > 0, t + excess * scale, w.dtype.type(1.0 / 3.0))
 
 
 def texel_receivers(coverage: TexelCoverage, triangle_position, triangle_normal,
@@ -249,25 +251,28 @@ def texel_receivers(coverage: TexelCoverage, triangle_position, triangle_normal,
     tn = _as("triangle_normal", triangle_normal, np.float32, (tp.shape[0], 3, 3))
     if coverage.count and coverage.triangle.max() >= tp.shape[0]:
         raise ValueError("coverage: triangle index outside triangle_position")
-    geometric = np.cross(tp[:, 1] - tp[:, 0], tp[:, 2] - tp[:, 0])
-    geometric /= np.maximum(np.linalg.norm(geometric, axis=1, keepdims=True), 1e-30)
+    # Per triangle, once (a 4096^2 image has 14M texels on 200k triangles): geometric normal
+    # and the altitude onto the edge opposite each corner.
+    edge = np.stack([tp[:, 2] - tp[:, 1], tp[:, 0] - tp[:, 2], tp[:, 1] - tp[:, 0]],
+                    axis=1).astype(np.float64)
+    cross = np.cross(edge[:, 1], edge[:, 2])
+    twice_area = np.linalg.norm(cross, axis=1)
+    geometric = (cross / np.maximum(twice_area, 1e-30)[:, None]).astype(np.float32)
+    altitude = (twice_area[:, None] / np.maximum(np.linalg.norm(edge, axis=2), 1e-30)
+                ).astype(np.float32)
+    del edge, cross
     position = np.empty((coverage.count, 3), np.float32)
     normal = np.empty((coverage.count, 3), np.float32)
     step = 1 << 21  # texels per chunk: bounded temporaries for images of any size
     for lo in range(0, coverage.count, step):
         hi = min(lo + step, coverage.count)
         tri = coverage.triangle[lo:hi]
-        w = coverage.bary[lo:hi]
+        w = coverage.bary[lo:hi].astype(np.float32)
         if min_edge_distance > 0:
-            edge = np.stack([tp[tri, 2] - tp[tri, 1], tp[tri, 0] - tp[tri, 2],
-                             tp[tri, 1] - tp[tri, 0]], axis=1).astype(np.float64)
-            twice_area = np.linalg.norm(np.cross(edge[:, 1], edge[:, 2]), axis=1)[:, None]
-            altitude = twice_area / np.maximum(np.linalg.norm(edge, axis=2), 1e-30)
-            w = edge_clearance(w, altitude, min_edge_distance)
-        w = w.astype(np.float32)
-        position[lo:hi] = (w[:, 0:1] * tp[tri, 0] + w[:, 1:2] * tp[tri, 1]
-                           + w[:, 2:3] * tp[tri, 2])
-        n = w[:, 0:1] * tn[tri, 0] + w[:, 1:2] * tn[tri, 1] + w[:, 2:3] * tn[tri, 2]
+            w = edge_clearance(w, altitude[tri], min_edge_distance)
+        corners, corner_normals = tp[tri], tn[tri]  # (n, 3, 3)
+        position[lo:hi] = np.einsum("ij,ijk->ik", w, corners)
+        n = np.einsum("ij,ijk->ik", w, corner_normals)
         length = np.sqrt(np.einsum("ij,ij->i", n, n))[:, None]
         normal[lo:hi] = np.where(length > 1e-6, n / np.maximum(length, 1e-30), geometric[tri])
     if albedo is None:
