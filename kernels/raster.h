@@ -51,13 +51,31 @@
 #define DISK_SPREAD 1.25f
 #endif
 
+/* CUBE_HALF: coverages and colors stored as half floats (depths stay float): a cube of 7
+ * floats' worth per pixel instead of 11, for devices where the cube lives in slow memory
+ * (NVIDIA keeps private arrays in local memory). Sums lose precision (11-bit mantissas) and
+ * values above 65504 overflow: an option to measure, off by default. */
+#ifndef CUBE_HALF
+#define CUBE_HALF 0
+#endif
+#if CUBE_HALF
+typedef ushort cube_value;
+#define CUBE_GET(arr, i) vload_half((i), (const RASTER_SPACE half *)(arr))
+#define CUBE_SET(arr, i, v) vstore_half((v), (i), (RASTER_SPACE half *)(arr))
+#else
+typedef float cube_value;
+#define CUBE_GET(arr, i) ((arr)[i])
+#define CUBE_SET(arr, i, v) ((arr)[i] = (v))
+#endif
+#define CUBE_ADD(arr, i, v) CUBE_SET(arr, i, CUBE_GET(arr, i) + (v))
+
 typedef struct {
     float front_z[NPIX];    /* depth range of the front layer */
     float front_zmax[NPIX];
-    float front_cov[NPIX];
-    float front_rgb[3 * NPIX];
-    float back_cov[NPIX];
-    float back_rgb[3 * NPIX];
+    cube_value front_cov[NPIX];
+    cube_value front_rgb[3 * NPIX];
+    cube_value back_cov[NPIX];
+    cube_value back_rgb[3 * NPIX];
     float back_z[NPIX];     /* nearest depth in the back layer */
 } raster_cube;
 
@@ -66,13 +84,13 @@ inline void raster_clear(RASTER_SPACE raster_cube *rc)
     for (int p = 0; p < NPIX; ++p) {
         rc->front_z[p] = INFINITY;
         rc->front_zmax[p] = INFINITY;
-        rc->front_cov[p] = 0.0f;
-        rc->back_cov[p] = 0.0f;
+        CUBE_SET(rc->front_cov, p, 0.0f);
+        CUBE_SET(rc->back_cov, p, 0.0f);
         rc->back_z[p] = INFINITY;
     }
     for (int p = 0; p < 3 * NPIX; ++p) {
-        rc->front_rgb[p] = 0.0f;
-        rc->back_rgb[p] = 0.0f;
+        CUBE_SET(rc->front_rgb, p, 0.0f);
+        CUBE_SET(rc->back_rgb, p, 0.0f);
     }
 }
 
@@ -80,14 +98,14 @@ inline void raster_clear(RASTER_SPACE raster_cube *rc)
 inline void raster_cover_all(RASTER_SPACE raster_cube *rc)
 {
     for (int p = 0; p < NPIX; ++p) {
-        rc->front_cov[p] = 1.0f;
+        CUBE_SET(rc->front_cov, p, 1.0f);
         rc->front_z[p] = 0.0f;
         rc->front_zmax[p] = 0.0f;
-        rc->back_cov[p] = 0.0f;
+        CUBE_SET(rc->back_cov, p, 0.0f);
     }
     for (int p = 0; p < 3 * NPIX; ++p) {
-        rc->front_rgb[p] = 0.0f;
-        rc->back_rgb[p] = 0.0f;
+        CUBE_SET(rc->front_rgb, p, 0.0f);
+        CUBE_SET(rc->back_rgb, p, 0.0f);
     }
 }
 
@@ -100,32 +118,32 @@ inline void raster_add(RASTER_SPACE raster_cube *rc,
     if (zlo > rc->front_zmax[p] * (1.0f + DEPTH_TOL)) {
         /* Behind a back layer that already fills the pixel: hidden twice over (the bright
          * room beyond a thick wall showed through the gaps of its near face). */
-        if (rc->back_cov[p] >= 1.0f && zlo > rc->back_z[p] * (1.0f + BACK_TOL))
+        if (CUBE_GET(rc->back_cov, p) >= 1.0f && zlo > rc->back_z[p] * (1.0f + BACK_TOL))
             return;
         rc->back_z[p] = fmin(rc->back_z[p], zlo);
-        rc->back_cov[p] += cov;
-        rc->back_rgb[3 * p + 0] += cov * col.x;
-        rc->back_rgb[3 * p + 1] += cov * col.y;
-        rc->back_rgb[3 * p + 2] += cov * col.z;
+        CUBE_ADD(rc->back_cov, p, cov);
+        CUBE_ADD(rc->back_rgb, 3 * p + 0, cov * col.x);
+        CUBE_ADD(rc->back_rgb, 3 * p + 1, cov * col.y);
+        CUBE_ADD(rc->back_rgb, 3 * p + 2, cov * col.z);
     } else if (zhi >= rc->front_z[p] * (1.0f - DEPTH_TOL)) {
         rc->front_z[p] = fmin(rc->front_z[p], zlo);
         rc->front_zmax[p] = fmax(rc->front_zmax[p], zhi);
-        rc->front_cov[p] += cov;
-        rc->front_rgb[3 * p + 0] += cov * col.x;
-        rc->front_rgb[3 * p + 1] += cov * col.y;
-        rc->front_rgb[3 * p + 2] += cov * col.z;
+        CUBE_ADD(rc->front_cov, p, cov);
+        CUBE_ADD(rc->front_rgb, 3 * p + 0, cov * col.x);
+        CUBE_ADD(rc->front_rgb, 3 * p + 1, cov * col.y);
+        CUBE_ADD(rc->front_rgb, 3 * p + 2, cov * col.z);
     } else {
         rc->back_z[p] = fmin(rc->back_z[p], rc->front_z[p]);
-        rc->back_cov[p] += rc->front_cov[p];
-        rc->back_rgb[3 * p + 0] += rc->front_rgb[3 * p + 0];
-        rc->back_rgb[3 * p + 1] += rc->front_rgb[3 * p + 1];
-        rc->back_rgb[3 * p + 2] += rc->front_rgb[3 * p + 2];
+        CUBE_ADD(rc->back_cov, p, CUBE_GET(rc->front_cov, p));
+        CUBE_ADD(rc->back_rgb, 3 * p + 0, CUBE_GET(rc->front_rgb, 3 * p + 0));
+        CUBE_ADD(rc->back_rgb, 3 * p + 1, CUBE_GET(rc->front_rgb, 3 * p + 1));
+        CUBE_ADD(rc->back_rgb, 3 * p + 2, CUBE_GET(rc->front_rgb, 3 * p + 2));
         rc->front_z[p] = zlo;
         rc->front_zmax[p] = zhi;
-        rc->front_cov[p] = cov;
-        rc->front_rgb[3 * p + 0] = cov * col.x;
-        rc->front_rgb[3 * p + 1] = cov * col.y;
-        rc->front_rgb[3 * p + 2] = cov * col.z;
+        CUBE_SET(rc->front_cov, p, cov);
+        CUBE_SET(rc->front_rgb, 3 * p + 0, cov * col.x);
+        CUBE_SET(rc->front_rgb, 3 * p + 1, cov * col.y);
+        CUBE_SET(rc->front_rgb, 3 * p + 2, cov * col.z);
     }
 }
 
@@ -154,20 +172,20 @@ inline float3 raster_integrate(const RASTER_SPACE raster_cube *rc,
     for (int p = 0; p < NPIX; ++p) {
         if (masked && dot(vload3(p, pixel_weight + 2 * NPIX), g) <= 0.0f)
             continue;
-        float fc = rc->front_cov[p];
-        float cover = fc + fmin(rc->back_cov[p], fmax(0.0f, 1.0f - fc));
+        float fc = CUBE_GET(rc->front_cov, p);
+        float cover = fc + fmin(CUBE_GET(rc->back_cov, p), fmax(0.0f, 1.0f - fc));
         e += (float3)((1.0f - fmin(cover, 1.0f)) * pixel_weight[p]);
     }
 #else
     for (int p = 0; p < NPIX; ++p) {
-        float fc = rc->front_cov[p];
-        float bc = rc->back_cov[p];
+        float fc = CUBE_GET(rc->front_cov, p);
+        float bc = CUBE_GET(rc->back_cov, p);
         if (fc <= 0.0f && bc <= 0.0f)
             continue;
         if (masked && dot(vload3(p, pixel_weight + 2 * NPIX), g) <= 0.0f)
             continue;
-        float3 f = (float3)(rc->front_rgb[3 * p], rc->front_rgb[3 * p + 1], rc->front_rgb[3 * p + 2]);
-        float3 b = (float3)(rc->back_rgb[3 * p], rc->back_rgb[3 * p + 1], rc->back_rgb[3 * p + 2]);
+        float3 f = (float3)(CUBE_GET(rc->front_rgb, 3 * p), CUBE_GET(rc->front_rgb, 3 * p + 1), CUBE_GET(rc->front_rgb, 3 * p + 2));
+        float3 b = (float3)(CUBE_GET(rc->back_rgb, 3 * p), CUBE_GET(rc->back_rgb, 3 * p + 1), CUBE_GET(rc->back_rgb, 3 * p + 2));
 #if CLAMP_FRONT
         if (fc > 1.0f) {
             f /= fc;

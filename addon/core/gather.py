@@ -132,9 +132,16 @@ def group_union(bits_set: np.ndarray) -> np.ndarray:
     return -UNION_BITS * np.log1p(-frac)
 
 
-CUBE_FLOATS_PER_PIXEL = 11
-"""Floats per pixel of kernels/raster.h's raster_cube (front depth range, coverage, RGB; back
-coverage, RGB and nearest depth): the __constant traversal keeps the cubes in global memory."""
+CUBE_DEPTHS_PER_PIXEL = 3
+CUBE_VALUES_PER_PIXEL = 8
+"""Per pixel of kernels/raster.h's raster_cube: 3 float depths (front range, back nearest) and
+8 values (front and back coverage and RGB), floats or, with `cube_half`, half floats."""
+
+
+def raster_cube_bytes(res: int, half: bool = False) -> int:
+    """sizeof(raster_cube) for raster resolution `res` (3 res^2 pixels): the __constant
+    traversal keeps the cubes in global memory (checked against the C struct in tests)."""
+    return 3 * res * res * (4 * CUBE_DEPTHS_PER_PIXEL + (2 if half else 4) * CUBE_VALUES_PER_PIXEL)
 
 
 class Gatherer:
@@ -151,6 +158,7 @@ class Gatherer:
     | `pending_size` | deferred nodes per receiver: 384 `chunked_local`, 1024 constant | None |
     | `local_size` | work-group size | 8 on CPUs; on GPUs 128 chunked, 64 stack |
     | `counters` | also return per-receiver counters (COUNTER_NAMES) | False |
+    | `cube_half` | raster cube coverages and colors as half floats (raster.h CUBE_HALF) | False |
 
     `chunked_constant` is the paper's variant: one launch per chunk, the chunk's nodes and power
     bound as `__constant` buffers, the receivers' raster cubes and deferred-node queues kept in
@@ -164,7 +172,7 @@ class Gatherer:
                  traversal: str = "auto", reorder: str = "morton", chunk_size: int = 64,
                  pending_size: int | None = None, chunk_order: str = "depth_first",
                  counters: bool = False, fallback_to_stack: bool = True,
-                 occlusion: bool = False):
+                 occlusion: bool = False, cube_half: bool = False):
         if traversal not in TRAVERSALS:
             raise ValueError(f"traversal: expected one of {TRAVERSALS}, got {traversal!r}")
         if traversal == "auto":  # fastest measured on each kind of device (BENCHMARKS.md)
@@ -203,6 +211,9 @@ class Gatherer:
         if occlusion:  # the AO bake: the uncovered fraction of the hemisphere, not light
             defines["PBGI_OCCLUSION"] = 1
         self.occlusion = bool(occlusion)
+        self.cube_half = bool(cube_half)
+        if cube_half:  # raster.h CUBE_HALF: coverage and colors in half floats (an experiment)
+            defines["CUBE_HALF"] = 1
         nodes = tree.nodes
         self.layout = None
         if traversal == "chunked_local":
@@ -249,7 +260,7 @@ class Gatherer:
         self._options = dict(res=res, max_solid_angle=max_solid_angle, offset=offset,
                              batch_size=batch_size, local_size=local_size,
                              completeness_test=completeness_test, reorder=reorder,
-                             counters=counters, occlusion=occlusion)
+                             counters=counters, occlusion=occlusion, cube_half=cube_half)
 
     def _resident_bytes(self, weights_bytes: int) -> dict[str, int]:
         """Bytes of what stays on the device for every gather, common to all traversals."""
@@ -418,7 +429,7 @@ class Gatherer:
         # result, counters, and its position and normal. A batch fits max_mem_alloc_size per
         # buffer and a share of the device's memory (Runtime.memory_budget: half on GPUs; an
         # eighth on CPUs, whose memory is the host's) next to the resident records.
-        cube_bytes = 4 * CUBE_FLOATS_PER_PIXEL * 3 * self.res * self.res
+        cube_bytes = raster_cube_bytes(self.res, self.cube_half)
         ls = self.local_size
         per_receiver = [cube_bytes, 4 * self.pending_size, 4, 4, 12, 12, 24]
         if self.counters:

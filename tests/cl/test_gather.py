@@ -49,6 +49,24 @@ def test_record_layouts_match_c_structs(runtime):
         assert out[2 * len(fields) + k] == C_STRUCTS[s].itemsize, s
 
 
+@pytest.mark.parametrize("res,half", [(8, False), (8, True), (4, False)])
+def test_raster_cube_size_matches_python(runtime, res, half):
+    """sizeof(raster_cube) is what the constant traversal allocates per receiver."""
+    import pyopencl as cl
+
+    from addon.core.gather import raster_cube_bytes
+
+    src = ('#include "raster.h"\n'
+           "__kernel void cube_size(__global int *out) { out[0] = sizeof(raster_cube); }")
+    prg = cl.Program(runtime.context, expand_includes(src)).build(
+        options=list(runtime.build_options({"RES": res, "CUBE_HALF": int(half)})))
+    out = np.zeros(1, np.int32)
+    buf = cl.Buffer(runtime.context, cl.mem_flags.WRITE_ONLY, out.nbytes)
+    cl.Kernel(prg, "cube_size")(runtime.queue, (1,), None, buf)
+    cl.enqueue_copy(runtime.queue, out, buf)
+    assert out[0] == raster_cube_bytes(res, half)
+
+
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_kernel_matches_numpy_twin(runtime, seed):
     """Random triangle soup with random radiances: kernel == numpy reference (float rounding)."""
@@ -66,6 +84,27 @@ def test_kernel_matches_numpy_twin(runtime, seed):
     want = gather_reference(tree, pos, nrm, radiance, res=res)
     np.testing.assert_allclose(got, want, rtol=2e-3, atol=2e-4 * max(1.0, want.max()))
     assert np.all(np.isfinite(got)) and np.all(got >= 0)
+
+
+@pytest.mark.parametrize("traversal", ["stack", "chunked_local", "chunked_constant"])
+def test_half_cube_matches_numpy_twin(runtime, traversal):
+    """CUBE_HALF (coverage and colors in half floats) stays within half precision's sums of
+    the float cube, with every traversal (the constant one keeps the cubes in global memory);
+    the float stack traversal against the twin too. (The chunked ones draw in another order,
+    which random soups of crossing triangles make matter: test_traversals.py.)"""
+    rng = np.random.default_rng(7)
+    scene = make_scene([(rng.uniform(-1, 1, (40, 3, 3)), (0.5, 0.5, 0.5), (0, 0, 0))])
+    surfels, tree = _tree(scene, 2000)
+    radiance = rng.uniform(0, 2, (surfels.count, 3)).astype(np.float32)
+    pos = rng.uniform(-1.2, 1.2, (64, 3))
+    nrm = rng.normal(size=(64, 3))
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    got = Gatherer(runtime, tree, traversal=traversal, cube_half=True).gather(pos, nrm, radiance)
+    want = Gatherer(runtime, tree, traversal=traversal).gather(pos, nrm, radiance)
+    np.testing.assert_allclose(got, want, rtol=1e-2, atol=2e-3 * max(1.0, want.max()))
+    if traversal == "stack":
+        np.testing.assert_allclose(got, gather_reference(tree, pos, nrm, radiance), rtol=1e-2,
+                                   atol=2e-3 * max(1.0, want.max()))
 
 
 def test_completeness_every_surfel_once(runtime):
