@@ -3,9 +3,11 @@
 Three steps, so a later modal operator can run the middle one in a worker thread:
 
 - `prepare_bake()` (main thread, reads bpy only): settings snapshot, pre-flight checks, scene
-  extraction, the receivers of every target mesh (one per vertex and corner normal for color
-  attributes, one per covered texel for images), concatenated.
-- `run_bake()` (any thread, no bpy): `addon.core.bake.bake` on those arrays.
+  extraction, each target's UV map (made for it with Create Lightmap UVs), the memory checks.
+- `run_bake()` (any thread, no bpy): `build_receivers()`, the receivers of every target mesh
+  (one per vertex and corner normal for color attributes, one per covered texel for images:
+  UV rasterization, seconds for big images, so it runs here, cancellable), concatenated;
+  then `addon.core.bake.bake` on those arrays.
 - `finish_bake()` (main thread): split the result per object and write the color attributes,
   or fill each object's image, extend its margin and save (or pack) it.
 
@@ -25,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from ..core.errors import DeviceError, PbgiError
+from ..core.errors import BakeCancelled, DeviceError, PbgiError
 from ..core.receivers import vertex_receivers
 from ..core.scene import Receivers
 from ..core.settings import BakeSettings
@@ -82,17 +84,30 @@ class _TargetSlice:
 
 
 @dataclass
+class _PendingImage:
+    """A target of the image target whose texels are still to be found (`build_receivers`)."""
+
+    target: BakeTarget
+    uv: np.ndarray               # float32 (T, 3, 2), the baked triangles' UVs
+    uv_name: str                 # the UV map they come from (for messages)
+    new_uv: np.ndarray | None    # float32 (C, 2): lightmap UVs pbgi made for it, if any
+
+
+@dataclass
 class BakeJob:
-    """Everything one bake needs between its steps (see the module docstring)."""
+    """Everything one bake needs between its steps (see the module docstring).
+    `receivers` and `slices` are filled by `build_receivers()` from `pending` (the targets of
+    a vertex bake, or `_PendingImage`s)."""
 
     values: dict[str, Any]
     settings: BakeSettings
     device: str | None
     extraction: Extraction
-    receivers: Receivers
-    slices: list[_TargetSlice]
     messages: list[str]
     started: float
+    pending: list = field(default_factory=list)
+    receivers: Receivers | None = None
+    slices: list[_TargetSlice] = field(default_factory=list)
     result: Any = None  # addon.core.bake.BakeResult once run_bake() is done
     image_folder: str | None = None  # image target: save here instead of //pbgi/<blend>/
 
@@ -189,15 +204,28 @@ def prepare_bake(scene, depsgraph, settings_override: dict[str, Any] | None = No
                             f"the original mesh's corners are baked at their nearest points on "
                             f"the modified surface")
 
-    if images:
-        slices, parts = _texel_slices(extraction, targets, values, settings, messages)
-        receivers = Receivers.concatenate(parts)
-        return BakeJob(values=values, settings=settings,
-                       device=preferences.device_argument(values), extraction=extraction,
-                       receivers=receivers, slices=slices, messages=messages, started=started,
-                       image_folder=image_folder)
+    pending = _image_plan(targets, values, messages) if images else targets
+    return BakeJob(values=values, settings=settings, device=preferences.device_argument(values),
+                   extraction=extraction, messages=messages, started=started, pending=pending,
+                   image_folder=image_folder)
+
+
+def build_receivers(job: BakeJob, progress: ProgressFn | None = None,
+                    cancel: CancelFn | None = None) -> None:
+    """Fill `job.receivers` and `job.slices` from `job.pending` (no bpy: runs on the bake
+    thread). Vertex targets: `vertex_receivers` per mesh; images: `_texel_slices`. `cancel()`
+    is checked between objects and inside UV rasterization (BakeCancelled)."""
+    if job.receivers is not None:
+        return
+    if job.values["target"] == "IMAGE_TEXTURES":
+        job.slices, parts = _texel_slices(job, progress, cancel)
+        job.receivers = Receivers.concatenate(parts)
+        return
     slices, parts, start = [], [], 0
-    for target in targets:
+    for target in job.pending:
+        _check_cancel(cancel)
+        if progress is not None:
+            progress("receivers", 0.0)
         # Receivers sit a little inside their faces (see `vertex_receivers`).
         vr = vertex_receivers(target.position.astype(np.float32), target.corner_point,
                               target.corner_normal, target.corner_albedo,
@@ -207,10 +235,12 @@ def prepare_bake(scene, depsgraph, settings_override: dict[str, Any] | None = No
         slices.append(_TargetSlice(target, start, start + count, vr.corner_receiver))
         parts.append(vr.receivers)
         start += count
-    receivers = Receivers.concatenate(parts)
-    return BakeJob(values=values, settings=settings, device=preferences.device_argument(values),
-                   extraction=extraction, receivers=receivers, slices=slices,
-                   messages=messages, started=started)
+    job.slices, job.receivers = slices, Receivers.concatenate(parts)
+
+
+def _check_cancel(cancel: CancelFn | None) -> None:
+    if cancel is not None and cancel():
+        raise BakeCancelled("Bake cancelled")
 
 
 def _other_scenes_using(mesh, scene) -> list[str]:
@@ -223,10 +253,10 @@ def _other_scenes_using(mesh, scene) -> list[str]:
                   and any(o.data == mesh for o in s.objects if o.type == "MESH"))
 
 
-def _texel_slices(extraction: Extraction, targets: list[BakeTarget], values: dict[str, Any],
-                  settings: BakeSettings, messages: list[str]
-                  ) -> tuple[list[_TargetSlice], list[Receivers]]:
-    """One receiver per covered texel of each target's image (image target)."""
+def _image_plan(targets: list[BakeTarget], values: dict[str, Any], messages: list[str]
+                ) -> list[_PendingImage]:
+    """Each target's UV map for the image target (main thread: lightmap UVs read the mesh),
+    and the memory check; targets without one are left out with a message."""
     size = int(values["image_size"])
     uv_name = str(values["uv_layer"])
     with_uv = []
@@ -244,7 +274,7 @@ def _texel_slices(extraction: Extraction, targets: list[BakeTarget], values: dic
                             + (", or clear UV Map in pbgi's Output settings" if uv_name else "")
                             + ")")
             continue
-        with_uv.append((target, *found, new_uv))
+        with_uv.append(_PendingImage(target, found[0], found[1], new_uv))
     if not with_uv:
         names = ", ".join(f"'{t.object_name}'" for t in targets)
         raise PbgiError(f"Nothing to bake into images: no object has a UV map ({names}); add "
@@ -256,19 +286,31 @@ def _texel_slices(extraction: Extraction, targets: list[BakeTarget], values: dic
                         f"{need / 2**30:.1f} GiB of memory and {have / 2**30:.1f} GiB are "
                         f"available; lower Image Size (Output) or bake fewer objects at once "
                         f"(Selected Only)")
-    scene = extraction.scene
+    return with_uv
+
+
+def _texel_slices(job: BakeJob, progress: ProgressFn | None, cancel: CancelFn | None
+                  ) -> tuple[list[_TargetSlice], list[Receivers]]:
+    """One receiver per covered texel of each pending target's image (no bpy)."""
+    size = int(job.values["image_size"])
+    messages = job.messages
+    scene = job.extraction.scene
     # Texels keep half a surfel radius from their triangle's edges (texel_receivers).
-    clearance = EDGE_CLEARANCE_RADII * float(np.sqrt(target_surfel_area(scene, settings)
+    clearance = EDGE_CLEARANCE_RADII * float(np.sqrt(target_surfel_area(scene, job.settings)
                                                      / np.pi))
     slices, parts, start = [], [], 0
-    for target, uv, used, new_uv in with_uv:
-        who = f"Object '{target.object_name}' (UV map '{used}')"
+    for item in job.pending:
+        _check_cancel(cancel)
+        if progress is not None:
+            progress("texels", 0.0)
+        target, uv = item.target, item.uv
+        who = f"Object '{target.object_name}' (UV map '{item.uv_name}')"
         if not np.all(np.isfinite(uv)):
             messages.append(f"{who} has NaN or infinite UV coordinates; it is not baked "
                             f"(fix the UV map, e.g. UV > Unwrap)")
             continue
         try:
-            coverage = rasterize_uv(uv, size)
+            coverage = rasterize_uv(uv, size, cancel=cancel)
         except UVTooLarge as exc:
             messages.append(f"{who}: {exc}; it is not baked")
             continue
@@ -292,7 +334,7 @@ def _texel_slices(extraction: Extraction, targets: list[BakeTarget], values: dic
             scene.triangle_normals[target.triangle_start:target.triangle_stop],
             albedo=scene.albedo_at(rows, coverage.bary), min_edge_distance=clearance)
         slices.append(_TargetSlice(target, start, start + receivers.count, None, coverage,
-                                   new_uv))
+                                   item.new_uv))
         parts.append(receivers)
         start += receivers.count
     if not slices:
@@ -303,9 +345,11 @@ def _texel_slices(extraction: Extraction, targets: list[BakeTarget], values: dic
 
 def run_bake(job: BakeJob, progress: ProgressFn | None = None,
              cancel: CancelFn | None = None) -> None:
-    """The engine's bake of `job` (numpy and OpenCL only: safe off the main thread)."""
+    """The receivers, then the engine's bake of `job` (numpy and OpenCL only: safe off the
+    main thread)."""
     from ..core import bake as core_bake  # the engine; imported late so the UI loads fast
 
+    build_receivers(job, progress, cancel)
     result = core_bake.bake(job.extraction.scene, job.receivers, job.settings,
                             device=job.device, progress=progress, cancel=cancel)
     rgb = np.asarray(result.rgb)

@@ -23,7 +23,8 @@ import numpy as np
 from ..core.scene import SceneArrays
 from ..core.textures import SOURCE_COLOR_ATTRIBUTE, SOURCE_CONSTANT, AlbedoMaps, Texture
 from . import lights as light_io
-from .materials import image_pixels, material_props
+from .image_read import image_pixels
+from .materials import material_props
 
 GEOMETRY_TYPES = {"MESH", "CURVE", "SURFACE", "FONT", "META", "CURVES", "POINTCLOUD", "VOLUME"}
 _RELATIVE_AREA_EPS = 1e-12  # a triangle below this fraction of the object's diagonal^2 is empty

@@ -481,39 +481,3 @@ def material_props(material) -> MaterialProps:
     emission = np.maximum(emission, 0.0)
     return MaterialProps(tuple(float(c) for c in albedo), tuple(float(c) for c in emission),
                          warnings, source)
-
-
-# Image color spaces whose stored values are already linear (or data, used as is).
-_LINEAR_SPACES = ("Non-Color", "Linear Rec.709", "Linear Rec.2020", "Linear CIE-XYZ E",
-                  "Linear CIE-XYZ D65", "Linear DCI-P3 D65", "ACEScg", "ACES2065-1", "Raw",
-                  "Linear", "Generic Data", "scene_linear", "XYZ", "Utility - Linear - sRGB")
-
-
-def image_pixels(image) -> tuple[np.ndarray | None, list[str]]:
-    """The pixels of `image` as linear RGB, float32 (H, W, 3), rows bottom-up, plus warnings;
-    (None, [why]) when the image has no pixels (a missing file)."""
-    width, height = (int(v) for v in image.size)
-    if width == 0 or height == 0 or not image.has_data and len(image.pixels) == 0:
-        return None, [f"Image '{image.name}' has no pixels (is its file missing?)"]
-    rgba = np.empty(width * height * image.channels, np.float32)
-    image.pixels.foreach_get(rgba)
-    px = rgba.reshape(height, width, image.channels)
-    if image.channels >= 3:
-        rgb = px[..., :3]
-    else:  # grey (+ alpha)
-        rgb = np.repeat(px[..., :1], 3, axis=2)
-    space = image.colorspace_settings.name
-    warnings: list[str] = []
-    if image.source == "TILED":
-        warnings.append(f"Image '{image.name}' is a UDIM tile set; only its first tile is read "
-                        f"(UVs are wrapped into it)")
-    if image.is_float or space in _LINEAR_SPACES or image.colorspace_settings.is_data:
-        # Float buffers are stored scene-linear; data and linear spaces are used as stored.
-        out = rgb
-    else:
-        if space != "sRGB":
-            warnings.append(f"Image '{image.name}': color space '{space}' is read as sRGB")
-        from ..core.textures import srgb_to_linear
-
-        out = srgb_to_linear(rgb)
-    return np.ascontiguousarray(out, np.float32), warnings

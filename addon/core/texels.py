@@ -23,10 +23,12 @@ Images are stored with rows bottom-up (row y: v = (y + 0.5) / size), Blender's l
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
+from .errors import BakeCancelled
 from .scene import Receivers
 from .validate import as_array as _as
 
@@ -81,9 +83,10 @@ def check_image_size(size: int, name: str = "image_size") -> None:
         raise ValueError(f"{name}: expected an integer in [1, 65536], got {size!r}")
 
 
-def rasterize_uv(uv, size: int) -> TexelCoverage:
+def rasterize_uv(uv, size: int, cancel: Callable[[], bool] | None = None) -> TexelCoverage:
     """The texels of a `size` x `size` image covered or touched by the UV triangles `uv`
-    (float (T, 3, 2)); see the module docstring."""
+    (float (T, 3, 2)); see the module docstring. `cancel()` is asked between blocks of
+    texel tests (BakeCancelled)."""
     check_image_size(size, "size")
     uv = _as("uv", uv, np.float64, (-1, 3, 2))
     if not np.all(np.isfinite(uv)):
@@ -127,6 +130,8 @@ def rasterize_uv(uv, size: int) -> TexelCoverage:
         for t0 in range(0, tris.size, per_batch):
             batch = tris[t0:t0 + per_batch]
             for y0 in range(0, by, rows):
+                if cancel is not None and cancel():
+                    raise BakeCancelled("Bake cancelled")
                 _test_block(batch, y0, min(rows, by - y0), bx, lo, coef32, size, owner,
                             bary12, strict_seen, strict_hits, border)
     # Texel centers strictly inside a second (third...) triangle: UV overlaps.

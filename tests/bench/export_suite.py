@@ -26,7 +26,7 @@ import numpy as np  # noqa: E402
 import refdata  # noqa: E402
 import suite  # noqa: E402
 import suite_eval  # noqa: E402
-from addon.blender.bake_scene import prepare_bake  # noqa: E402
+from addon.blender.bake_scene import build_receivers, prepare_bake  # noqa: E402
 
 
 def export(name: str, out: Path) -> None:
@@ -35,6 +35,7 @@ def export(name: str, out: Path) -> None:
     suite_eval.ensure_registered()
     job = prepare_bake(bpy.context.scene, bpy.context.evaluated_depsgraph_get(),
                        suite_eval.reference_settings(ref))
+    build_receivers(job)
     job.extraction.scene.save_npz(out / f"{name}.scene.npz")
     rec = job.receivers
     arrays = {k: getattr(rec, k) for k in ("position", "normal", "albedo", "inset",

@@ -139,3 +139,53 @@ def test_time_left_estimate(fraction, expected):
     thread = OneSecondIn.__new__(OneSecondIn)
     thread.fraction = fraction
     assert thread.seconds_left() == expected
+
+
+def _uv_scene():
+    meshes = _scene()
+    for obj in meshes:
+        bpy.context.view_layer.objects.active = obj
+        obj.data.uv_layers.new(name="UVMap")
+    bpy.context.scene.pbgi.target = "IMAGE_TEXTURES"
+    bpy.context.scene.pbgi.image_size = 64
+    return meshes
+
+
+def test_uv_rasterization_runs_on_the_bake_thread(fresh_scene, monkeypatch, tmp_path):
+    """The Bake button's main-thread part does not rasterize UVs (seconds for big images,
+    which froze Blender); the worker thread does, and Esc cancels it inside."""
+    import threading
+
+    import addon.blender.bake_scene as bake_scene
+
+    _uv_scene()
+    calls = []
+    real = bake_scene.rasterize_uv
+
+    def spy(uv, size, cancel=None):
+        calls.append(threading.current_thread().name)
+        return real(uv, size, cancel=cancel)
+
+    monkeypatch.setattr(bake_scene, "rasterize_uv", spy)
+    job = prepare_bake(bpy.context.scene, bpy.context.evaluated_depsgraph_get(),
+                       image_folder=str(tmp_path))
+    assert calls == [] and job.receivers is None
+    thread = BakeThread(job).start()
+    assert thread.wait(120) and thread.error is None
+    assert calls and set(calls) == {"pbgi-bake"}
+    assert job.receivers.count == sum(sl.stop - sl.start for sl in job.slices) > 0
+
+    images_before = sorted(i.name for i in bpy.data.images)
+    asked = []
+
+    def cancel_inside():  # False at the first object's check, True inside rasterization
+        asked.append(1)
+        return len(asked) > 1
+
+    job = prepare_bake(bpy.context.scene, bpy.context.evaluated_depsgraph_get(),
+                       image_folder=str(tmp_path))
+    with pytest.raises(BakeCancelled):
+        bake_scene.build_receivers(job, cancel=cancel_inside)
+    assert len(calls) == 3  # cancelled inside the third rasterization (the first object)
+    assert sorted(i.name for i in bpy.data.images) == images_before
+    assert list(tmp_path.iterdir()) == []

@@ -8,7 +8,7 @@ import bpy  # noqa: I001
 import numpy as np
 import pytest
 
-from addon.blender import materials
+from addon.blender import image_read, materials
 from addon.blender.extract import extract_scene
 from addon.blender.materials import material_props
 from readback import attribute_rgba
@@ -331,9 +331,9 @@ def test_two_different_textures_fall_back_with_a_warning(fresh_scene):
 
 
 def test_image_pixels_decode_the_color_space(fresh_scene):
-    srgb = materials.image_pixels(_image("S", ((0.5, 0.5, 0.5),), "sRGB"))[0]
-    raw = materials.image_pixels(_image("N", ((0.5, 0.5, 0.5),), "Non-Color"))[0]
-    flt = materials.image_pixels(_image("F", ((0.5, 0.5, 0.5),), "Linear Rec.709",
+    srgb = image_read.image_pixels(_image("S", ((0.5, 0.5, 0.5),), "sRGB"))[0]
+    raw = image_read.image_pixels(_image("N", ((0.5, 0.5, 0.5),), "Non-Color"))[0]
+    flt = image_read.image_pixels(_image("F", ((0.5, 0.5, 0.5),), "Linear Rec.709",
                                         float_buffer=True))[0]
     assert srgb[0, 0, 0] == pytest.approx(0.2140, abs=2e-3)  # decoded (byte-quantized)
     assert raw[0, 0, 0] == pytest.approx(0.5, abs=3e-3)
@@ -342,8 +342,64 @@ def test_image_pixels_decode_the_color_space(fresh_scene):
     missing.source = "FILE"
     missing.filepath = "/nonexistent/missing.png"  # a file that went away
     missing.reload()
-    pixels, warnings = materials.image_pixels(missing)
+    pixels, warnings = image_read.image_pixels(missing)
     assert pixels is None and "no pixels" in warnings[0]
+
+
+@pytest.mark.parametrize("saved", [False, True])
+def test_big_images_are_read_scaled_without_a_full_size_copy(fresh_scene, monkeypatch,
+                                                             tmp_path, saved):
+    """Above MAX_TEXTURE_PIXELS an image is read smaller, the colors kept, the user's image
+    and the file's images unchanged. Saved: from a copy Blender scales, with no float buffer
+    of its full size (issue 14: a 16k texture peaked at 15.4 GB); unsaved edits (a copy
+    would lose them): read whole, averaged down, and the message says to save it."""
+    import tracemalloc
+
+    from addon.core.textures import srgb_to_linear
+
+    monkeypatch.setattr(image_read, "MAX_TEXTURE_PIXELS", 64 * 32)
+    image = bpy.data.images.new("Big", 256, 128)  # a byte (sRGB) image, as PNGs load
+    rgba = np.ones((128, 256, 4), np.float32)
+    rgba[:, :128, :3] = (0.8, 0.2, 0.1)
+    rgba[:, 128:, :3] = (0.1, 0.3, 0.9)
+    image.pixels.foreach_set(rgba.ravel())
+    image.update()
+    if saved:
+        image.filepath_raw = str(tmp_path / "big.png")
+        image.file_format = "PNG"
+        image.save()
+    assert image.is_dirty != saved
+    names = sorted(i.name for i in bpy.data.images)
+    tracemalloc.start()
+    try:
+        pixels, warnings = image_read.image_pixels(image)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert pixels.shape == (32, 64, 3)
+    if saved:
+        assert peak < 256 * 128 * 4 * 4 / 2 and not warnings  # a full read alone is 512 KiB
+    else:
+        assert len(warnings) == 1 and "'Big'" in warnings[0] and "save the image" in warnings[0]
+    stored = np.round(np.array([[0.8, 0.2, 0.1], [0.1, 0.3, 0.9]]) * 255) / 255
+    want = srgb_to_linear(stored.astype(np.float32))
+    np.testing.assert_allclose(pixels[:, :32].reshape(-1, 3).mean(axis=0), want[0], atol=4e-3)
+    np.testing.assert_allclose(pixels[:, 32:].reshape(-1, 3).mean(axis=0), want[1], atol=4e-3)
+    assert tuple(image.size) == (256, 128) and image.is_dirty != saved
+    assert sorted(i.name for i in bpy.data.images) == names
+    assert image_read.read_size(256, 128, 64 * 32) == (64, 32)
+    assert image_read.read_size(100, 50, 10**6) == (100, 50)
+
+
+def test_box_filter_averages_each_source_pixel_once():
+    rng = np.random.default_rng(3)
+    px = rng.random((7, 10, 4)).astype(np.float32)
+    out = image_read.box_filter(px, 3, 2)
+    rows, cols = (np.arange(7) * 2) // 7, (np.arange(10) * 3) // 10
+    for y in range(2):
+        for x in range(3):
+            np.testing.assert_allclose(out[y, x], px[rows == y][:, cols == x].mean(axis=(0, 1)),
+                                       rtol=1e-6)
 
 
 def test_vertex_color_pass_samples_the_texture_at_each_corner(fresh_scene):
@@ -378,7 +434,7 @@ def test_vertex_color_pass_samples_the_texture_at_each_corner(fresh_scene):
 def test_udim_tiles_are_read_as_their_first_tile_with_a_warning(fresh_scene):
     tiles = bpy.data.images.new("Tiles", 4, 4, tiled=True)
     assert tiles.source == "TILED"
-    pixels, warnings = materials.image_pixels(tiles)
+    pixels, warnings = image_read.image_pixels(tiles)
     assert pixels is not None and pixels.shape == (4, 4, 3)
     assert any("UDIM" in w and "'Tiles'" in w for w in warnings)
 
