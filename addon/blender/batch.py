@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 import time
 import traceback
@@ -276,11 +277,18 @@ def render_preview(scene, object_names: list[str], attribute: str, out: Path,
         preview.render.resolution_y = max(1, round(width * aspect))
         preview.render.resolution_percentage = 100
         preview.render.image_settings.file_format = "PNG"
-        preview.render.filepath = str(out.resolve())
+        # Rendered under a temporary name beside it and renamed into place: an interrupted or
+        # failed render never leaves a truncated PNG, nor replaces the previous one.
+        staged = out.resolve().with_name(f".{out.stem}.pbgi-new.png")
+        preview.render.filepath = str(staged)
         out.parent.mkdir(parents=True, exist_ok=True)
-        bpy.ops.render.render(write_still=True, scene=preview.name)
-        if not out.is_file():
-            raise RuntimeError(f"the preview render did not write {out}")
+        try:
+            bpy.ops.render.render(write_still=True, scene=preview.name)
+            if not staged.is_file():
+                raise RuntimeError(f"the preview render did not write {staged}")
+            os.replace(staged, out)
+        finally:
+            staged.unlink(missing_ok=True)
         print(f"pbgi: preview exposure {preview.view_settings.exposure:+.2f} EV "
               f"(99th percentile of the baked values: {level:.4g})")
     finally:

@@ -89,6 +89,31 @@ def test_preview_shows_the_bake(batch):
     assert pixels[covered, :3].max() > 0.2  # auto-exposed: the bake is visible
 
 
+def test_a_failed_preview_keeps_the_previous_one(batch, monkeypatch, tmp_path):
+    """The preview renders under a temporary name and is renamed into place: when that
+    fails, the previous PNG is still there and no temporary file is left."""
+    import os
+
+    from addon.blender import batch as batch_module
+
+    _, _, out = batch
+    bpy.ops.wm.open_mainfile(filepath=str(out / "good_baked.blend"))
+    target = tmp_path / "kept_preview.png"
+    target.write_bytes(b"the previous preview")
+
+    def no_room(src, dst):
+        raise OSError(28, "No space left on device (simulated)")
+
+    monkeypatch.setattr(os, "replace", no_room)
+    with pytest.raises(OSError):
+        batch_module.render_preview(bpy.context.scene, ["Plane", "Cube"], "PBGI", target,
+                                    width=64)
+    monkeypatch.undo()
+    assert target.read_bytes() == b"the previous preview"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["kept_preview.png"]
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+
+
 def test_arguments(fresh_scene, tmp_path):
     assert cli.main(["--no-such-option", "x.blend"]) == 2
     assert cli.main(["x.blend", "--bounces", "9"]) == 2
