@@ -175,7 +175,13 @@ def prepare_bake(scene, depsgraph, settings_override: dict[str, Any] | None = No
                             f"coordinates; it is not baked (fix or delete those vertices)")
     if not targets:
         what = "selected " if values["selected_only"] else ""
-        raise PbgiError(f"Nothing to bake: no {what}visible mesh objects with faces. "
+        # The objects that were there but left out say why (a zero scale, no faces with
+        # area, NaN coordinates), which the general advice below would hide.
+        why = [m for m in messages if m.startswith("Object ") and ("skipped" in m
+                                                                   or "not baked" in m)]
+        raise PbgiError(f"Nothing to bake: no {what}visible mesh objects with faces"
+                        + (f" ({'; '.join(why[:4])}{'; ...' if len(why) > 4 else ''})"
+                           if why else "") + ". "
                         + ("Select the meshes to bake, or turn off Selected Only."
                            if values["selected_only"] else
                            "Add a mesh object with faces (objects hidden from render do not "

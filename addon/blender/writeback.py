@@ -22,6 +22,9 @@ from ..core.receivers import point_domain_mean
 OWNED_PROPERTY = "pbgi_attributes"
 STAMP_PROPERTY = "pbgi_attribute_stamps"  # name -> "TYPE:DOMAIN:crc32 of the RGBA floats"
 _COLOR_TYPES = {"FLOAT_COLOR", "BYTE_COLOR"}
+BUILTIN_ATTRIBUTES = ("position", "material_index", "sharp_face", "sharp_edge")
+"""Mesh attribute names Blender keeps for its own data even while a mesh lacks them: a color
+attribute of such a name cannot be made (`attributes.new` returns None)."""
 
 
 def owned_attributes(mesh) -> list[str]:
@@ -87,6 +90,10 @@ def check_writable(mesh, name: str, *, overwrite: bool, object_name: str = "") -
     if name.startswith("."):
         raise PbgiError(f"Attribute name '{name}' is reserved for Blender's internal data "
                         f"(names starting with '.'); choose another name")
+    if name in BUILTIN_ATTRIBUTES and mesh.attributes.get(name) is None:
+        raise PbgiError(f"{who}: '{name}' is the name of one of Blender's own attributes "
+                        f"(it is not on this mesh yet, but Blender keeps the name for it); "
+                        f"choose another name")
     attr = mesh.attributes.get(name)
     if attr is None or is_owned(mesh, name):
         if attr is not None and getattr(attr, "is_required", False):
@@ -126,6 +133,11 @@ def write_color_attribute(mesh, name: str, domain: str, corner_rgb: np.ndarray,
     if existing is not None:
         mesh.attributes.remove(existing)
     attr = mesh.color_attributes.new(name, "FLOAT_COLOR", domain)
+    if attr is None or attr.name != name:  # a name Blender keeps (checked before, normally)
+        if attr is not None:
+            mesh.color_attributes.remove(attr)
+        raise PbgiError(f"Blender refused a color attribute named '{name}' on mesh "
+                        f"'{mesh.name}'; choose another attribute name")
     attr.data.foreach_set("color", rgba.ravel())
     mesh.color_attributes.active_color = attr
     _set_owned(mesh, owned_attributes(mesh) + [name])

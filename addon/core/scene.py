@@ -21,6 +21,10 @@ LIGHT_SUN = 2
 LIGHT_AREA_RECT = 3
 LIGHT_AREA_DISK = 4
 
+MAX_EMISSION = 1e20
+"""Largest emitted radiance the engine takes: its float32 sums (radiance times area, SH power
+of clusters) overflow a little above it, and an emitter of 1e22 baked 0 (issue 14)."""
+
 LIGHT_ARRAYS = ("kind", "position", "direction", "axis_u", "axis_v", "power", "radius",
                 "spot_cos_half", "spot_smooth", "sun_half_angle", "soft_falloff")
 
@@ -191,6 +195,10 @@ class SceneArrays:
             raise ValueError("material_albedo: values must lie in [0, 1]")
         if np.any(emission < 0) or np.any(world < 0):
             raise ValueError("material_emission and world_color must be >= 0")
+        if np.any(emission > MAX_EMISSION * (1.0 + 1e-6)):  # float32 rounding of the limit
+            raise ValueError(f"material_emission: values above {MAX_EMISSION:g} overflow the "
+                             f"engine's 32-bit sums (max {float(emission.max()):g}); scale the "
+                             f"emission down")
         to = self.triangle_object
         to = np.zeros(t, np.int32) if to is None else _as("triangle_object", to, np.int32, (t,))
         names = tuple(self.object_names)

@@ -9,12 +9,18 @@ REORDER_METHODS = ("none", "kdtree", "morton")
 BAKE_TYPES = ("diffuse", "ao")
 
 
+FLOAT32_SLACK = 1e-6
+"""Relative slack of the float range checks: Blender stores float properties in float32, so a
+slider at its minimum of 1e-4 hands over 9.9999997e-05 (issue 14: refused)."""
+
+
 def _check_range(name: str, value, lo, hi, kind=float):
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ValueError(f"{name}: expected a number, got {value!r}")
     if kind is int and int(value) != value:
         raise ValueError(f"{name}: expected an integer, got {value!r}")
-    if not (lo <= value <= hi):
+    slack = FLOAT32_SLACK if kind is float else 0.0
+    if not (lo - abs(lo) * slack <= value <= hi + abs(hi) * slack):
         raise ValueError(f"{name}: expected a value in [{lo}, {hi}], got {value!r}")
 
 

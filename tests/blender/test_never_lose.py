@@ -194,3 +194,62 @@ def test_non_finite_inputs_name_the_culprit_and_bake_the_rest(fresh_scene, culpr
     values = image_rgba(bpy.data.images["Plane_PBGI"])[..., :3]
     assert np.all(np.isfinite(values)) and values.max() > 0
     assert plane.name in report.baked
+
+
+@pytest.mark.parametrize("name", ["material_index", "sharp_edge"])
+def test_a_builtin_attribute_name_is_refused_before_the_bake(fresh_scene, name):
+    """Names Blender keeps for its own attributes, absent from the mesh: refused up front
+    with the object and the fix (issue 14: the whole bake ran, then AttributeError)."""
+    obj = scenes.receiver_plane("Plane", size=2.0, subdivisions=2)
+    scenes.add_light("POINT", location=(0.0, 0.0, 2.0))
+    before = sorted(a.name for a in obj.data.attributes)
+    with pytest.raises(PbgiError) as exc:
+        bake_scene(bpy.context.scene, bpy.context.evaluated_depsgraph_get(),
+                   {"target": "VERTEX_COLORS", "attribute_name": name, "surfel_budget": 2000})
+    assert "'Plane'" in str(exc.value) and name in str(exc.value)
+    assert "choose another name" in str(exc.value)
+    assert sorted(a.name for a in obj.data.attributes) == before
+
+
+def test_a_zero_scale_mesh_alone_says_why_nothing_bakes(fresh_scene):
+    """Issue 14: 'Nothing to bake' hid the reason, a zero scale."""
+    obj = scenes.receiver_plane("Flat", size=2.0, subdivisions=2)
+    obj.scale = (0.0, 0.0, 0.0)
+    scenes.add_light("POINT", location=(0.0, 0.0, 2.0))
+    with pytest.raises(PbgiError) as exc:
+        bake_scene(bpy.context.scene, bpy.context.evaluated_depsgraph_get(),
+                   {"target": "VERTEX_COLORS", "surfel_budget": 2000})
+    assert "Nothing to bake" in str(exc.value)
+    assert "'Flat'" in str(exc.value) and "scale" in str(exc.value)
+
+
+def test_emission_beyond_float32_is_baked_at_the_limit_with_a_warning(fresh_scene):
+    """An emitter of 1e22 baked 0 without a word (float32 sums overflow): now the material is
+    named, and the bake is that of the largest emission pbgi holds (MAX_EMISSION)."""
+    from addon.core.scene import MAX_EMISSION
+
+    floor = scenes.receiver_plane("Floor", size=2.0, subdivisions=2)
+    mat = scenes.emission_material("Hot", strength=1.0)
+    strength = next(n for n in mat.node_tree.nodes
+                    if n.bl_idname == "ShaderNodeEmission").inputs["Strength"]
+    strength.default_value = 1e22
+    lamp = scenes.receiver_plane("Lamp", size=1.0, subdivisions=1, material=mat)
+    lamp.location = (0.0, 0.0, 1.0)
+    lamp.rotation_euler = (np.pi, 0.0, 0.0)
+    settings = {"target": "VERTEX_COLORS", "surfel_budget": 2000, "use_pass_color": False,
+                "use_pass_indirect": False}
+    report = bake_scene(bpy.context.scene, bpy.context.evaluated_depsgraph_get(), settings)
+    assert any("Material 'Hot'" in m and "1e+20" in m for m in report.messages), report.messages
+    hot = attribute_rgba(floor.data.color_attributes["PBGI"])[:, :3]
+    strength.default_value = MAX_EMISSION
+    bake_scene(bpy.context.scene, bpy.context.evaluated_depsgraph_get(),
+               {**settings, "overwrite": True})
+    limit = attribute_rgba(floor.data.color_attributes["PBGI"])[:, :3]
+    assert np.all(np.isfinite(hot)) and hot.max() > 0.1 * MAX_EMISSION
+    np.testing.assert_allclose(hot, limit, rtol=1e-4)
+    assert not any("Material 'Hot'" in m for m in _messages_at(settings))  # at the limit: fine
+
+
+def _messages_at(settings):
+    return bake_scene(bpy.context.scene, bpy.context.evaluated_depsgraph_get(),
+                      {**settings, "overwrite": True}).messages

@@ -267,6 +267,16 @@ def test_settings_accept_boundary_values(kwargs):
         assert getattr(s, key) == value
 
 
+def test_settings_accept_float32_rounded_limits():
+    """Blender stores float properties in float32: the Max Solid Angle slider at its minimum
+    hands over 9.9999997e-05 (issue 14: refused as out of range)."""
+    slider_min = float(np.float32(1e-4))
+    assert slider_min < 1e-4
+    assert BakeSettings(max_solid_angle=slider_min).max_solid_angle == slider_min
+    with pytest.raises(ValueError):
+        BakeSettings(max_solid_angle=0.99e-4)
+
+
 def _empty_receivers() -> Receivers:
     z = np.zeros((0, 3))
     return Receivers(z, z, z)
@@ -398,3 +408,16 @@ def test_random_soups_through_surfels_and_tree(case):
     assert np.all(np.isfinite(power))
     root_area = tree.nodes["sh_area"][0, 0] / (np.pi * 0.28209479177387814)
     assert root_area == pytest.approx(area.sum(), rel=1e-5)
+
+
+def test_scene_refuses_emission_beyond_float32_sums():
+    """Emitters above MAX_EMISSION overflow the engine's sums (issue 14: 1e22 baked 0): a
+    script calling the core gets the limit and the fix; the limit itself is fine."""
+    from addon.core.scene import MAX_EMISSION
+
+    kw = scene_kwargs()
+    SceneArrays(**{**kw, "material_emission": np.full_like(kw["material_albedo"],
+                                                            MAX_EMISSION)})
+    with pytest.raises(ValueError) as exc:
+        SceneArrays(**{**kw, "material_emission": np.full_like(kw["material_albedo"], 1e22)})
+    assert "material_emission" in str(exc.value) and "scale the emission down" in str(exc.value)
