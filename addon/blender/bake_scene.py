@@ -168,7 +168,15 @@ def prepare_bake(scene, depsgraph, settings_override: dict[str, Any] | None = No
     candidates = (sorted(extraction.targets, key=lambda t: t.object_name) if images
                   else _shared_mesh_filter(extraction.targets, messages))
     for target in candidates:
-        if np.all(np.isfinite(target.position[target.corner_point])):
+        linked = _linked_mesh(target.mesh)
+        if linked and (not images or target.triangle_uv(str(values["uv_layer"])) is None):
+            # Its mesh cannot take an attribute (or a lightmap UV map); it still takes part
+            # in the light of the others.
+            messages.append(f"Object '{target.object_name}': its mesh '{target.mesh_name}' is "
+                            f"linked from {linked} and cannot be changed; it is not baked (it "
+                            f"still casts and bounces light; Object > Relations > Make Local "
+                            f"to bake it)")
+        elif np.all(np.isfinite(target.position[target.corner_point])):
             targets.append(target)
         else:
             messages.append(f"Object '{target.object_name}' has NaN or infinite vertex "
@@ -247,6 +255,15 @@ def build_receivers(job: BakeJob, progress: ProgressFn | None = None,
 def _check_cancel(cancel: CancelFn | None) -> None:
     if cancel is not None and cancel():
         raise BakeCancelled("Bake cancelled")
+
+
+def _linked_mesh(mesh) -> str:
+    """'library <file>' when `mesh` comes from a linked library (or is otherwise not
+    editable), else ''."""
+    library = getattr(mesh, "library", None)
+    if library is not None:
+        return f"library '{library.filepath}'"
+    return "" if getattr(mesh, "is_editable", True) else "a library override"
 
 
 def _other_scenes_using(mesh, scene) -> list[str]:

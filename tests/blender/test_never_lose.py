@@ -253,3 +253,31 @@ def test_emission_beyond_float32_is_baked_at_the_limit_with_a_warning(fresh_scen
 def _messages_at(settings):
     return bake_scene(bpy.context.scene, bpy.context.evaluated_depsgraph_get(),
                       {**settings, "overwrite": True}).messages
+
+
+def test_a_linked_library_mesh_is_left_out_and_the_rest_bakes(fresh_scene, tmp_path):
+    """Issue 14: one linked-library mesh blocked the bake of every local object. It is
+    left out with a message, and it still shades the others (its shadow on the floor)."""
+    roof = scenes.receiver_plane("Roof", size=1.0, subdivisions=2)
+    roof.location.z = 1.5
+    bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "library.blend"))
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    with bpy.data.libraries.load(str(tmp_path / "library.blend"), link=True) as (_, linked):
+        linked.objects = ["Roof"]
+    roof = linked.objects[0]
+    bpy.context.scene.collection.objects.link(roof)
+    bpy.context.view_layer.update()
+    assert roof.library is not None and roof.data.library is not None
+    floor = scenes.receiver_plane("Floor", size=3.0, subdivisions=6)
+    scenes.add_light("POINT", location=(0.0, 0.0, 3.0))
+    bpy.data.lights["Light"].energy = 300.0
+    report = bake_scene(bpy.context.scene, bpy.context.evaluated_depsgraph_get(),
+                        {"target": "VERTEX_COLORS", "surfel_budget": 4000,
+                         "use_pass_indirect": False, "attribute_domain": "POINT"})
+    assert report.baked == ["Floor"]
+    assert any("'Roof'" in m and "linked from library" in m and "Make Local" in m
+               for m in report.messages), report.messages
+    value = attribute_rgba(floor.data.color_attributes["PBGI"])[:, 0]
+    co = np.array([v.co[:] for v in floor.data.vertices])
+    center = np.argmin(np.linalg.norm(co[:, :2], axis=1))
+    assert value[center] < 0.1 * value.max()  # in the linked roof's shadow
