@@ -17,7 +17,6 @@
 #define BVH_STACK_SIZE 64
 #endif
 
-#define PBGI_ERROR_BVH_STACK 1
 
 typedef struct {
     float lo[3];

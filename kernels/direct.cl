@@ -62,9 +62,9 @@ typedef struct {
     int flags;   /* PBGI_LIGHT_FLAG_* */
 } LightRecord;
 
-/* Point/spot with radius: a sphere (Blender's "Soft Falloff" off) instead of the default
- * facing disk (Cycles kernel/light/spot.h: `is_sphere`). */
-#define PBGI_LIGHT_FLAG_SPHERE 1
+/* PBGI_LIGHT_FLAG_SPHERE (records.py, as -D): point/spot with radius is a sphere (Blender's
+ * "Soft Falloff" off) instead of the default facing disk (Cycles kernel/light/spot.h:
+ * `is_sphere`). */
 
 static inline float3 f3(const float *v)
 {

@@ -68,14 +68,14 @@
 #ifndef PBGI_COUNTERS
 #define PBGI_COUNTERS 0
 #endif
-#define COUNTERS 6
-#define UNION_WORDS 2048 /* 65536-bit map of visited nodes per work-group (counters) */
+#define COUNTERS PBGI_COUNTERS_COUNT
+#define UNION_WORDS PBGI_UNION_WORDS /* visited-node map per work-group (counters; records.py) */
 #ifndef CHUNK_ORDER_SWEEP
 #define CHUNK_ORDER_SWEEP 0
 #endif
 
-#define ERROR_STACK_OVERFLOW 1
-#define ERROR_PENDING_OVERFLOW 2
+#define ERROR_STACK_OVERFLOW PBGI_ERROR_STACK_OVERFLOW
+#define ERROR_PENDING_OVERFLOW PBGI_ERROR_PENDING_OVERFLOW
 
 /* Tangent frame of a unit normal (Duff et al. 2017); the numpy twin uses the same formula. */
 inline void tangent_frame(float3 n, float3 *t, float3 *b)

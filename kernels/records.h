@@ -1,8 +1,11 @@
-/* GPU record layouts. Mirrors addon/core/records.py (a test checks sizeof and offsetof). */
+/* GPU record layouts. Mirrors addon/core/records.py (a test checks sizeof and offsetof); the
+ * sizes, flags and error bits come from there as -D options (records.record_defines). */
 #ifndef PBGI_RECORDS_H
 #define PBGI_RECORDS_H
 
-#define PBGI_SH_COEFFS 9
+#ifndef PBGI_SH_COEFFS
+#error "build with addon/core/records.py's record_defines() (Runtime.build_options)"
+#endif
 
 typedef struct {
     float position[3];
@@ -26,7 +29,7 @@ typedef struct {
     float area_vector[3]; /* sum of A_i n_i: the dominant lobe, evaluated exactly */
 } pbgi_node;
 
-/* node power: per node, per RGB channel, 9 SH coefficients then the power vector. */
-#define PBGI_POWER_TERMS (PBGI_SH_COEFFS + 3)
+/* node power: per node, per RGB channel, PBGI_POWER_TERMS floats: 9 SH coefficients then the
+ * power vector. */
 
 #endif

@@ -18,24 +18,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from .kdtree import build_kd_topology, node_bounds
+from .records import BVH_NODE_DTYPE
 from .scene import SceneArrays
 
 LEAF_SIZE = 4
-PBGI_ERROR_BVH_STACK = 1  # error-flag bit set by bvh_occluded on stack overflow (bvh.h)
 
-# One source of truth for the node record; `kernels/bvh.h` (BvhNode) mirrors it and
-# tests/cl/test_bvh.py checks sizeof/offsetof on the device.
-BVH_NODE_DTYPE = np.dtype(
-    [
-        ("lo", np.float32, (3,)),   # box minimum corner
-        ("first", np.int32),        # inner: index of the left child (right = first + 1);
-                                    # leaf: index of the first triangle in tree order
-        ("hi", np.float32, (3,)),   # box maximum corner
-        ("count", np.int32),        # leaf: number of triangles (>= 1); inner: 0
-    ],
-    align=False,
-)
-assert BVH_NODE_DTYPE.itemsize == 32
 
 
 TWO_SIDED = 1.0

@@ -10,7 +10,8 @@ from __future__ import annotations
 import numpy as np
 
 from .cluster_tree import ClusterTree
-from .gather import GEO_SAME_COS, pixel_directions, pixel_solid_angles, pixel_weights
+from .gather import GEO_SAME_COS
+from .raster_cube import pixel_directions, pixel_solid_angles, pixel_weights
 from .records import SURFEL_TRIANGLE, SURFEL_TWO_SIDED
 from .sh import eval_lobe_corrected, eval_two_sided
 

@@ -39,7 +39,8 @@ sys.path.insert(0, str(ROOT))
 from addon.core.cluster_tree import build_cluster_tree  # noqa: E402
 from addon.core.direct import direct_light  # noqa: E402
 from addon.core.errors import DeviceError  # noqa: E402
-from addon.core.gather import COUNTER_NAMES, Gatherer, group_union  # noqa: E402
+from addon.core.gather import Gatherer  # noqa: E402
+from addon.core.records import COUNTER_NAMES, group_union  # noqa: E402
 from addon.core.scene import SceneArrays  # noqa: E402
 from addon.core.settings import BakeSettings  # noqa: E402
 from addon.core.surfels import make_surfels, target_surfel_area  # noqa: E402

@@ -36,3 +36,6 @@ if [ -d out/suite_export ]; then
     tar -C "$OUT" -czf "$OUT/suite_rgb.tgz" suite && rm -rf "$OUT/suite"
 fi
 tail -n 200 "$OUT"/bench_bake_gpu.txt "$OUT"/bench_gather_gpu.txt "$OUT"/suite.txt | cut -c1-110
+# Everything also as one archive (the device machine returns a limited number of files).
+tar -C "$OUT" -czf /tmp/results.tgz . && mv /tmp/results.tgz "$OUT/results.tgz"
+find "$OUT" -type f ! -name results.tgz ! -name '*.txt' -delete

@@ -7,8 +7,10 @@ import numpy as np
 import pyopencl as cl
 import pytest
 
-from addon.core.bvh import BVH_NODE_DTYPE, LEAF_SIZE, PBGI_ERROR_BVH_STACK, TriangleBVH
+from addon.core.bvh import LEAF_SIZE, TriangleBVH
 from addon.core.cl_runtime import expand_includes
+from addon.core.records import BVH_ERROR_STACK as PBGI_ERROR_BVH_STACK
+from addon.core.records import BVH_NODE_DTYPE
 from addon.core.scene import SceneArrays
 
 TEST_SOURCE = r"""

@@ -7,13 +7,10 @@ import numpy as np
 import pyopencl as cl
 import pytest
 
-from addon.core.direct import (
-    LIGHT_RECORD_DTYPE,
-    direct_light,
-    direct_light_reference,
-    kernel_defines,
-)
+from addon.core.direct import direct_light, kernel_defines
+from addon.core.direct_reference import direct_light_reference
 from addon.core.errors import BakeCancelled
+from addon.core.records import LIGHT_RECORD_DTYPE
 from addon.core.scene import (
     LIGHT_AREA_DISK,
     LIGHT_AREA_RECT,

@@ -6,7 +6,8 @@ from __future__ import annotations
 import numpy as np
 
 from addon.core.bake import bake
-from addon.core.direct import back_face_fraction, back_face_fraction_reference
+from addon.core.direct import back_face_fraction
+from addon.core.direct_reference import back_face_fraction_reference
 from addon.core.enclosure import ENCLOSED_FROM, ENCLOSURE_MAX_OPEN, enclosure_scale
 from addon.core.scene import Receivers
 from addon.core.settings import BakeSettings

@@ -54,7 +54,7 @@ def test_raster_cube_size_matches_python(runtime, res, half):
     """sizeof(raster_cube) is what the constant traversal allocates per receiver."""
     import pyopencl as cl
 
-    from addon.core.gather import raster_cube_bytes
+    from addon.core.raster_cube import raster_cube_bytes
 
     src = ('#include "raster.h"\n'
            "__kernel void cube_size(__global int *out) { out[0] = sizeof(raster_cube); }")

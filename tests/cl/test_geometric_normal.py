@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 
 from addon.core.cluster_tree import build_cluster_tree
-from addon.core.gather import Gatherer, pixel_directions, pixel_weights
+from addon.core.gather import Gatherer
 from addon.core.gather_reference import gather_reference
+from addon.core.raster_cube import pixel_directions, pixel_weights
 from addon.core.settings import BakeSettings
 from addon.core.surfels import make_surfels
 from geometry import inward_box, make_scene

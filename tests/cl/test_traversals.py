@@ -8,7 +8,8 @@ import pytest
 
 from addon.core.chunks import chunk_layout, chunk_waves, treelet_depth, wave_layout
 from addon.core.cluster_tree import build_cluster_tree
-from addon.core.gather import COUNTER_NAMES, Gatherer
+from addon.core.gather import Gatherer
+from addon.core.records import COUNTER_NAMES
 from addon.core.reorder import receiver_order
 from addon.core.settings import BakeSettings
 from addon.core.surfels import make_surfels

@@ -11,8 +11,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from addon.core.gather import pixel_bounds, pixel_solid_angles, pixel_weights
 from addon.core.gather_reference import RasterCube
+from addon.core.raster_cube import pixel_bounds, pixel_solid_angles, pixel_weights
 
 RESOLUTIONS = [4, 6, 8, 10, 16]
 
