@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -485,18 +484,3 @@ def bake_scene(scene, depsgraph, settings_override: dict[str, Any] | None = None
     job = prepare_bake(scene, depsgraph, settings_override, image_folder=image_folder)
     run_bake(job, progress=progress, cancel=cancel)
     return finish_bake(job)
-
-
-def console_progress(stream=None, min_interval: float = 0.5) -> ProgressFn:
-    """A progress callback that prints 'pbgi: <stage> <percent>' lines, at most one per
-    `min_interval` seconds except when the stage changes."""
-    state = {"stage": None, "t": 0.0}
-
-    def report(stage: str, fraction: float) -> None:
-        now = time.perf_counter()
-        if stage == state["stage"] and now - state["t"] < min_interval and fraction < 1.0:
-            return
-        state["stage"], state["t"] = stage, now
-        print(f"pbgi: {stage} {100.0 * fraction:5.1f}%", file=stream or sys.stdout, flush=True)
-
-    return report

@@ -175,7 +175,7 @@ def compare_scene(scene, samples: int, override: dict | None = None
 
 def main(argv: list[str], prog: str) -> int:
     """`compare` subcommand; returns the exit status."""
-    from .batch import render_preview
+    from .preview_render import render_preview
 
     parser = build_parser(prog)
     try:

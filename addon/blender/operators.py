@@ -10,8 +10,9 @@ import bpy
 from ..core.errors import BakeCancelled, PbgiError
 from ..core.settings import QUALITY_PRESETS
 from . import preferences, preflight, preview, state, writeback
-from .bake_scene import BakeReport, bake_scene, console_progress, finish_bake, prepare_bake
+from .bake_scene import BakeReport, bake_scene, finish_bake, prepare_bake
 from .bake_thread import BakeThread
+from .progress import console_progress
 
 
 def _report_messages(op: bpy.types.Operator, report: BakeReport) -> None:

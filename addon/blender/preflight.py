@@ -11,7 +11,7 @@ from __future__ import annotations
 import threading
 
 from . import devices, state
-from .extract import render_visible_collections
+from .visibility import render_visible_collections
 
 
 def bake_targets(view_layer, selected_only: bool) -> list:

@@ -94,7 +94,7 @@ def test_a_failed_preview_keeps_the_previous_one(batch, monkeypatch, tmp_path):
     fails, the previous PNG is still there and no temporary file is left."""
     import os
 
-    from addon.blender import batch as batch_module
+    from addon.blender import preview_render as batch_module
 
     _, _, out = batch
     bpy.ops.wm.open_mainfile(filepath=str(out / "good_baked.blend"))
