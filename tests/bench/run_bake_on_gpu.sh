@@ -29,13 +29,18 @@ timeout 60 python3 tests/bench/bench_bake.py --device Portable --scenes cornell 
 timeout 150 python3 tests/bench/bench_gather.py --device NVIDIA --quick --sizes 1000000 \
     --only "${PBGI_GATHER_ONLY:-stack/kdtree/wg64,chunked_local/kdtree/c64/depth_first/wg64}" \
     --half --json "$OUT/bench_gather_gpu.json" > "$OUT/bench_gather_gpu.txt" 2>&1
+# Small bakes (a few thousand receivers, as the accuracy suite's) by work-group size.
+timeout 60 python3 tests/bench/bench_gather.py --device NVIDIA --quick --sizes 100000 \
+    --receivers 8192 --only chunked_local/kdtree/c64/depth_first \
+    --json "$OUT/bench_gather_small_gpu.json" > "$OUT/bench_gather_small_gpu.txt" 2>&1
 if [ -d out/suite_export ]; then
     timeout 60 python3 tests/bench/bake_exported.py out/suite_export "$OUT/suite" --device NVIDIA \
         > "$OUT/suite.txt" 2>&1
     # The RGB files come back as one archive (the device returns a limited number of files).
     tar -C "$OUT" -czf "$OUT/suite_rgb.tgz" suite && rm -rf "$OUT/suite"
 fi
-tail -n 200 "$OUT"/bench_bake_gpu.txt "$OUT"/bench_gather_gpu.txt "$OUT"/suite.txt | cut -c1-110
+tail -n 200 "$OUT"/bench_bake_gpu.txt "$OUT"/bench_gather_gpu.txt "$OUT"/bench_gather_small_gpu.txt \
+    "$OUT"/suite.txt | cut -c1-110
 # Everything also as one archive (the device machine returns a limited number of files).
 tar -C "$OUT" -czf /tmp/results.tgz . && mv /tmp/results.tgz "$OUT/results.tgz"
 find "$OUT" -type f ! -name results.tgz ! -name '*.txt' -delete
