@@ -179,8 +179,9 @@ class PBGI_SceneSettings(bpy.types.PropertyGroup):
     traversal: EnumProperty(
         name="Traversal",
         description="How the gather walks the cluster tree on the device",
-        items=[("AUTO", "Automatic", "The fastest measured on each kind of device: "
-                "chunked on GPUs, stack on CPUs"),
+        items=[("AUTO", "Automatic", "The stack traversal on every device: the same, most "
+                "accurate result everywhere (the chunked ones are up to 2x faster on GPUs for "
+                "big bakes, a little less accurate)"),
                ("STACK", "Stack", "A private stack per receiver over the whole tree"),
                ("CHUNKED_LOCAL", "Chunked (local memory)", "The tree cut into chunks of 64 "
                 "nodes that each work-group loads into local memory in turn (the paper's "

@@ -72,8 +72,14 @@ class Gatherer(ConstantChunks):
                  occlusion: bool = False, cube_half: bool = False):
         if traversal not in TRAVERSALS:
             raise ValueError(f"traversal: expected one of {TRAVERSALS}, got {traversal!r}")
-        if traversal == "auto":  # fastest measured on each kind of device (BENCHMARKS.md)
-            traversal = "chunked_local" if rt.info.is_gpu else "stack"
+        if traversal == "auto":
+            # The stack traversal on every device: one answer whatever the device, and the
+            # most accurate one. The chunked traversals draw in another order (nodes deferred
+            # to later chunks), which the depth layers of the raster cube are sensitive to:
+            # on the H100 the interior's first bounce read 7.70% against Cycles with
+            # chunked_local, 6.62% with the stack, for 2x the speed at 500k receivers and
+            # none below 10k (BENCHMARKS.md, issue 11).
+            traversal = "stack"
         if reorder not in METHODS:
             raise ValueError(f"reorder: expected one of {METHODS}, got {reorder!r}")
         self.rt = rt

@@ -46,8 +46,9 @@ class BakeSettings:
     | `reorder` | receiver dispatch order: `none`, `kdtree` or `morton` (reorder.py) | `morton` |
 
     The passes default to Cycles' Diffuse bake (all three on); `bake_type` `ao` ignores them.
-    The other defaults are the fastest measured (BENCHMARKS.md): `auto` is `chunked_local` on
-    GPUs and `stack` on CPUs; Morton reordering costs a tenth of the kd-tree's sort.
+    `auto` is the stack traversal on every device (the chunked ones are faster on big GPU
+    bakes but less accurate: gather.py); Morton reordering costs a tenth of the kd-tree's sort
+    (BENCHMARKS.md).
     """
 
     bake_type: str = "diffuse"
