@@ -24,6 +24,7 @@
  *   SPOT_RINGS, SPOT_SECTORS.
  */
 #include "bvh.h"
+#include "frame.h"
 
 #if !defined(PBGI_LIGHT_POINT) || !defined(PBGI_LIGHT_SPOT) || !defined(PBGI_LIGHT_SUN) || \
     !defined(PBGI_LIGHT_AREA_RECT) || !defined(PBGI_LIGHT_AREA_DISK)
@@ -139,22 +140,12 @@ static inline float2 concentric_disk(float2 u)
     return (float2)(r * cos(phi), r * sin(phi));
 }
 
-/* Orthonormal basis (t, b) completing unit n (Duff et al. 2017). */
-static inline void onb(float3 n, float3 *t, float3 *b)
-{
-    const float s = copysign(1.0f, n.z);
-    const float a = -1.0f / (s + n.z);
-    const float c = n.x * n.y * a;
-    *t = (float3)(1.0f + s * n.x * n.x * a, s * c, -s * n.x);
-    *b = (float3)(c, s + n.y * n.y * a, -n.y);
-}
-
 /* Direction in the cone around unit `axis` with 1 - cos(half angle) = omc, uniform in solid
  * angle, from a disk point (concentric map keeps the strata). */
 static inline float3 cone_direction(float3 axis, float omc, float2 d)
 {
     float3 t, b;
-    onb(axis, &t, &b);
+    pbgi_tangent_frame(axis, &t, &b);
     const float rr = d.x * d.x + d.y * d.y;
     const float ct = 1.0f - rr * omc;
     const float g = sqrt(fmax(omc * (2.0f - rr * omc), 0.0f));
@@ -369,7 +360,7 @@ static float3 light_contribution(const LightRecord *lt, int li, float3 p, float3
             const float sin2 = r * r / do2;
             const float omc = sin2 / (1.0f + sqrt(1.0f - sin2));
             float3 t, b;
-            onb(axis, &t, &b);
+            pbgi_tangent_frame(axis, &t, &b);
             float3 w;
             float tmax;
             /* The spot cone, a smooth factor, is integrated on its own without rays (see
@@ -381,7 +372,7 @@ static float3 light_contribution(const LightRecord *lt, int li, float3 p, float3
                 const float3 axis_p = v * rsqrt(d2);
                 const float sin2_p = fmin(r * r / d2, 1.0f);
                 float3 tp, bp;
-                onb(axis_p, &tp, &bp);
+                pbgi_tangent_frame(axis_p, &tp, &bp);
                 cone = spot_cone_fraction(lt, sphere, r, n, v, axis_p, tp, bp,
                                           sin2_p / (1.0f + sqrt(1.0f - sin2_p)));
             }
@@ -462,7 +453,7 @@ static float world_visibility(float3 n, float3 org, uint seed, int salt, int sam
 {
     const float2 rot = sample_rotation(seed, salt);
     float3 t, b;
-    onb(n, &t, &b);
+    pbgi_tangent_frame(n, &t, &b);
     int open = 0;
     for (int k = 0; k < samples; ++k) {
         const float2 d = concentric_disk(sample2(k, samples, rot));
@@ -532,7 +523,7 @@ __kernel void back_face_fraction(const int point_begin, const int point_end,
     const float3 org = ray_origin(p, n, ray_eps);
     const float2 rot = sample_rotation(point_seed(p), -1);
     float3 t, b;
-    onb(n, &t, &b);
+    pbgi_tangent_frame(n, &t, &b);
     int back = 0, open = 0;
     for (int k = 0; k < samples && open < max_open; ++k) {
         const float2 d = concentric_disk(sample2(k, samples, rot));

@@ -27,6 +27,7 @@
  * into the union of visited nodes, exact below 65536 nodes, a linear-counting estimate above).
  */
 #include "records.h"
+#include "frame.h"
 #include "sh.h"
 #include "raster.h"
 
@@ -76,16 +77,6 @@
 
 #define ERROR_STACK_OVERFLOW PBGI_ERROR_STACK_OVERFLOW
 #define ERROR_PENDING_OVERFLOW PBGI_ERROR_PENDING_OVERFLOW
-
-/* Tangent frame of a unit normal (Duff et al. 2017); the numpy twin uses the same formula. */
-inline void tangent_frame(float3 n, float3 *t, float3 *b)
-{
-    float s = n.z >= 0.0f ? 1.0f : -1.0f;
-    float a = -1.0f / (s + n.z);
-    float c = n.x * n.y * a;
-    *t = (float3)(1.0f + s * n.x * n.x * a, s * c, -s * n.x);
-    *b = (float3)(c, s + n.y * n.y * a, -n.y);
-}
 
 /* Draws one surfel; returns 1 for a square splat, 2 for an exact disk, 0 for nothing. */
 inline int draw_surfel(RASTER_SPACE raster_cube *rc, __global const pbgi_surfel *s, float3 radiance,
@@ -284,7 +275,7 @@ inline void receiver_frame(int r, __global const float *receiver_position,
 {
     *N = normalize(vload3(2 * r, receiver_normal));
     *x = vload3(r, receiver_position) + offset * *N;
-    tangent_frame(*N, T, B);
+    pbgi_tangent_frame(*N, T, B);
     float3 g = vload3(2 * r + 1, receiver_normal);
     *G = (float3)(dot(g, *T), dot(g, *B), dot(g, *N));
 }

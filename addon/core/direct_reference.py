@@ -23,6 +23,7 @@ from .direct import (
     shadow_epsilon,
     soft_falloff_of,
 )
+from .frame import tangent_frame
 from .scene import LIGHT_AREA_RECT, LIGHT_POINT, LIGHT_SPOT, LIGHT_SUN, Lights, SceneArrays
 from .settings import BakeSettings
 
@@ -82,15 +83,6 @@ def _concentric_disk(u: np.ndarray) -> np.ndarray:
     return np.stack([r * np.cos(phi), r * np.sin(phi)], axis=-1)
 
 
-def _onb(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    s = np.copysign(1.0, n[..., 2])
-    a = -1.0 / (s + n[..., 2])
-    c = n[..., 0] * n[..., 1] * a
-    t = np.stack([1.0 + s * n[..., 0] ** 2 * a, s * c, -s * n[..., 0]], axis=-1)
-    b = np.stack([c, s + n[..., 1] ** 2 * a, -n[..., 1]], axis=-1)
-    return t, b
-
-
 def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.linalg.norm(v, axis=-1, keepdims=True)
 
@@ -101,7 +93,7 @@ def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def _cone_directions(axis: np.ndarray, omc: np.ndarray, d: np.ndarray) -> np.ndarray:
     """(N, K, 3) directions in the cones around axis (N, 3) with 1 - cos = omc (N,)."""
-    t, b = _onb(axis)
+    t, b = tangent_frame(axis)
     rr = np.sum(d * d, axis=-1)
     om = omc[:, None]
     ct = 1.0 - rr * om
@@ -175,7 +167,7 @@ def back_face_fraction_reference(scene: SceneArrays, position, normal,
     rot = _sample_rotation(_point_seed(p.astype(np.float32)), -1)
     d = _concentric_disk(_samples2(samples, rot))
     z = np.sqrt(np.maximum(1.0 - np.sum(d * d, axis=-1), 0.0))
-    t, b = _onb(n)
+    t, b = tangent_frame(n)
     w = _unit(t[:, None] * d[..., :1] + b[:, None] * d[..., 1:] + n[:, None] * z[..., None])
     facing = _first_facing(np.repeat(org, samples, axis=0), w.reshape(-1, 3), tris,
                            two_sided_triangles(scene))
@@ -276,7 +268,7 @@ def _point_light_samples(sphere: bool, r: float, n, vo, axis, d):
         tc = _dot(vo[:, None], w)
         tmax = tc - np.sqrt(np.maximum(r * r - (do2[:, None] - tc * tc), 0.0))
         return w, tmax, np.maximum(_dot(n[:, None], w), 0.0)
-    t, b = _onb(axis)
+    t, b = tangent_frame(axis)
     dq = vo[:, None] + (t[:, None] * d[..., :1] + b[:, None] * d[..., 1:]) * r
     tmax = np.linalg.norm(dq, axis=-1)
     w = dq / tmax[..., None]
@@ -418,7 +410,7 @@ def direct_light_reference(scene: SceneArrays, position, normal, settings: BakeS
         rot = _sample_rotation(seed, lights.count)
         d = _concentric_disk(_samples2(kw, rot))
         z = np.sqrt(np.maximum(1.0 - np.sum(d * d, axis=-1), 0.0))
-        t, b = _onb(n)
+        t, b = tangent_frame(n)
         w = _unit(t[:, None] * d[..., :1] + b[:, None] * d[..., 1:] + n[:, None] * z[..., None])
         num = _visible_weight(org, w, np.full((count, kw), RAY_FAR), np.ones((count, kw)), tris)
         out += (num / kw)[:, None] * world

@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from .cluster_tree import ClusterTree
+from .frame import tangent_frame
 from .gather import GEO_SAME_COS
 from .raster_cube import pixel_directions, pixel_solid_angles, pixel_weights
 from .records import SURFEL_TRIANGLE, SURFEL_TWO_SIDED
@@ -36,15 +37,6 @@ def _splat_depth(w: np.ndarray, u: np.ndarray, z: float, pn: np.ndarray, reach: 
     if abs(dn) < 1e-6:
         return z + reach
     return float(np.clip(z * float(u @ pn) / dn, z - reach, z + reach))
-
-
-def tangent_frame(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    s = 1.0 if n[2] >= 0 else -1.0
-    a = -1.0 / (s + n[2])
-    c = n[0] * n[1] * a
-    t = np.array([1 + s * n[0] * n[0] * a, s * c, -s * n[0]])
-    b = np.array([c, s + n[1] * n[1] * a, -n[1]])
-    return t, b
 
 
 class RasterCube:
