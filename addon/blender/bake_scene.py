@@ -29,7 +29,7 @@ import numpy as np
 from ..core.errors import BakeCancelled, DeviceError, PbgiError
 from ..core.receivers import vertex_receivers
 from ..core.scene import Receivers
-from ..core.settings import BakeSettings
+from ..core.settings import BakeSettings, OutputSettings
 from ..core.surfels import target_surfel_area
 from ..core.texels import (
     TexelCoverage,
@@ -98,7 +98,7 @@ class BakeJob:
     `receivers` and `slices` are filled by `build_receivers()` from `pending` (the targets of
     a vertex bake, or `_PendingImage`s)."""
 
-    values: dict[str, Any]
+    output: OutputSettings
     settings: BakeSettings
     device: str | None
     extraction: Extraction
@@ -136,22 +136,23 @@ def prepare_bake(scene, depsgraph, settings_override: dict[str, Any] | None = No
     started = time.perf_counter()
     values = properties.snapshot(scene.pbgi, settings_override)
     settings = properties.to_bake_settings(values)
+    output = properties.to_output_settings(values)
     if settings.bake_type == "ao":
         distance = properties.world_ao_distance(scene)
         if not (math.isfinite(distance) and distance > 0):
             raise PbgiError(f"The world's AO distance is {distance}; set World > Light "
                             f"Settings > Distance to a positive distance")
         settings = dataclasses.replace(settings, ao_distance=distance)
-    images = values["target"] == "IMAGE_TEXTURES"
+    images = output.target == "IMAGE_TEXTURES"
     if images:
         # A folder we cannot write is an error before any work (nothing is created yet).
         writeback.image_folder(image_folder, create=False)
     problem = devices.opencl_problem()
     if problem:
         raise DeviceError(problem)
-    name = str(values["attribute_name"])
+    name = output.attribute_name
     want = None
-    if values["selected_only"]:
+    if output.selected_only:
         view_layer = depsgraph.view_layer
 
         def want(obj) -> bool:
@@ -168,7 +169,7 @@ def prepare_bake(scene, depsgraph, settings_override: dict[str, Any] | None = No
                   else _shared_mesh_filter(extraction.targets, messages))
     for target in candidates:
         linked = _linked_mesh(target.mesh)
-        if linked and (not images or target.triangle_uv(str(values["uv_layer"])) is None):
+        if linked and (not images or target.triangle_uv(output.uv_layer) is None):
             # Its mesh cannot take an attribute (or a lightmap UV map); it still takes part
             # in the light of the others.
             messages.append(f"Object '{target.object_name}': its mesh '{target.mesh_name}' is "
@@ -181,7 +182,7 @@ def prepare_bake(scene, depsgraph, settings_override: dict[str, Any] | None = No
             messages.append(f"Object '{target.object_name}' has NaN or infinite vertex "
                             f"coordinates; it is not baked (fix or delete those vertices)")
     if not targets:
-        what = "selected " if values["selected_only"] else ""
+        what = "selected " if output.selected_only else ""
         # The objects that were there but left out say why (a zero scale, no faces with
         # area, NaN coordinates), which the general advice below would hide.
         why = [m for m in messages if m.startswith("Object ") and ("skipped" in m
@@ -190,7 +191,7 @@ def prepare_bake(scene, depsgraph, settings_override: dict[str, Any] | None = No
                         + (f" ({'; '.join(why[:4])}{'; ...' if len(why) > 4 else ''})"
                            if why else "") + ". "
                         + ("Select the meshes to bake, or turn off Selected Only."
-                           if values["selected_only"] else
+                           if output.selected_only else
                            "Add a mesh object with faces (objects hidden from render do not "
                            "count)."))
     for target in targets:
@@ -200,10 +201,10 @@ def prepare_bake(scene, depsgraph, settings_override: dict[str, Any] | None = No
                             f"Mode before baking")
         if images:
             writeback.check_image_writable(writeback.image_name(target.object_name, name),
-                                           overwrite=bool(values["overwrite"]),
+                                           overwrite=output.overwrite,
                                            object_name=target.object_name)
             continue
-        writeback.check_writable(target.mesh, name, overwrite=bool(values["overwrite"]),
+        writeback.check_writable(target.mesh, name, overwrite=output.overwrite,
                                  object_name=target.object_name)
         others = _other_scenes_using(target.mesh, scene)
         if others:
@@ -217,8 +218,9 @@ def prepare_bake(scene, depsgraph, settings_override: dict[str, Any] | None = No
                             f"the original mesh's corners are baked at their nearest points on "
                             f"the modified surface")
 
-    pending = _image_plan(targets, values, messages) if images else targets
-    return BakeJob(values=values, settings=settings, device=preferences.device_argument(values),
+    pending = _image_plan(targets, output, messages) if images else targets
+    return BakeJob(output=output, settings=settings,
+                   device=preferences.device_argument(output.device),
                    extraction=extraction, messages=messages, started=started, pending=pending,
                    image_folder=image_folder)
 
@@ -230,7 +232,7 @@ def build_receivers(job: BakeJob, progress: ProgressFn | None = None,
     is checked between objects and inside UV rasterization (BakeCancelled)."""
     if job.receivers is not None:
         return
-    if job.values["target"] == "IMAGE_TEXTURES":
+    if job.output.target == "IMAGE_TEXTURES":
         job.slices, parts = _texel_slices(job, progress, cancel)
         job.receivers = Receivers.concatenate(parts)
         return
@@ -275,18 +277,18 @@ def _other_scenes_using(mesh, scene) -> list[str]:
                   and any(o.data == mesh for o in s.objects if o.type == "MESH"))
 
 
-def _image_plan(targets: list[BakeTarget], values: dict[str, Any], messages: list[str]
+def _image_plan(targets: list[BakeTarget], output: OutputSettings, messages: list[str]
                 ) -> list[_PendingImage]:
     """Each target's UV map for the image target (main thread: lightmap UVs read the mesh),
     and the memory check; targets without one are left out with a message."""
-    size = int(values["image_size"])
-    uv_name = str(values["uv_layer"])
+    size = output.image_size
+    uv_name = output.uv_layer
     with_uv = []
     for target in targets:
         found = target.triangle_uv(uv_name)
         new_uv = None
-        if found is None and values["create_lightmap_uvs"]:
-            new_uv = _lightmap_uvs(target, size, int(values["margin"]), messages)
+        if found is None and output.create_lightmap_uvs:
+            new_uv = _lightmap_uvs(target, size, output.margin, messages)
             if new_uv is not None:
                 found = (new_uv[target.triangle_corners], writeback.LIGHTMAP_UV)
         if found is None:
@@ -314,7 +316,7 @@ def _image_plan(targets: list[BakeTarget], values: dict[str, Any], messages: lis
 def _texel_slices(job: BakeJob, progress: ProgressFn | None, cancel: CancelFn | None
                   ) -> tuple[list[_TargetSlice], list[Receivers]]:
     """One receiver per covered texel of each pending target's image (no bpy)."""
-    size = int(job.values["image_size"])
+    size = job.output.image_size
     messages = job.messages
     scene = job.extraction.scene
     # Texels keep half a surfel radius from their triangle's edges (texel_receivers).
@@ -385,12 +387,12 @@ def finish_bake(job: BakeJob) -> BakeReport:
     """Write the result of `run_bake()` into every target mesh; returns the report."""
     if job.result is None:
         raise PbgiError("finish_bake() called before run_bake() finished")
-    name = str(job.values["attribute_name"])
-    if job.values["target"] == "IMAGE_TEXTURES":
+    name = job.output.attribute_name
+    if job.output.target == "IMAGE_TEXTURES":
         return _finish_images(job, name)
-    domain = str(job.values["attribute_domain"])
+    domain = job.output.attribute_domain
     for sl in job.slices:  # again: the scene may have changed while a modal bake ran
-        writeback.check_writable(sl.target.mesh, name, overwrite=bool(job.values["overwrite"]),
+        writeback.check_writable(sl.target.mesh, name, overwrite=job.output.overwrite,
                                  object_name=sl.target.object_name)
         if len(sl.target.mesh.loops) != sl.corner_receiver.shape[0]:
             raise PbgiError(f"Object '{sl.target.object_name}' changed during the bake; "
@@ -417,8 +419,8 @@ def _report(job: BakeJob, baked: list[str], images: list[str], notes: list[str])
 
 def _finish_images(job: BakeJob, name: str) -> BakeReport:
     """Fill each target's image with its texels' values, extend the margin, save or pack."""
-    overwrite = bool(job.values["overwrite"])
-    margin = int(job.values["margin"])
+    overwrite = job.output.overwrite
+    margin = job.output.margin
     for sl in job.slices:  # again: the scene may have changed while a modal bake ran
         writeback.check_image_writable(writeback.image_name(sl.target.object_name, name),
                                        overwrite=overwrite, object_name=sl.target.object_name)
@@ -432,7 +434,7 @@ def _finish_images(job: BakeJob, name: str) -> BakeReport:
         pixels = extend_margin(pixels.reshape(cov.size, cov.size, 3), cov.mask(), margin)
         images.append((writeback.image_name(sl.target.object_name, name),
                        sl.target.object_name, pixels))
-    notes = writeback.write_images(images, folder, half=job.values["image_depth"] == "16")
+    notes = writeback.write_images(images, folder, half=job.output.image_depth == "16")
     for sl in job.slices:  # the images are saved: now the new lightmap UV maps
         if sl.new_uv is not None:
             writeback.write_lightmap_uv(sl.target.mesh, sl.new_uv)

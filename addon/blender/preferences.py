@@ -338,11 +338,11 @@ classes = (PBGI_SelfTestResult, PBGI_AddonPreferences, PBGI_OT_self_test,
            PBGI_OT_refresh_devices)
 
 
-def device_argument(values: dict) -> str | None:
-    """The engine's `device` argument for a settings snapshot: None for AUTO (every device,
-    best first). AUTO means the preferences' default device when that names a device present
-    here."""
-    device = values.get("device") or "AUTO"
+def device_argument(device: str) -> str | None:
+    """The engine's `device` argument for the Device setting (`OutputSettings.device`): None
+    for AUTO (every device, best first). AUTO means the preferences' default device when that
+    names a device present here."""
+    device = device or "AUTO"
     if device == "AUTO":
         device = default_device()
     return None if device == "AUTO" else str(device)

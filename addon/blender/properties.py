@@ -1,7 +1,9 @@
 """The scene settings `bpy.types.Scene.pbgi` (names and defaults: docs/interface.md).
 
 `snapshot()` copies them into a plain dict so a bake (and a CLI override) never writes to the
-user's settings; `to_bake_settings()` maps a snapshot onto the engine's `BakeSettings`.
+user's settings; `to_bake_settings()` maps a snapshot onto the engine's `BakeSettings` and
+`to_output_settings()` onto the edge's `OutputSettings`, each validated there once. Defaults
+and ranges come from those dataclasses (`LIMITS`).
 """
 
 from __future__ import annotations
@@ -12,10 +14,17 @@ import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 
 from ..core.errors import PbgiError
-from ..core.settings import BakeSettings
+from ..core.settings import LIMITS, BakeSettings, OutputSettings
 from . import devices
 
-_DEFAULTS = BakeSettings()  # property defaults come from the engine's settings
+# Property defaults and ranges come from the settings dataclasses (core/settings.py).
+_DEFAULTS = BakeSettings()
+_OUT = OutputSettings()
+
+
+def _range(name: str) -> dict[str, Any]:
+    lo, hi = LIMITS[name]
+    return {"min": lo, "max": hi}
 
 def _device_items(_self, _context):
     return devices.current_items()
@@ -47,7 +56,7 @@ class PBGI_SceneSettings(bpy.types.PropertyGroup):
             ("IMAGE_TEXTURES", "Image Textures",
              "One float image per baked object, in its UV map"),
         ],
-        default="VERTEX_COLORS",
+        default=_OUT.target,
     )
     bake_type: EnumProperty(
         name="Bake Type",
@@ -81,13 +90,13 @@ class PBGI_SceneSettings(bpy.types.PropertyGroup):
     bounces: IntProperty(
         name="Bounces",
         description="Number of indirect diffuse bounces",
-        default=1, min=1, max=8,
+        default=_DEFAULTS.bounces, **_range("bounces"),
     )
     attribute_name: StringProperty(
         name="Attribute",
         description="Name of the color attribute written on each baked mesh; the Image "
                     "Textures target names each image <object>_<name>",
-        default="PBGI", maxlen=64,  # Blender's attribute names hold at most 63 bytes
+        default=_OUT.attribute_name, maxlen=64,  # Blender's names hold at most 63 bytes
     )
     attribute_domain: EnumProperty(
         name="Domain",
@@ -96,17 +105,17 @@ class PBGI_SceneSettings(bpy.types.PropertyGroup):
             ("CORNER", "Face Corner", "One value per face corner: hard edges stay hard"),
             ("POINT", "Vertex", "One value per vertex: the mean of its corners"),
         ],
-        default="CORNER",
+        default=_OUT.attribute_domain,
     )
     image_size: IntProperty(
         name="Image Size",
         description="Width and height in pixels of each baked image",
-        default=1024, min=8, max=16384, soft_min=64, soft_max=8192,
+        default=_OUT.image_size, **_range("image_size"), soft_min=64, soft_max=8192,
     )
     margin: IntProperty(
         name="Margin",
         description="How many pixels baked texels are extended past UV island borders",
-        default=16, min=0, max=256, soft_max=64, subtype="PIXEL",
+        default=_OUT.margin, **_range("margin"), soft_max=64, subtype="PIXEL",
     )
     image_depth: EnumProperty(
         name="Color Depth",
@@ -114,7 +123,7 @@ class PBGI_SceneSettings(bpy.types.PropertyGroup):
         items=[("16", "Float (Half)", "16-bit half float: half the size, 3 significant "
                 "digits, values up to 65504"),
                ("32", "Float (Full)", "32-bit float")],
-        default="16",
+        default=_OUT.image_depth,
     )
     create_lightmap_uvs: BoolProperty(
         name="Create Lightmap UVs",
@@ -138,7 +147,8 @@ class PBGI_SceneSettings(bpy.types.PropertyGroup):
         name="Max Solid Angle",
         description="Cluster acceptance threshold in steradians: a cluster that looks smaller "
                     "than this is drawn as one; smaller is slower and more accurate",
-        default=0.03, min=1e-4, max=1.0, soft_min=0.003, soft_max=0.3, precision=4, step=0.1,
+        default=_DEFAULTS.max_solid_angle, **_range("max_solid_angle"), soft_min=0.003,
+        soft_max=0.3, precision=4, step=0.1,
     )
     device: EnumProperty(
         name="Device",
@@ -152,29 +162,32 @@ class PBGI_SceneSettings(bpy.types.PropertyGroup):
         name="Surfel Budget",
         description="Target number of surface disks (surfels) when Surfel Size is 0; more is "
                     "slower and resolves finer detail",
-        default=100_000, min=16, max=50_000_000, soft_min=1000, soft_max=2_000_000,
+        default=_DEFAULTS.surfel_budget, **_range("surfel_budget"), soft_min=1000,
+        soft_max=2_000_000,
     )
     surfel_size: FloatProperty(
         name="Surfel Size",
         description="Surfel diameter in scene units; 0 derives it from the Surfel Budget",
-        default=0.0, min=0.0, max=1e9, soft_max=1.0, subtype="DISTANCE", unit="LENGTH",
+        default=_DEFAULTS.surfel_size, **_range("surfel_size"), soft_max=1.0,
+        subtype="DISTANCE", unit="LENGTH",
     )
     raster_resolution: IntProperty(
         name="Raster Resolution",
         description="Pixels along each face edge of the raster cube every receiver gathers "
                     "into (even); higher is slower and resolves finer occlusion",
-        default=8, min=4, max=32, step=2, update=_keep_even,
+        default=_DEFAULTS.raster_resolution, **_range("raster_resolution"), step=2,
+        update=_keep_even,
     )
     light_samples: IntProperty(
         name="Light Samples",
         description="Shadow rays per lamp with an extent (area lights, soft point and spot "
                     "lights, sun with an angle)",
-        default=16, min=1, max=1024, soft_max=256,
+        default=_DEFAULTS.light_samples, **_range("light_samples"), soft_max=256,
     )
     world_samples: IntProperty(
         name="World Samples",
         description="Occlusion rays per surfel for the world color",
-        default=64, min=1, max=4096, soft_max=1024,
+        default=_DEFAULTS.world_samples, **_range("world_samples"), soft_max=1024,
     )
     traversal: EnumProperty(
         name="Traversal",
@@ -271,6 +284,21 @@ def to_bake_settings(values: dict[str, Any]) -> BakeSettings:
             traversal=str(values["traversal"]).lower(),
             reorder=str(values["reorder_method"]).lower() if values["use_reorder"] else "none",
         )
+    except ValueError as exc:
+        raise PbgiError(f"Invalid pbgi setting: {exc}") from exc
+
+
+def to_output_settings(values: dict[str, Any]) -> OutputSettings:
+    """Map a settings snapshot onto `OutputSettings`; invalid values become a `PbgiError`."""
+    try:
+        return OutputSettings(
+            target=str(values["target"]), attribute_name=str(values["attribute_name"]),
+            attribute_domain=str(values["attribute_domain"]),
+            image_size=int(values["image_size"]), margin=int(values["margin"]),
+            image_depth=str(values["image_depth"]), uv_layer=str(values["uv_layer"]),
+            create_lightmap_uvs=bool(values["create_lightmap_uvs"]),
+            selected_only=bool(values["selected_only"]), overwrite=bool(values["overwrite"]),
+            device=str(values["device"] or "AUTO"))
     except ValueError as exc:
         raise PbgiError(f"Invalid pbgi setting: {exc}") from exc
 

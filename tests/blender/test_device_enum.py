@@ -7,7 +7,7 @@ from __future__ import annotations
 import bpy  # noqa: I001  (bpy first)
 import pytest
 
-from addon.blender import devices, preferences, properties
+from addon.blender import devices, preferences
 from addon.core import cl_runtime
 from addon.core.cl_runtime import DeviceInfo
 
@@ -58,17 +58,17 @@ def test_saved_choice_survives_a_new_device_list(pbgi_registered, monkeypatch):
     try:
         devices.refresh_devices()
         assert settings.device == chosen
-        assert preferences.device_argument(properties.snapshot(settings)) == chosen
+        assert preferences.device_argument(settings.device) == chosen
         settings.device = H100.id
-        assert preferences.device_argument(properties.snapshot(settings)) == H100.id
+        assert preferences.device_argument(settings.device) == H100.id
     finally:
         monkeypatch.undo()
         devices.refresh_devices()
     # The H100 is gone: the enum reads as no valid entry, and the bake falls back to AUTO.
     assert settings.device in ("", "AUTO")
-    assert preferences.device_argument({"device": settings.device}) is None
+    assert preferences.device_argument(settings.device) is None
 
 
 @pytest.mark.parametrize("stored", ["AUTO", ""])
 def test_auto_is_every_device_without_preferences(pbgi_registered, stored):
-    assert preferences.device_argument({"device": stored}) is None
+    assert preferences.device_argument(stored) is None

@@ -245,7 +245,7 @@ def test_settings_names_defaults_and_descriptions(pbgi_registered):
     items = [item[0] for item in properties._device_items(settings, bpy.context)]
     assert items[0] == "AUTO" and len(items) >= 2  # PoCL at least, on this machine
     settings.device = items[1]
-    assert preferences.device_argument(properties.snapshot(settings)) == items[1]
+    assert preferences.device_argument(settings.device) == items[1]
     baked = settings.to_bake_settings()
     assert (baked.use_indirect, baked.bounces, baked.surfel_budget) == (True, 1, 100_000)
     settings.raster_resolution = 9
@@ -344,3 +344,34 @@ def test_render_menu_lists_the_operators(pbgi_registered):
     _render_menu(stand_in, bpy.context)
     assert log == ["pbgi.bake", "pbgi.clear"]
     assert _render_menu in bpy.types.TOPBAR_MT_render._dyn_ui_initialize()
+
+
+def test_property_defaults_and_ranges_come_from_the_settings_dataclasses(pbgi_registered):
+    """Issue 13: defaults and ranges had several homes (max_solid_angle 0.03 in four places);
+    now every scene.pbgi property that mirrors a BakeSettings or OutputSettings field has its
+    default, and numeric ones their min and max, from core/settings.py."""
+    from addon.core.settings import LIMITS, BakeSettings, OutputSettings
+
+    rna = bpy.types.Scene.bl_rna.properties["pbgi"].fixed_type.properties
+    names = {"use_pass_direct": "use_direct", "use_pass_indirect": "use_indirect",
+             "use_pass_color": "use_color"}
+    checked = 0
+    for defaults in (BakeSettings(), OutputSettings()):
+        for field_name in defaults.__dataclass_fields__:
+            prop_name = next((p for p, f in names.items() if f == field_name), field_name)
+            if prop_name not in rna or prop_name == "device":  # device: items found at run time
+                continue
+            prop, want = rna[prop_name], getattr(defaults, field_name)
+            got = prop.default
+            if prop.type == "ENUM":
+                got, want = got.upper(), str(want).upper()
+            if prop.type == "FLOAT":
+                assert got == pytest.approx(want, rel=1e-6), prop_name
+            else:
+                assert got == want, prop_name
+            if field_name in LIMITS:
+                lo, hi = LIMITS[field_name]
+                assert (prop.hard_min, prop.hard_max) == pytest.approx((lo, hi), rel=1e-6), \
+                    prop_name
+            checked += 1
+    assert checked >= 15

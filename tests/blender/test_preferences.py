@@ -80,12 +80,12 @@ def test_default_device_is_what_automatic_means(prefs, monkeypatch):
     device = cl_runtime.list_devices()[0].id
     assert [i[0] for i in preferences._default_device_items(prefs, bpy.context)] == \
         [i[0] for i in devices._DEVICE_ITEMS]
-    assert preferences.device_argument({"device": "AUTO"}) is None
+    assert preferences.device_argument("AUTO") is None
     prefs.default_device = device
     assert preferences.default_device() == device
-    assert preferences.device_argument({"device": "AUTO"}) == device
+    assert preferences.device_argument("AUTO") == device
     # A scene's explicit device wins over the preference.
-    assert preferences.device_argument({"device": "Other::dev"}) == "Other::dev"
+    assert preferences.device_argument("Other::dev") == "Other::dev"
     # The bake itself is handed the preference's device.
     seen = []
 
@@ -112,7 +112,7 @@ def test_default_device_that_is_gone_means_every_device(prefs, monkeypatch):
         monkeypatch.undo()
         devices.refresh_devices()
     assert preferences.default_device() == "AUTO"
-    assert preferences.device_argument({"device": "AUTO"}) is None
+    assert preferences.device_argument("AUTO") is None
 
 
 def test_kernel_cache_folder_is_applied(prefs, tmp_path, monkeypatch):

@@ -421,3 +421,18 @@ def test_scene_refuses_emission_beyond_float32_sums():
     with pytest.raises(ValueError) as exc:
         SceneArrays(**{**kw, "material_emission": np.full_like(kw["material_albedo"], 1e22)})
     assert "material_emission" in str(exc.value) and "scale the emission down" in str(exc.value)
+
+
+@pytest.mark.parametrize(("name", "bad"), [
+    ("target", "TEXTURES"), ("attribute_domain", "FACE"), ("image_depth", "8"),
+    ("image_size", 4), ("image_size", 32768), ("margin", -1), ("attribute_name", ""),
+    ("attribute_name", "x" * 64), ("overwrite", 1), ("selected_only", "yes"),
+])
+def test_output_settings_name_the_bad_field(name, bad):
+    """OutputSettings (the Blender edge's half) is validated once, in its dataclass."""
+    from addon.core.settings import OutputSettings
+
+    OutputSettings()  # the defaults are valid
+    with pytest.raises(ValueError) as exc:
+        OutputSettings(**{name: bad})
+    assert name in str(exc.value), str(exc.value)
