@@ -4,8 +4,11 @@ why no bake can run."""
 
 from __future__ import annotations
 
+import os
+
 import bpy
 
+from ..core import cl_runtime
 from . import operators, panel, preferences, preview, properties
 
 _CLI_HANDLES: list = []
@@ -35,6 +38,9 @@ def register() -> None:
     global _REGISTERED
     if _REGISTERED:
         return
+    # Development hooks, read here so that the engine reads no environment itself.
+    cl_runtime.set_default_device(os.environ.get("PBGI_DEVICE"))
+    cl_runtime.set_fault_injection(os.environ.get(cl_runtime.FAULT_ENV))
     try:  # before the first OpenCL query: PoCL reads its cache folder once
         preferences.apply_kernel_cache()
     except Exception as exc:  # the cache is an optimization: never a reason not to register

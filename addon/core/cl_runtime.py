@@ -119,9 +119,8 @@ def _pick(device: str | None):
         raise DeviceError("No OpenCL device found" + why + ". Install a GPU driver with OpenCL "
                           "support, or the pocl-binary-distribution package for the CPU.")
     if device in (None, "", "AUTO"):
-        env = os.environ.get("PBGI_DEVICE", "")
-        if env and env != "AUTO":
-            return _pick(env)
+        if _DEFAULT_DEVICE not in (None, "", "AUTO"):
+            return _pick(_DEFAULT_DEVICE)
         return devices[0]
     for info, dev in devices:
         if device in (info.id, info.name) or device.lower() in info.id.lower():
@@ -131,6 +130,15 @@ def _pick(device: str | None):
 
 
 _KERNEL_CACHE_DIR: str | None = None
+_DEFAULT_DEVICE: str | None = None
+
+
+def set_default_device(device: str | None) -> None:
+    """The device that None / "AUTO" means (an id or name part; None: the best device). The
+    edges set it (the add-on from the PBGI_DEVICE environment variable, for development): the
+    core reads no environment."""
+    global _DEFAULT_DEVICE
+    _DEFAULT_DEVICE = device or None
 
 
 def set_kernel_cache_dir(path: str | os.PathLike | None) -> None:
@@ -174,14 +182,21 @@ def expand_includes(source: str, base: Path | None = None, seen: set[Path] | Non
 
 
 FAULT_ENV = "PBGI_FAULT"
-"""Fault injection for tests: "build", "alloc", "launch" or "launch-<kernel name>" (optionally
-"kind:device-id-part", several comma-separated) makes that step fail on matching devices the
-way a real device fault does."""
+"""The environment variable the add-on reads into `set_fault_injection` at registration."""
+_FAULTS = ""
+
+
+def set_fault_injection(spec: str | None) -> None:
+    """Fault injection for tests: "build", "alloc", "launch" or "launch-<kernel name>"
+    (optionally "kind:device-id-part", several comma-separated) makes that step fail on
+    matching devices the way a real device fault does; None or "" turns it off."""
+    global _FAULTS
+    _FAULTS = spec or ""
 
 
 def injected_fault(kind: str, info: DeviceInfo) -> bool:
-    """Whether `PBGI_FAULT` asks `kind` to fail on the device `info`."""
-    spec = os.environ.get(FAULT_ENV, "")
+    """Whether the fault injection (`set_fault_injection`) asks `kind` to fail on `info`."""
+    spec = _FAULTS
     for item in filter(None, (part.strip() for part in spec.split(","))):
         what, _, where = item.partition(":")
         if what == kind and (not where or where.lower() in info.id.lower()):
@@ -254,7 +269,7 @@ class Runtime:
                 try:
                     if injected_fault("build", self.info):
                         raise RuntimeError("clBuildProgram failed: BUILD_PROGRAM_FAILURE "
-                                           f"(injected by {FAULT_ENV})")
+                                           "(injected by PBGI_FAULT)")
                     prg = cl.Program(self.context, source).build(
                         options=list(options), cache_dir=_KERNEL_CACHE_DIR)
                 except Exception as exc:
@@ -299,7 +314,7 @@ class Runtime:
                 raise RuntimeError(f"more than its max_mem_alloc_size of {limit} bytes "
                                    f"({format_bytes(limit)})")
             if injected_fault("alloc", self.info):
-                raise RuntimeError(f"MEM_OBJECT_ALLOCATION_FAILURE (injected by {FAULT_ENV})")
+                raise RuntimeError("MEM_OBJECT_ALLOCATION_FAILURE (injected by PBGI_FAULT)")
             if hostbuf is None:
                 buf = _TrackedBuffer(self.context, flags, size=nbytes)
             else:
@@ -397,7 +412,7 @@ class Runtime:
         name = getattr(kernel, "function_name", "?")
         try:
             if injected_fault("launch", self.info) or injected_fault(f"launch-{name}", self.info):
-                raise cl.Error(f"OUT_OF_RESOURCES (injected by {FAULT_ENV})")
+                raise cl.Error("OUT_OF_RESOURCES (injected by PBGI_FAULT)")
             if set_args:
                 event = kernel(self.queue, global_size, local_size, *args)
             else:

@@ -194,7 +194,7 @@ def test_self_test_scene_is_plausible_on_the_engine(pbgi_registered):
 
 
 def test_self_test_reports_a_failing_device(pbgi_registered, monkeypatch):
-    monkeypatch.setenv(cl_runtime.FAULT_ENV, "launch")
+    monkeypatch.setattr(cl_runtime, "_FAULTS", "launch")
     results = preferences.run_self_test()
     assert results and not any(r.ok for r in results)
     assert all("injected" in r.message and "FAILED" in r.line() for r in results)
@@ -202,7 +202,7 @@ def test_self_test_reports_a_failing_device(pbgi_registered, monkeypatch):
     def wrong(scene, receivers, settings, **_kwargs):
         return BakeResult(np.full((receivers.count, 3), np.nan, np.float32), {})
 
-    monkeypatch.delenv(cl_runtime.FAULT_ENV)
+    monkeypatch.setattr(cl_runtime, "_FAULTS", "")
     monkeypatch.setattr(core_bake, "bake", wrong)
     assert all(not r.ok and "non-finite" in r.message for r in preferences.run_self_test())
 

@@ -13,8 +13,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from addon.core import cl_runtime
 from addon.core.bake import bake
-from addon.core.cl_runtime import FAULT_ENV, Runtime
+from addon.core.cl_runtime import Runtime
 from addon.core.errors import DeviceError
 from addon.core.scene import Receivers
 from addon.core.settings import BakeSettings
@@ -35,7 +36,7 @@ def box():
                                            ("launch", "kernel failed")])
 def test_injected_faults_are_clear_errors(runtime, box, monkeypatch, fault, message):
     scene, rec = box
-    monkeypatch.setenv(FAULT_ENV, f"{fault}:{runtime.info.id}")
+    monkeypatch.setattr(cl_runtime, "_FAULTS", f"{fault}:{runtime.info.id}")
     fresh = Runtime(runtime.info.id)  # no programs cached yet, so a build really happens
     with pytest.raises(DeviceError, match=message) as info:
         bake(scene, rec, BakeSettings(surfel_budget=500), runtime=fresh)
@@ -44,11 +45,11 @@ def test_injected_faults_are_clear_errors(runtime, box, monkeypatch, fault, mess
 
 def test_auto_gives_up_only_after_every_device(runtime, box, monkeypatch):
     scene, rec = box
-    monkeypatch.setenv(FAULT_ENV, "alloc")  # every device
+    monkeypatch.setattr(cl_runtime, "_FAULTS", "alloc")  # every device
     with pytest.raises(DeviceError, match="Every OpenCL device failed") as info:
         bake(scene, rec, BakeSettings(surfel_budget=500))
     assert runtime.info.name in str(info.value)
-    monkeypatch.delenv(FAULT_ENV)
+    monkeypatch.setattr(cl_runtime, "_FAULTS", "")
     assert bake(scene, rec, BakeSettings(surfel_budget=500)).rgb.shape == (rec.count, 3)
 
 
@@ -107,7 +108,7 @@ def test_a_launch_failure_in_any_kernel_is_a_device_error(runtime, box, monkeypa
     light's escaped as 'unexpected error' before) is a DeviceError naming the kernel and the
     device, and AUTO tries the other devices before giving up."""
     scene, rec = box
-    monkeypatch.setenv(FAULT_ENV, f"launch-{kernel}")
+    monkeypatch.setattr(cl_runtime, "_FAULTS", f"launch-{kernel}")
     settings = BakeSettings(surfel_budget=500)
     with pytest.raises(DeviceError, match=f"The {kernel} kernel failed") as info:
         bake(scene, rec, settings, runtime=Runtime(runtime.info.id))

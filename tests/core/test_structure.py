@@ -81,3 +81,13 @@ def test_nothing_points_outside_the_repository():
                     if pattern.search(line):
                         hits.append(f"{p.relative_to(REPO)}:{k}: {line.strip()}")
     assert not hits, "\n".join(hits)
+
+
+def test_the_engine_reads_no_environment():
+    """Process-wide settings reach addon/core through functions (set_default_device,
+    set_fault_injection, set_kernel_cache_dir) that the edges call; the core itself never
+    reads os.environ (issue 13)."""
+    hits = [f"{p.relative_to(REPO)}:{k}" for p in (ADDON / "core").rglob("*.py")
+            for k, line in enumerate(p.read_text().splitlines(), 1)
+            if re.search(r"os\.environ|getenv\(", line)]
+    assert not hits, hits
