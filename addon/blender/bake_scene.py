@@ -40,7 +40,7 @@ from ..core.texels import (
     rasterize_uv,
     texel_receivers,
 )
-from . import devices, preferences, properties, writeback
+from . import devices, preferences, preflight, properties, writeback
 from .extract import BakeTarget, Extraction, extract_scene
 
 ProgressFn = Callable[[str, float], None]
@@ -182,23 +182,16 @@ def prepare_bake(scene, depsgraph, settings_override: dict[str, Any] | None = No
             messages.append(f"Object '{target.object_name}' has NaN or infinite vertex "
                             f"coordinates; it is not baked (fix or delete those vertices)")
     if not targets:
-        what = "selected " if output.selected_only else ""
         # The objects that were there but left out say why (a zero scale, no faces with
-        # area, NaN coordinates), which the general advice below would hide.
+        # area, NaN coordinates), which the general advice would hide.
         why = [m for m in messages if m.startswith("Object ") and ("skipped" in m
                                                                    or "not baked" in m)]
-        raise PbgiError(f"Nothing to bake: no {what}visible mesh objects with faces"
-                        + (f" ({'; '.join(why[:4])}{'; ...' if len(why) > 4 else ''})"
-                           if why else "") + ". "
-                        + ("Select the meshes to bake, or turn off Selected Only."
-                           if output.selected_only else
-                           "Add a mesh object with faces (objects hidden from render do not "
-                           "count)."))
+        raise PbgiError(preflight.nothing_to_bake(output.selected_only, why))
+    editing = [t.object_name for t in targets
+               if getattr(scene.objects.get(t.object_name), "mode", "") == "EDIT"]
+    if editing:
+        raise PbgiError(preflight.edit_mode(editing))
     for target in targets:
-        obj = scene.objects.get(target.object_name)
-        if obj is not None and obj.mode == "EDIT":
-            raise PbgiError(f"Object '{target.object_name}' is in Edit Mode; switch to Object "
-                            f"Mode before baking")
         if images:
             writeback.check_image_writable(writeback.image_name(target.object_name, name),
                                            overwrite=output.overwrite,

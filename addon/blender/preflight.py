@@ -37,8 +37,31 @@ def bake_targets(view_layer, selected_only: bool) -> list:
 
 def _names(objects: list) -> str:
     """'A' or 'A' (and 3 more)."""
-    more = f" (and {len(objects) - 1} more)" if len(objects) > 1 else ""
-    return f"'{objects[0].name}'{more}"
+    return _quoted([o.name for o in objects])
+
+
+def _quoted(names: list[str]) -> str:
+    more = f" (and {len(names) - 1} more)" if len(names) > 1 else ""
+    return f"'{names[0]}'{more}"
+
+
+# The texts of the preconditions that both poll() and the bake check (`prepare_bake`), so the
+# Bake button's tooltip and a failed bake say the same thing.
+def nothing_to_bake(selected_only: bool, why: list[str] | None = None) -> str:
+    """No object to bake; `why`: what the bake learned about the objects it left out."""
+    what = "selected " if selected_only else ""
+    reasons = ""
+    if why:
+        reasons = f" ({'; '.join(why[:4])}{'; ...' if len(why) > 4 else ''})"
+    fix = ("Select the meshes to bake, or turn off Selected Only (Output panel)"
+           if selected_only else "Add a mesh object with faces (objects hidden from render "
+           "or in the viewport do not count)")
+    return f"Nothing to bake: no {what}visible mesh objects with faces{reasons}. {fix}"
+
+
+def edit_mode(names: list[str]) -> str:
+    """Objects in Edit Mode (their mesh data is not up to date)."""
+    return f"Object {_quoted(names)} is in Edit Mode; switch to Object Mode before baking"
 
 
 def uv_problem(objects: list, uv_layer: str) -> str | None:
@@ -79,15 +102,10 @@ def bake_problem(scene, view_layer) -> str | None:
     settings = scene.pbgi
     targets = bake_targets(view_layer, bool(settings.selected_only))
     if not targets:
-        if settings.selected_only:
-            return ("Nothing to bake: no selected visible mesh objects with faces. Select the "
-                    "meshes to bake, or turn off Selected Only (Output panel)")
-        return ("Nothing to bake: no visible mesh objects with faces. Add a mesh object with "
-                "faces (objects hidden from render or in the viewport do not count)")
-    editing = [o for o in targets if o.mode == "EDIT"]
+        return nothing_to_bake(bool(settings.selected_only))
+    editing = [o.name for o in targets if o.mode == "EDIT"]
     if editing:
-        return (f"Object {_names(editing)} is in Edit Mode; switch to Object Mode before "
-                f"baking")
+        return edit_mode(editing)
     if not str(settings.attribute_name).strip():
         return "The Attribute name is empty (Output panel): enter a name, e.g. PBGI"
     if settings.target == "IMAGE_TEXTURES" and not settings.create_lightmap_uvs:

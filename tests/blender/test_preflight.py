@@ -125,9 +125,26 @@ def test_edit_mode_is_named(fresh_scene):
     try:
         message = _problem()
         assert "'Cube'" in message and "Edit Mode" in message and "Object Mode" in message
+        # The bake itself (a script calling it past poll()) says the same (issue 13: the
+        # texts had drifted apart).
+        from addon.blender.bake_scene import prepare_bake
+
+        with pytest.raises(Exception) as exc:
+            prepare_bake(bpy.context.scene, bpy.context.evaluated_depsgraph_get())
+        assert str(exc.value) == message
     finally:
         bpy.ops.object.mode_set(mode="OBJECT")
     assert _problem() is None
+
+
+def test_nothing_to_bake_says_the_same_in_poll_and_in_the_bake(fresh_scene):
+    from addon.blender.bake_scene import prepare_bake
+
+    bpy.ops.object.light_add(type="POINT")
+    message = _problem()
+    with pytest.raises(Exception) as exc:
+        prepare_bake(bpy.context.scene, bpy.context.evaluated_depsgraph_get())
+    assert str(exc.value) == message and message.startswith("Nothing to bake")
 
 
 def test_no_opencl_device_is_the_first_problem(fresh_scene, monkeypatch):
