@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import BakeCancelled
+from .receivers import GEO_SPLIT_COS
 from .scene import Receivers
 from .validate import as_array as _as
 
@@ -268,6 +269,7 @@ def texel_receivers(coverage: TexelCoverage, triangle_position, triangle_normal,
     del edge, cross
     position = np.empty((coverage.count, 3), np.float32)
     normal = np.empty((coverage.count, 3), np.float32)
+    geometric_normal = np.empty((coverage.count, 3), np.float32)
     step = 1 << 21  # texels per chunk: bounded temporaries for images of any size
     for lo in range(0, coverage.count, step):
         hi = min(lo + step, coverage.count)
@@ -279,10 +281,18 @@ def texel_receivers(coverage: TexelCoverage, triangle_position, triangle_normal,
         position[lo:hi] = np.einsum("ij,ijk->ik", w, corners)
         n = np.einsum("ij,ijk->ik", w, corner_normals)
         length = np.sqrt(np.einsum("ij,ij->i", n, n))[:, None]
-        normal[lo:hi] = np.where(length > 1e-6, n / np.maximum(length, 1e-30), geometric[tri])
+        n = np.where(length > 1e-6, n / np.maximum(length, 1e-30), geometric[tri])
+        normal[lo:hi] = n
+        # The plane that bounds the light a texel receives, as for vertex receivers: the
+        # face's own where the shading normal leans away from it (a smooth-shaded edge).
+        g = geometric[tri]
+        apart = np.einsum("ij,ij->i", n, g) < np.float32(GEO_SPLIT_COS)
+        geometric_normal[lo:hi] = np.where(apart[:, None], g, n)
     if albedo is None:
         albedo = np.ones((coverage.count, 3), np.float32)
-    return Receivers(position=position, normal=normal, albedo=albedo)
+    return Receivers(position=position, normal=normal, albedo=albedo,
+                     inset=np.zeros((coverage.count, 3), np.float32),
+                     geometric_normal=geometric_normal)
 
 
 _NEIGHBORS = ((-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1))

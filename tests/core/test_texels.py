@@ -85,6 +85,24 @@ def test_smooth_normals_are_interpolated_and_unit():
     assert rec.normal[:, 0].min() >= 0 and rec.normal[:, 0].max() > 0.5
 
 
+def test_texels_bound_their_light_by_the_face_where_the_shading_leans_away():
+    """Texel receivers get the geometric normal vertex receivers get: the face's own where
+    the interpolated shading normal is more than GEO_SPLIT_COS away from it (a smooth edge:
+    Cycles drops light from below the face), the shading normal elsewhere."""
+    from addon.core.receivers import GEO_SPLIT_COS
+
+    world = np.concatenate([SQUARE, np.zeros((2, 3, 1))], axis=2)  # the plane z = 0
+    n = np.array([[0, 0, 1], [1, 0, 0.2], [1, 0, 0.2]], float)  # leaning hard toward +x
+    normals = np.stack([n / np.linalg.norm(n, axis=1, keepdims=True)] * 2)
+    rec = texel_receivers(rasterize_uv(SQUARE, 16), world, normals)
+    cos = rec.normal[:, 2]  # the face normal is +z
+    apart = cos < GEO_SPLIT_COS
+    assert apart.any() and (~apart).any()
+    np.testing.assert_allclose(rec.geometric_normal[apart], [[0, 0, 1]] * int(apart.sum()),
+                               atol=1e-6)
+    np.testing.assert_allclose(rec.geometric_normal[~apart], rec.normal[~apart], atol=1e-6)
+
+
 def test_margin_extends_without_touching_covered_texels():
     values = np.zeros((32, 32, 3), np.float32)
     filled = np.zeros((32, 32), bool)
