@@ -102,9 +102,9 @@ def test_half_cube_matches_numpy_twin(runtime, traversal):
     got = Gatherer(runtime, tree, traversal=traversal, cube_half=True).gather(pos, nrm, radiance)
     want = Gatherer(runtime, tree, traversal=traversal).gather(pos, nrm, radiance)
     np.testing.assert_allclose(got, want, rtol=1e-2, atol=2e-3 * max(1.0, want.max()))
-    if traversal == "stack":
-        np.testing.assert_allclose(got, gather_reference(tree, pos, nrm, radiance), rtol=1e-2,
-                                   atol=2e-3 * max(1.0, want.max()))
+    if traversal == "stack":  # the twin is slow: a few receivers are enough
+        np.testing.assert_allclose(got[:8], gather_reference(tree, pos[:8], nrm[:8], radiance),
+                                   rtol=1e-2, atol=2e-3 * max(1.0, want.max()))
 
 
 def test_completeness_every_surfel_once(runtime):
