@@ -121,47 +121,34 @@ def node_bounds(topology: KdTopology, lo_items: np.ndarray, hi_items: np.ndarray
     """Bounding boxes of every node from per-item boxes given in tree order.
 
     `lo_items`, `hi_items`: float (N, 3) in tree order. Returns float (K, 3) lo and hi.
-    Leaves reduce their items; parents reduce their children, deepest level first.
     """
-    k = topology.node_total
-    lo = np.empty((k, lo_items.shape[1]), lo_items.dtype)
-    hi = np.empty((k, hi_items.shape[1]), hi_items.dtype)
-    leaf = np.flatnonzero(topology.is_leaf & (topology.node_count > 0))
-    if leaf.size:
-        starts = topology.node_begin[leaf]
-        # reduceat needs increasing starts: leaves are disjoint ranges, sort them.
-        srt = np.argsort(starts)
-        leaf, starts = leaf[srt], starts[srt]
-        lo[leaf] = np.minimum.reduceat(lo_items, starts, axis=0)
-        hi[leaf] = np.maximum.reduceat(hi_items, starts, axis=0)
-        # reduceat runs to the next start; clip ranges that are followed by a gap (none here,
-        # because leaves partition the items), so this is exact.
-    for level in range(int(topology.node_level.max()), -1, -1):
-        inner = np.flatnonzero((topology.node_level == level) & ~topology.is_leaf)
-        if inner.size:
-            c = topology.node_first_child[inner]
-            lo[inner] = np.minimum(lo[c], lo[c + 1])
-            hi[inner] = np.maximum(hi[c], hi[c + 1])
-    return lo, hi
+    return (_reduce_up(topology, lo_items, np.minimum),
+            _reduce_up(topology, hi_items, np.maximum))
 
 
 def reduce_to_nodes(topology: KdTopology, item_values: np.ndarray) -> np.ndarray:
     """Sum of `item_values` (float (N, ...) in tree order) over each node's range, float64
-    (K, ...): leaves add their items (one `reduceat`, in float64), parents their two children,
-    deepest level first. Cheaper than a prefix sum over all items, and it is called once per
-    bounce for the tree's power."""
-    values = np.asarray(item_values)
-    out = np.zeros((topology.node_total,) + values.shape[1:], np.float64)
+    (K, ...). Cheaper than a prefix sum over all items, and it is called once per bounce for
+    the tree's power."""
+    return _reduce_up(topology, item_values, np.add, np.float64)
+
+
+def _reduce_up(topology: KdTopology, items: np.ndarray, ufunc, dtype=None) -> np.ndarray:
+    """`ufunc` reduced over each node's range of `items` (N, ...) in tree order: leaves
+    reduce their items (one `reduceat`, in `dtype` if given), parents their two children,
+    deepest level first. (K, ...)."""
+    items = np.asarray(items)
+    out = np.zeros((topology.node_total,) + items.shape[1:], dtype or items.dtype)
     leaf = np.flatnonzero(topology.is_leaf & (topology.node_count > 0))
     if leaf.size:
         starts = topology.node_begin[leaf]
         srt = np.argsort(starts)  # reduceat wants increasing starts; leaves partition the items
-        out[leaf[srt]] = np.add.reduceat(values, starts[srt], axis=0, dtype=np.float64)
+        out[leaf[srt]] = ufunc.reduceat(items, starts[srt], axis=0, dtype=dtype)
     for level in range(int(topology.node_level.max(initial=0)), -1, -1):
         inner = np.flatnonzero((topology.node_level == level) & ~topology.is_leaf)
         if inner.size:
             child = topology.node_first_child[inner]
-            out[inner] = out[child] + out[child + 1]
+            out[inner] = ufunc(out[child], out[child + 1])
     return out
 
 
