@@ -26,12 +26,13 @@ from typing import Any
 
 import numpy as np
 
-from ..core.errors import BakeCancelled, DeviceError, PbgiError
+from ..core.errors import DeviceError, PbgiError, raise_if_cancelled
 from ..core.receivers import vertex_receivers
 from ..core.scene import Receivers
 from ..core.settings import BakeSettings, OutputSettings
 from ..core.surfels import target_surfel_area
 from ..core.texels import (
+    EDGE_CLEARANCE_RADII,
     TexelCoverage,
     UVTooLarge,
     available_host_memory,
@@ -168,7 +169,7 @@ def prepare_bake(scene, depsgraph, settings_override: dict[str, Any] | None = No
     candidates = (sorted(extraction.targets, key=lambda t: t.object_name) if images
                   else _shared_mesh_filter(extraction.targets, messages))
     for target in candidates:
-        linked = _linked_mesh(target.mesh)
+        linked = writeback.linked_from(target.mesh)
         if linked and (not images or target.triangle_uv(output.uv_layer) is None):
             # Its mesh cannot take an attribute (or a lightmap UV map); it still takes part
             # in the light of the others.
@@ -231,7 +232,7 @@ def build_receivers(job: BakeJob, progress: ProgressFn | None = None,
         return
     slices, parts, start = [], [], 0
     for target in job.pending:
-        _check_cancel(cancel)
+        raise_if_cancelled(cancel)
         if progress is not None:
             progress("receivers", 0.0)
         # Receivers sit a little inside their faces (see `vertex_receivers`).
@@ -244,20 +245,6 @@ def build_receivers(job: BakeJob, progress: ProgressFn | None = None,
         parts.append(vr.receivers)
         start += count
     job.slices, job.receivers = slices, Receivers.concatenate(parts)
-
-
-def _check_cancel(cancel: CancelFn | None) -> None:
-    if cancel is not None and cancel():
-        raise BakeCancelled("Bake cancelled")
-
-
-def _linked_mesh(mesh) -> str:
-    """'library <file>' when `mesh` comes from a linked library (or is otherwise not
-    editable), else ''."""
-    library = getattr(mesh, "library", None)
-    if library is not None:
-        return f"library '{library.filepath}'"
-    return "" if getattr(mesh, "is_editable", True) else "a library override"
 
 
 def _other_scenes_using(mesh, scene) -> list[str]:
@@ -317,7 +304,7 @@ def _texel_slices(job: BakeJob, progress: ProgressFn | None, cancel: CancelFn | 
                                                      / np.pi))
     slices, parts, start = [], [], 0
     for item in job.pending:
-        _check_cancel(cancel)
+        raise_if_cancelled(cancel)
         if progress is not None:
             progress("texels", 0.0)
         target, uv = item.target, item.uv
@@ -462,7 +449,6 @@ def _lightmap_uvs(target: BakeTarget, size: int, margin: int, messages: list[str
         return None
 
 
-EDGE_CLEARANCE_RADII = 0.5  # texel receivers' distance from triangle edges, in surfel radii
 LIGHTMAP_PAD = 4  # texels around each lightmap island (at most the margin, at least 2)
 
 

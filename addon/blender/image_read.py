@@ -54,14 +54,9 @@ def image_pixels(image) -> tuple[np.ndarray | None, list[str]]:
     w, h = read_size(width, height)
     channels = int(image.channels)
     if (w, h) == (width, height):
-        rgba = np.empty(w * h * channels, np.float32)
-        image.pixels.foreach_get(rgba)
-        px = rgba.reshape(h, w, channels)
+        px = _read_pixels(image)
     elif image.is_dirty:
-        rgba = np.empty(width * height * channels, np.float32)
-        image.pixels.foreach_get(rgba)
-        px = box_filter(rgba.reshape(height, width, channels), w, h)
-        del rgba
+        px = box_filter(_read_pixels(image), w, h)
         notes.append(f"Image '{image.name}' ({width} x {height}) has unsaved changes, so "
                      f"pbgi read all of it ({width * height * channels * 4 / 2**30:.1f} GiB) "
                      f"to use it at {w} x {h}; save the image to read it faster with less "
@@ -70,12 +65,10 @@ def image_pixels(image) -> tuple[np.ndarray | None, list[str]]:
         copy = image.copy()  # scaled in Blender's own buffer; the user's image stays as is
         try:
             copy.scale(w, h)
-            channels = int(copy.channels)
-            rgba = np.empty(w * h * channels, np.float32)
-            copy.pixels.foreach_get(rgba)
+            px = _read_pixels(copy)
         finally:
             bpy.data.images.remove(copy)
-        px = rgba.reshape(h, w, channels)
+    channels = px.shape[2]
     rgb = px[..., :3] if channels >= 3 else np.repeat(px[..., :1], 3, axis=2)  # grey (+ alpha)
     space = image.colorspace_settings.name
     warnings = notes
@@ -92,6 +85,15 @@ def image_pixels(image) -> tuple[np.ndarray | None, list[str]]:
 
         out = srgb_to_linear(rgb)
     return np.ascontiguousarray(out, np.float32), warnings
+
+
+def _read_pixels(image) -> np.ndarray:
+    """float32 (H, W, channels): `image`'s stored values, one `foreach_get`."""
+    width, height = (int(v) for v in image.size)
+    channels = int(image.channels)
+    rgba = np.empty(width * height * channels, np.float32)
+    image.pixels.foreach_get(rgba)
+    return rgba.reshape(height, width, channels)
 
 
 def box_filter(pixels: np.ndarray, w: int, h: int) -> np.ndarray:

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..core.scene import MAX_EMISSION
+from ..core.scene import MAX_EMISSION, above_max_emission
 
 DEFAULT_ALBEDO = (0.8, 0.8, 0.8)  # Cycles' surface without a material is a grey 0.8 diffuse
 
@@ -481,7 +481,7 @@ def material_props(material) -> MaterialProps:
         emission = np.zeros(3)
     albedo = np.clip(albedo, 0.0, 1.0)
     emission = np.maximum(emission, 0.0)
-    if float(np.max(emission)) > MAX_EMISSION * (1.0 + 1e-6):  # float32 strengths round up
+    if above_max_emission(emission):
         warnings += (f"Material '{name}': its emission ({float(np.max(emission)):.3g}) is "
                      f"above the {MAX_EMISSION:g} pbgi's 32-bit arithmetic holds; baked at "
                      f"{MAX_EMISSION:g} (lower the Emission Strength and raise the exposure "

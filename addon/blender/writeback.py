@@ -77,6 +77,15 @@ def is_owned(mesh, name: str) -> bool:
     return str(stamps[name]) == _stamp(mesh.color_attributes[name])
 
 
+def linked_from(mesh) -> str:
+    """"library '<file>'" when `mesh` comes from a linked library, "a library override" when
+    it is otherwise not editable, else "" (pbgi cannot write to it)."""
+    library = getattr(mesh, "library", None)
+    if library is not None:
+        return f"library '{library.filepath}'"
+    return "" if getattr(mesh, "is_editable", True) else "a library override"
+
+
 def check_writable(mesh, name: str, *, overwrite: bool, object_name: str = "") -> None:
     """Raise `PbgiError` if writing attribute `name` on `mesh` would replace data that is not
     pbgi's (or that is not a color attribute at all); the message names the object and the fix.
@@ -84,7 +93,7 @@ def check_writable(mesh, name: str, *, overwrite: bool, object_name: str = "") -
     who = f"Object '{object_name}' (mesh '{mesh.name}')" if object_name else f"Mesh '{mesh.name}'"
     if not name or not name.strip():
         raise PbgiError("The attribute name is empty; set pbgi's Attribute to a name")
-    if mesh.library is not None or not getattr(mesh, "is_editable", True):
+    if linked_from(mesh):
         raise PbgiError(f"{who} is linked from a library and cannot be changed; make it local "
                         f"or leave it out (Selected Only)")
     if name.startswith("."):

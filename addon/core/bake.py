@@ -37,7 +37,7 @@ from .cl_runtime import Runtime, get_runtime, list_devices
 from .cluster_tree import bounce_points, build_cluster_tree
 from .direct import direct_light
 from .enclosure import StraddlingSurfels, open_scale
-from .errors import BakeCancelled, DeviceError, PbgiError
+from .errors import DeviceError, PbgiError, raise_if_cancelled
 from .gather import Gatherer
 from .scene import Receivers, SceneArrays
 from .settings import BakeSettings
@@ -91,8 +91,7 @@ class _Stages:
             self.progress(self._name, min(1.0, (self.done + part) / max(self.total, 1e-9)))
 
     def check_cancel(self) -> None:
-        if self.cancel is not None and self.cancel():
-            raise BakeCancelled("Bake cancelled")
+        raise_if_cancelled(self.cancel)
 
 
 SMOOTH_SOLID_ANGLE = 5.0

@@ -34,7 +34,7 @@ import numpy as np
 
 from .bvh import TriangleBVH
 from .cl_runtime import cl
-from .errors import BakeCancelled, DeviceError, PbgiError
+from .errors import DeviceError, PbgiError, raise_if_cancelled
 from .records import BVH_ERROR_STACK, LIGHT_FLAG_SPHERE, LIGHT_RECORD_DTYPE
 from .scene import (
     LIGHT_AREA_DISK,
@@ -217,8 +217,7 @@ def _run_point_kernel(rt, name: str, scene: SceneArrays, p: np.ndarray, n: np.nd
     args = middle(d_extra, np.float32(shadow_epsilon(scene, p)))
     out = np.empty((count, out_floats), np.float32)
     for begin in range(0, count, batch):
-        if cancel is not None and cancel():
-            raise BakeCancelled(cancelled)
+        raise_if_cancelled(cancel, cancelled)
         end = min(begin + batch, count)
         size = -(-(end - begin) // local) * local
         try:

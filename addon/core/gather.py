@@ -26,7 +26,7 @@ import numpy as np
 from .chunks import chunk_layout
 from .cl_runtime import Runtime, cl
 from .cluster_tree import ClusterTree
-from .errors import BakeCancelled, DeviceError
+from .errors import DeviceError, raise_if_cancelled
 from .gather_constant import ConstantChunks
 from .raster_cube import pixel_table
 from .records import COUNTER_NAMES, POWER_FLOATS, receiver_normals
@@ -256,8 +256,7 @@ class Gatherer(ConstantChunks):
         t_kernel = time.perf_counter()
         done = 0
         while done < n:
-            if cancel is not None and cancel():
-                raise BakeCancelled("Bake cancelled")
+            raise_if_cancelled(cancel)
             count = min(batch, n - done)
             global_size = -(-count // self.local_size) * self.local_size
             try:

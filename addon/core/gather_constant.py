@@ -19,7 +19,7 @@ import numpy as np
 
 from .chunks import chunk_layout, wave_layout
 from .cl_runtime import cl
-from .errors import BakeCancelled, DeviceError
+from .errors import DeviceError, raise_if_cancelled
 from .raster_cube import raster_cube_bytes
 from .records import (
     COUNTER_NAMES,
@@ -158,8 +158,7 @@ class ConstantChunks:
         done = 0
         try:
             while done < n:
-                if cancel is not None and cancel():
-                    raise BakeCancelled("Bake cancelled")
+                raise_if_cancelled(cancel)
                 count = min(stride, n - done)
                 rounded = -(-count // ls) * ls
                 rows = order[done:done + count]

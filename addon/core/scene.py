@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .settings import FLOAT32_SLACK
 from .textures import AlbedoMaps
 from .validate import as_array, check_finite
 
@@ -24,6 +25,12 @@ LIGHT_AREA_DISK = 4
 MAX_EMISSION = 1e20
 """Largest emitted radiance the engine takes: its float32 sums (radiance times area, SH power
 of clusters) overflow a little above it, and an emitter of 1e22 baked 0 (issue 14)."""
+
+
+def above_max_emission(values) -> bool:
+    """Whether any of `values` exceeds MAX_EMISSION by more than float32 rounding (a strength
+    of exactly 1e20 is stored as 1.00000002e20)."""
+    return bool(np.any(np.asarray(values) > MAX_EMISSION * (1.0 + FLOAT32_SLACK)))
 
 LIGHT_ARRAYS = ("kind", "position", "direction", "axis_u", "axis_v", "power", "radius",
                 "spot_cos_half", "spot_smooth", "sun_half_angle", "soft_falloff")
@@ -195,7 +202,7 @@ class SceneArrays:
             raise ValueError("material_albedo: values must lie in [0, 1]")
         if np.any(emission < 0) or np.any(world < 0):
             raise ValueError("material_emission and world_color must be >= 0")
-        if np.any(emission > MAX_EMISSION * (1.0 + 1e-6)):  # float32 rounding of the limit
+        if above_max_emission(emission):
             raise ValueError(f"material_emission: values above {MAX_EMISSION:g} overflow the "
                              f"engine's 32-bit sums (max {float(emission.max()):g}); scale the "
                              f"emission down")

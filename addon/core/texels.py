@@ -28,8 +28,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import BakeCancelled
-from .receivers import GEO_SPLIT_COS
+from .errors import raise_if_cancelled
+from .receivers import geometric_normals
 from .scene import Receivers
 from .validate import as_array as _as
 
@@ -37,6 +37,7 @@ BATCH_CANDIDATES = 4_000_000  # texel tests per vectorized batch (about 300 MB o
 OVERLAP_EPS = 1e-4            # barycentric margin for "strictly inside" (overlap detection)
 BORDER_INSET = 0.01           # touched texels sit this fraction toward the triangle's centroid
 TEST_BUDGET_PER_TEXEL = 16    # texel tests allowed per image texel (sum of triangle boxes)
+EDGE_CLEARANCE_RADII = 0.5    # texel receivers' distance from triangle edges, in surfel radii
 
 
 @dataclass(frozen=True)
@@ -131,8 +132,7 @@ def rasterize_uv(uv, size: int, cancel: Callable[[], bool] | None = None) -> Tex
         for t0 in range(0, tris.size, per_batch):
             batch = tris[t0:t0 + per_batch]
             for y0 in range(0, by, rows):
-                if cancel is not None and cancel():
-                    raise BakeCancelled("Bake cancelled")
+                raise_if_cancelled(cancel)
                 _test_block(batch, y0, min(rows, by - y0), bx, lo, coef32, size, owner,
                             bary12, strict_seen, strict_hits, border)
     # Texel centers strictly inside a second (third...) triangle: UV overlaps.
@@ -285,9 +285,7 @@ def texel_receivers(coverage: TexelCoverage, triangle_position, triangle_normal,
         normal[lo:hi] = n
         # The plane that bounds the light a texel receives, as for vertex receivers: the
         # face's own where the shading normal leans away from it (a smooth-shaded edge).
-        g = geometric[tri]
-        apart = np.einsum("ij,ij->i", n, g) < np.float32(GEO_SPLIT_COS)
-        geometric_normal[lo:hi] = np.where(apart[:, None], g, n)
+        geometric_normal[lo:hi] = geometric_normals(n, geometric[tri])
     if albedo is None:
         albedo = np.ones((coverage.count, 3), np.float32)
     return Receivers(position=position, normal=normal, albedo=albedo,
