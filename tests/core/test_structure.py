@@ -70,16 +70,19 @@ def test_no_module_above_500_lines():
 
 
 def test_nothing_points_outside_the_repository():
-    """Code, kernels and tests cite docs/ of this repository, never ../shared or the design
-    notes of another tree."""
+    """Code, kernels, scripts, tests and the repository's own documents cite docs/ of this
+    repository, never ../shared or the design notes of another tree."""
     pattern = re.compile(r"\.\./shared|ALGORITHM\.md|INTERFACE\.md|/work/shared")
     hits = []
-    for folder in ("addon", "kernels", "tests"):
-        for p in (REPO / folder).rglob("*"):
-            if p.suffix in {".py", ".cl", ".h"} and p.is_file() and p != Path(__file__):
-                for k, line in enumerate(p.read_text().splitlines(), 1):
-                    if pattern.search(line):
-                        hits.append(f"{p.relative_to(REPO)}:{k}: {line.strip()}")
+    files = [p for folder in ("addon", "kernels", "tests", "docs", "tools")
+             for p in (REPO / folder).rglob("*")]
+    files += [REPO / n for n in ("README.md", "DEVELOPERS.md", "BENCHMARKS.md", "Makefile")]
+    for p in files:
+        if p.suffix in {".py", ".cl", ".h", ".sh", ".md", ""} and p.is_file() \
+                and p != Path(__file__):
+            for k, line in enumerate(p.read_text(errors="replace").splitlines(), 1):
+                if pattern.search(line):
+                    hits.append(f"{p.relative_to(REPO)}:{k}: {line.strip()}")
     assert not hits, "\n".join(hits)
 
 
