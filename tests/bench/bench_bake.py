@@ -54,12 +54,16 @@ from addon.core.scene import (  # noqa: E402
 )
 from addon.core.settings import BakeSettings  # noqa: E402
 from addon.core.surfels import target_surfel_area  # noqa: E402
-from addon.core.texels import extend_margin, rasterize_uv, texel_receivers  # noqa: E402
+from addon.core.texels import (  # noqa: E402
+    EDGE_CLEARANCE_RADII,
+    extend_margin,
+    rasterize_uv,
+    texel_receivers,
+)
 from bench_texels import torus  # noqa: E402
 
 DATA = HERE / "data"
 MARGIN = 16
-EDGE_CLEARANCE_RADII = 0.5  # as the Blender edge's image target
 
 
 def subdivide(scene: SceneArrays, levels: int) -> SceneArrays:
