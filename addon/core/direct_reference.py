@@ -136,22 +136,34 @@ def _occluded(org: np.ndarray, direction: np.ndarray, tmax: np.ndarray,
     return hit
 
 
-def _first_facing(org: np.ndarray, direction: np.ndarray, tris: np.ndarray,
-                  two_sided: np.ndarray) -> np.ndarray:
-    """int (R,): 1 / -1 when the nearest triangle along org + t dir, 0 < t < RAY_FAR, is met on
-    its front / back (a `two_sided` triangle, bool (T,), always on its front), 0 for no hit
-    (the twin of bvh_first_facing)."""
-    out = np.zeros(org.shape[0], np.int64)
+def nearest_hits(org: np.ndarray, direction: np.ndarray,
+                 tris: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The nearest triangle (T, 3, 3: v0, e1, e2) along each ray org + t dir, 0 < t < RAY_FAR
+    (brute force): (index int64 (R,), -1 for no hit; t float (R,), inf for no hit; front bool
+    (R,): met on its front side)."""
+    n = org.shape[0]
+    index, dist, front = np.full(n, -1, np.int64), np.full(n, np.inf), np.zeros(n, bool)
     if tris.shape[0] == 0:
-        return out
+        return index, dist, front
     for s, t, det in _ray_hits(org, direction, tris):
         t = np.where(t < RAY_FAR, t, np.inf)
         nearest = np.argmin(t, axis=1)
         rows = np.arange(t.shape[0])
         hit = np.isfinite(t[rows, nearest])
-        front = (det[rows, nearest] > 0) | two_sided[nearest]
-        out[s:s + t.shape[0]] = np.where(hit, np.where(front, 1, -1), 0)
-    return out
+        index[s:s + t.shape[0]] = np.where(hit, nearest, -1)
+        dist[s:s + t.shape[0]] = t[rows, nearest]
+        front[s:s + t.shape[0]] = hit & (det[rows, nearest] > 0)
+    return index, dist, front
+
+
+def _first_facing(org: np.ndarray, direction: np.ndarray, tris: np.ndarray,
+                  two_sided: np.ndarray) -> np.ndarray:
+    """int (R,): 1 / -1 when the nearest triangle along org + t dir, 0 < t < RAY_FAR, is met on
+    its front / back (a `two_sided` triangle, bool (T,), always on its front), 0 for no hit
+    (the twin of bvh_first_facing)."""
+    index, _, front = nearest_hits(org, direction, tris)
+    front = front | (two_sided[np.maximum(index, 0)] & (index >= 0))
+    return np.where(index >= 0, np.where(front, 1, -1), 0)
 
 
 def back_face_fraction_reference(scene: SceneArrays, position, normal,

@@ -10,11 +10,14 @@ from __future__ import annotations
 import numpy as np
 
 from .cluster_tree import ClusterTree
+from .direct_reference import nearest_hits
 from .frame import tangent_frame
 from .gather import GEO_SAME_COS
 from .raster_cube import pixel_directions, pixel_solid_angles, pixel_weights
 from .records import SURFEL_TRIANGLE, SURFEL_TWO_SIDED
+from .scene import SceneArrays
 from .sh import eval_lobe_corrected, eval_two_sided
+from .surfels import Surfels
 
 DEPTH_TOL = 0.02
 BACK_TOL = 0.05
@@ -84,13 +87,19 @@ class RasterCube:
 
     def integrate(self, weights: np.ndarray, geometric: np.ndarray | None = None) -> np.ndarray:
         """Cosine-weighted sum; pixels below the plane of `geometric` (local frame) dropped."""
+        return self.pixel_values(weights, geometric).sum(axis=0)
+
+    def pixel_values(self, weights: np.ndarray, geometric: np.ndarray | None = None
+                     ) -> np.ndarray:
+        """Each pixel's composited radiance times its weight, float64 (npix, 3): the terms
+        `integrate` sums (pixels below the plane of `geometric` are 0)."""
         fc, bc = self.front_cov, self.back_cov
         if geometric is not None and geometric[2] < GEO_SAME_COS:
             weights = np.where(pixel_directions(self.res) @ geometric > 0, weights, 0.0)
         back_visible = np.minimum(bc, np.maximum(0.0, 1.0 - fc))
         scale = np.where(bc > 0, back_visible / np.where(bc > 0, bc, 1), 0.0)
         pix = self.front_rgb + self.back_rgb * scale[:, None]
-        return (pix * weights[:, None]).sum(axis=0)
+        return pix * weights[:, None]
 
     def cover_all(self) -> None:
         """Everything covered (the AO bake's contact)."""
@@ -225,72 +234,85 @@ def gather_reference(tree: ClusterTree, position: np.ndarray, normal: np.ndarray
                      max_distance: float = np.inf, occlusion: bool = False) -> np.ndarray:
     """E / pi at each point, float64 (N, 3); arguments as `Gatherer.gather` (`occlusion`:
     the uncovered fraction instead, as an occlusion Gatherer)."""
-    nodes, surfels = tree.nodes, tree.surfels
     power = tree.node_power(surfel_radiance).astype(np.float64)
     radiance = np.asarray(surfel_radiance, np.float64)[tree.surfel_order]
     weights = pixel_weights(res)
-    near_omega = 2 * (2.0 / res) ** 2
     out = np.zeros((len(position), 3))
     geo = np.asarray(normal if geometric_normal is None else geometric_normal, np.float64)
-    slack = 2.0 * offset if occlusion else 0.0  # AO: contact from behind the plane counts
     for r_i, (x0, n0) in enumerate(zip(np.asarray(position, np.float64),
                                        np.asarray(normal, np.float64))):
-        nn = n0 / np.linalg.norm(n0)
-        x = x0 + offset * nn
-        t, b = tangent_frame(nn)
-        frame = np.stack([t, b, nn])
-        rc = RasterCube(res)
-        stack = [0]
-        while stack:
-            ni = stack.pop()
-            nd = nodes[ni]
-            lo, hi = nd["lo"].astype(np.float64), nd["hi"].astype(np.float64)
-            bc, he = 0.5 * (lo + hi), 0.5 * (hi - lo)
-            if nn @ (bc - x) + np.abs(nn) @ he <= -slack:
-                continue
-            q = np.abs(x - bc)
-            gap = np.maximum(q - he, 0.0)
-            if gap @ gap > max_distance**2:
-                continue  # entirely beyond the AO distance
-            straddles = (q + he) @ (q + he) > max_distance**2
-            inside = bool(np.all(x >= lo) and np.all(x <= hi))
-            dv = nd["center"] - x
-            dist2 = dv @ dv
-            if not inside and dist2 > he @ he:
-                dist = np.sqrt(dist2)
-                w = -dv / dist
-                area = float(eval_two_sided(nd["sh_area"], nd["area_vector"], w))
-                if area <= 0:
-                    continue
-                omega = area / dist2
-                sphere = np.pi * (he @ he) / dist2
-                if omega < max_solid_angle and sphere < SPHERE_FACTOR * max_solid_angle:
-                    if straddles:  # AO: the share of its depth range within the distance
-                        near = float(np.sqrt(gap @ gap))
-                        span = float(np.sqrt((q + he) @ (q + he))) - near
-                        omega *= min(max((max_distance - near) / span, 0.0), 1.0) \
-                            if span > 0 else 1.0
-                    u = frame @ (-w)
-                    if u[2] > 0:
-                        col = np.maximum(eval_lobe_corrected(power[ni, :, :9], power[ni, :, 9:], w),
-                                         0) / area
-                        v = nd["area_vector"].astype(np.float64)
-                        total = float(nd["sh_area"][0]) / (np.pi * 0.28209479177387814)
-                        vl = float(np.linalg.norm(v))
-                        pn = frame @ v / vl if vl >= FLAT_CLUSTER * total else None
-                        rc.splat_square(u, omega, col, dist, float(np.abs(w) @ he), pn,
-                                        float(np.linalg.norm(he)))
-                    continue
-            if nd["first_child"] >= 0:
-                stack.append(int(nd["first_child"]) + 1)
-                stack.append(int(nd["first_child"]))
-                continue
-            for s in range(int(nd["surfel_begin"]), int(nd["surfel_begin"] + nd["surfel_count"])):
-                _draw_surfel(rc, surfels[s], radiance[s], x, frame, nn, near_omega,
-                             max_distance, slack if occlusion else None)
+        rc, frame = render_cube(tree, power, radiance, x0, n0, res=res,
+                                max_solid_angle=max_solid_angle, offset=offset,
+                                max_distance=max_distance, occlusion=occlusion)
         integrate = rc.integrate_open if occlusion else rc.integrate
         out[r_i] = integrate(weights, frame @ geo[r_i]) / np.pi
     return out
+
+
+def render_cube(tree: ClusterTree, power: np.ndarray, radiance: np.ndarray, x0: np.ndarray,
+                n0: np.ndarray, *, res: int = 8, max_solid_angle: float = 0.03,
+                offset: float = 1e-4, max_distance: float = np.inf,
+                occlusion: bool = False) -> tuple[RasterCube, np.ndarray]:
+    """One receiver's raster cube after the traversal (the kernel's `gather` for one work-item)
+    and its local frame (float64 (3, 3), rows T, B, N). `power`: `tree.node_power` of the
+    radiance; `radiance`: float64 (S, 3) in tree order."""
+    nodes, surfels = tree.nodes, tree.surfels
+    near_omega = 2 * (2.0 / res) ** 2
+    slack = 2.0 * offset if occlusion else 0.0  # AO: contact from behind the plane counts
+    nn = n0 / np.linalg.norm(n0)
+    x = x0 + offset * nn
+    t, b = tangent_frame(nn)
+    frame = np.stack([t, b, nn])
+    rc = RasterCube(res)
+    stack = [0]
+    while stack:
+        ni = stack.pop()
+        nd = nodes[ni]
+        lo, hi = nd["lo"].astype(np.float64), nd["hi"].astype(np.float64)
+        bc, he = 0.5 * (lo + hi), 0.5 * (hi - lo)
+        if nn @ (bc - x) + np.abs(nn) @ he <= -slack:
+            continue
+        q = np.abs(x - bc)
+        gap = np.maximum(q - he, 0.0)
+        if gap @ gap > max_distance**2:
+            continue  # entirely beyond the AO distance
+        straddles = (q + he) @ (q + he) > max_distance**2
+        inside = bool(np.all(x >= lo) and np.all(x <= hi))
+        dv = nd["center"] - x
+        dist2 = dv @ dv
+        if not inside and dist2 > he @ he:
+            dist = np.sqrt(dist2)
+            w = -dv / dist
+            area = float(eval_two_sided(nd["sh_area"], nd["area_vector"], w))
+            if area <= 0:
+                continue
+            omega = area / dist2
+            sphere = np.pi * (he @ he) / dist2
+            if omega < max_solid_angle and sphere < SPHERE_FACTOR * max_solid_angle:
+                if straddles:  # AO: the share of its depth range within the distance
+                    near = float(np.sqrt(gap @ gap))
+                    span = float(np.sqrt((q + he) @ (q + he))) - near
+                    omega *= min(max((max_distance - near) / span, 0.0), 1.0) \
+                        if span > 0 else 1.0
+                u = frame @ (-w)
+                if u[2] > 0:
+                    col = np.maximum(eval_lobe_corrected(power[ni, :, :9], power[ni, :, 9:], w),
+                                     0) / area
+                    v = nd["area_vector"].astype(np.float64)
+                    total = float(nd["sh_area"][0]) / (np.pi * 0.28209479177387814)
+                    vl = float(np.linalg.norm(v))
+                    pn = frame @ v / vl if vl >= FLAT_CLUSTER * total else None
+                    rc.splat_square(u, omega, col, dist, float(np.abs(w) @ he), pn,
+                                    float(np.linalg.norm(he)))
+                continue
+        if nd["first_child"] >= 0:
+            stack.append(int(nd["first_child"]) + 1)
+            stack.append(int(nd["first_child"]))
+            continue
+        for s in range(int(nd["surfel_begin"]), int(nd["surfel_begin"] + nd["surfel_count"])):
+            _draw_surfel(rc, surfels[s], radiance[s], x, frame, nn, near_omega,
+                         max_distance, slack if occlusion else None)
+    return rc, frame
 
 
 def _draw_surfel(rc: RasterCube, s, radiance, x, frame, nn, near_omega,
@@ -333,3 +355,58 @@ def _draw_surfel(rc: RasterCube, s, radiance, x, frame, nn, near_omega,
     elif cl[2] > 0:
         rc.splat_square(cl / d, omega, radiance, d, r * np.sqrt(max(0.0, 1 - cos_emit**2)),
                         frame @ n, r)
+
+
+RAY_OFFSET = 1e-4  # ray origins this far along the normal (in scene units)
+
+
+def cosine_directions(normal: np.ndarray, count: int, rng: np.random.Generator) -> np.ndarray:
+    """float64 (count, 3) cosine-distributed unit directions about the unit `normal`."""
+    t, b = tangent_frame(normal)
+    u1, u2 = rng.random(count), rng.random(count)
+    r, phi = np.sqrt(u1), 2.0 * np.pi * u2
+    return (np.outer(r * np.cos(phi), t) + np.outer(r * np.sin(phi), b)
+            + np.outer(np.sqrt(1.0 - u1), normal))
+
+
+def raytraced_gather(scene: SceneArrays, surfels: Surfels, radiance: np.ndarray,
+                     point: np.ndarray, normal: np.ndarray, count: int = 20000,
+                     seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """What the gather estimates, by brute-force ray tracing instead of the cluster tree:
+    E / pi at `point` (float64 (3,)) with unit `normal`, from `count` cosine-distributed rays
+    against the scene's triangles. A ray that meets a triangle's front takes the radiance
+    (float (S, 3), surfel order) of the nearest surfel of that triangle; a back face gives 0,
+    an emitter's backward twin its emission. Returns (float64 (3,), float64 (count, 6): each
+    ray's direction and radiance)."""
+    rng = np.random.default_rng(seed)
+    d = cosine_directions(normal, count, rng)
+    tv = scene.triangle_vertices.astype(np.float64)
+    tris = np.stack([tv[:, 0], tv[:, 1] - tv[:, 0], tv[:, 2] - tv[:, 0]], axis=1)
+    org = np.broadcast_to(point + RAY_OFFSET * normal, d.shape)
+    index, t, front = nearest_hits(org, d, tris)
+    hit_point = org + d * np.where(index >= 0, t, 0.0)[:, None]
+    value = np.zeros((count, 3))
+    order = np.argsort(surfels.triangle, kind="stable")
+    starts = np.searchsorted(surfels.triangle[order], np.arange(scene.triangle_count + 1))
+    twin = surfels.twin if surfels.twin is not None else np.zeros(surfels.count, bool)
+    hit_tris = np.unique(index[index >= 0])
+    # A small triangle merged into a neighbor's surfel has none of its own: its candidates
+    # are the surfels nearest to its centroid.
+    orphan = hit_tris[starts[hit_tris + 1] == starts[hit_tris]]
+    nearest_to = {}
+    centroid = tv[orphan].mean(axis=1)
+    for s in range(0, len(orphan), 64):
+        d2 = np.sum((centroid[s:s + 64, None] - surfels.position[None]) ** 2, axis=2)
+        near = np.argpartition(d2, min(16, surfels.count - 1), axis=1)[:, :16]
+        nearest_to.update(zip(orphan[s:s + 64].tolist(), near))
+    for k in np.flatnonzero(index >= 0):
+        tri = int(index[k])
+        rows = nearest_to.get(tri)
+        if rows is None:
+            rows = order[starts[tri]:starts[tri + 1]]
+        side = rows[twin[rows] != front[k]]  # front hits: the surfels; back hits: the twins
+        if side.size == 0:
+            continue
+        nearest = side[np.argmin(np.sum((surfels.position[side] - hit_point[k]) ** 2, axis=1))]
+        value[k] = radiance[nearest]
+    return value.mean(axis=0), np.column_stack([d, value])

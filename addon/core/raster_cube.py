@@ -71,6 +71,28 @@ def pixel_directions(res: int) -> np.ndarray:
     return d / np.linalg.norm(d, axis=1, keepdims=True)
 
 
+def pixel_of(res: int, u: np.ndarray) -> np.ndarray:
+    """The raster-cube pixel (kernel order) each local direction u (float (n, 3), z along N)
+    falls into; -1 below the horizon. The inverse of `pixel_directions`: a ray-traced
+    estimate binned with it compares with the cube pixel by pixel."""
+    u = np.asarray(u, np.float64)
+    x, y, z = u[:, 0], u[:, 1], u[:, 2]
+    # The face whose axis component is largest (the top face wins ties at its edges).
+    axis = np.stack([z, x, -x, y, -y], axis=1)
+    face = np.argmax(axis, axis=1)
+    m = axis[np.arange(len(u)), face]
+    a = np.select([face == 0, face <= 2], [x, y], x) / np.where(m > 0, m, 1.0)
+    b = np.select([face == 0], [y], z) / np.where(m > 0, m, 1.0)
+    d = 2.0 / res
+    i = np.clip(np.floor((a + 1.0) / d), 0, res - 1).astype(np.int64)
+    bmin = np.where(face == 0, -1.0, 0.0)
+    rows = np.where(face == 0, res, res // 2)
+    j = np.clip(np.floor((b - bmin) / d), 0, rows - 1).astype(np.int64)
+    pixel = np.where(face == 0, i + res * j,
+                     res * res + (face - 1) * res * (res // 2) + i + res * j)
+    return np.where((z >= 0) & (m > 0), pixel, -1)
+
+
 def pixel_table(res: int) -> np.ndarray:
     """What the kernels read as `pixel_weight`: the cosine-weighted solid angles, the solid
     angles, then the center directions (x, y, z per pixel). float32 (5 * 3 res^2,)."""

@@ -23,8 +23,10 @@ def main(blend: str, out: str) -> None:
     addon.register()
     extraction = extract_scene(bpy.context.scene, bpy.context.evaluated_depsgraph_get())
     extraction.scene.save_npz(out)
+    origin = ",".join(f"{c:.6g}" for c in extraction.origin)
     print(f"wrote {out}: {extraction.scene.triangle_count} triangles, "
-          f"{extraction.scene.lights.count} lights")
+          f"{extraction.scene.lights.count} lights, origin {origin} (subtracted from every "
+          f"position: gather_vs_raytrace.py --origin={origin})")
 
 
 if __name__ == "__main__":

@@ -46,7 +46,9 @@ def export(name: str, out: Path) -> None:
         arrays[f"corner_receiver_{k}"] = s.corner_receiver
     np.savez_compressed(out / f"{name}.job.npz", **arrays, slices=np.array(json.dumps(slices)),
                         settings=np.array(json.dumps(dataclasses.asdict(job.settings))))
-    print(f"{name}: {rec.count} receivers")
+    origin = ",".join(f"{c:.6g}" for c in job.extraction.origin)
+    print(f"{name}: {rec.count} receivers, origin {origin} (gather_vs_raytrace.py "
+          f"--origin={origin})")
 
 
 def main(argv=None) -> int:

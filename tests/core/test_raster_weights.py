@@ -12,7 +12,13 @@ import numpy as np
 import pytest
 
 from addon.core.gather_reference import RasterCube
-from addon.core.raster_cube import pixel_bounds, pixel_solid_angles, pixel_weights
+from addon.core.raster_cube import (
+    pixel_bounds,
+    pixel_directions,
+    pixel_of,
+    pixel_solid_angles,
+    pixel_weights,
+)
 
 RESOLUTIONS = [4, 6, 8, 10, 16]
 
@@ -118,3 +124,20 @@ def test_odd_resolution_raises(res):
     for fn in (pixel_bounds, pixel_weights, pixel_solid_angles):
         with pytest.raises(ValueError, match="res"):
             fn(res)
+
+
+@pytest.mark.parametrize("res", RESOLUTIONS)
+def test_pixel_of_inverts_pixel_directions(res):
+    """`pixel_of` maps each pixel's center direction back to that pixel, and random
+    directions into the pixel whose bounds hold their face coordinates."""
+    assert np.array_equal(pixel_of(res, pixel_directions(res)), np.arange(3 * res * res))
+    rng = np.random.default_rng(res)
+    u = rng.normal(size=(4000, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    pixel = pixel_of(res, u)
+    assert np.array_equal(pixel < 0, u[:, 2] < 0)
+    face, a0, a1, b0, b1 = pixel_bounds(res)
+    for k in np.flatnonzero(pixel >= 0)[:500]:
+        p = pixel[k]
+        m, a, b = RasterCube.face_coords(int(face[p]), u[k])
+        assert m > 0 and a0[p] - 1e-9 <= a <= a1[p] + 1e-9 and b0[p] - 1e-9 <= b <= b1[p] + 1e-9

@@ -1,0 +1,65 @@
+"""The brute-force ray-traced gather (`gather_reference.raytraced_gather`, what
+`tests/bench/gather_vs_raytrace.py` compares the gather with) against a closed form, and the
+kernel's gather against it in a closed box lit only on its ceiling."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from addon.core.cluster_tree import build_cluster_tree
+from addon.core.gather import Gatherer
+from addon.core.gather_reference import raytraced_gather
+from addon.core.settings import BakeSettings
+from addon.core.surfels import make_surfels
+from geometry import inward_box, make_scene
+
+
+def ceiling_view_factor() -> float:
+    """Point at the center of a cube's floor to its ceiling (any size: side = height):
+    four corner rectangles of the differential-area-to-parallel-rectangle form."""
+    a = 0.5  # rectangle side / height
+    s = a / np.sqrt(1 + a * a)
+    return 4 * 2 * s * np.arctan(s) / (2 * np.pi)
+
+
+@pytest.fixture(scope="module")
+def lit_ceiling():
+    """A closed cube [-1, 1]^3 seen from inside; surfel radiance 1 on the ceiling, 0 elsewhere."""
+    scene = make_scene([(inward_box(1.0, 6), (0.5,) * 3, (0, 0, 0))])
+    surfels = make_surfels(scene, BakeSettings(surfel_budget=6000))
+    on_ceiling = (surfels.position[:, 2] > 0.999) & (surfels.normal[:, 2] < -0.999)
+    radiance = np.where(on_ceiling[:, None], 1.0, 0.0).astype(np.float32) * np.ones(3, np.float32)
+    return scene, surfels, radiance
+
+
+def test_raytraced_gather_matches_the_view_factor(lit_ceiling):
+    scene, surfels, radiance = lit_ceiling
+    value, rays = raytraced_gather(scene, surfels, radiance, np.array([0.0, 0.0, -1.0 + 1e-3]),
+                                   np.array([0.0, 0.0, 1.0]), count=40000, seed=3)
+    want = ceiling_view_factor()
+    assert rays.shape == (40000, 6)
+    np.testing.assert_allclose(value, want, rtol=0.03)
+
+
+def test_back_faces_give_nothing(lit_ceiling):
+    """From above the box, looking down at its outside (the backs of the inward faces)."""
+    scene, surfels, radiance = lit_ceiling
+    value, _ = raytraced_gather(scene, surfels, np.ones_like(radiance),
+                                np.array([0.0, 0.0, 3.0]), np.array([0.0, 0.0, -1.0]),
+                                count=2000)
+    assert np.all(value == 0.0)
+
+
+def test_kernel_gather_agrees_with_ray_tracing(runtime, lit_ceiling):
+    """Floor center, a wall's center and a point near a floor corner: the gather within 4% of
+    the ray-traced value (the raster cube's resolution and the clusters are its error)."""
+    scene, surfels, radiance = lit_ceiling
+    points = np.array([[0.0, 0.0, -0.999], [0.999, 0.0, 0.0], [-0.8, -0.8, -0.999]])
+    normals = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    gatherer = Gatherer(runtime, build_cluster_tree(surfels), offset=1e-4)
+    got = gatherer.gather(points.astype(np.float32), normals.astype(np.float32), radiance)
+    for k in range(len(points)):
+        want, _ = raytraced_gather(scene, surfels, radiance, points[k], normals[k],
+                                   count=20000, seed=k)
+        np.testing.assert_allclose(got[k], want, rtol=0.04, err_msg=f"point {points[k]}")
