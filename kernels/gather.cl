@@ -138,8 +138,11 @@ inline int draw_surfel(RASTER_SPACE raster_cube *rc, __global const pbgi_surfel 
     }
     if (cl.z > 0.0f) {
         float3 nl = (float3)(dot(n, T), dot(n, B), dot(n, N));
+        float pd = dot(n, c);
+        float4 plane = pd >= 0.0f ? (float4)(n, pd) : (float4)(-n, -pd);
+        float3 box_he = r * sqrt(fmax((float3)(0.0f), (float3)(1.0f) - n * n));
         splat_square(rc, cl / d, omega, radiance, d,
-                     r * sqrt(fmax(0.0f, 1.0f - cos_emit * cos_emit)), nl, r,
+                     r * sqrt(fmax(0.0f, 1.0f - cos_emit * cos_emit)), nl, r, plane, c, box_he,
                      pixel_solid_angle);
         return 1;
     }
@@ -206,7 +209,7 @@ inline int node_test(const pbgi_node *nd, float3 x, float3 N, float max_solid_an
 inline void node_splat(RASTER_SPACE raster_cube *rc,
                        const float *power, const float *y, float3 w, float area,
                        float omega, float dist, float3 he, float3 T, float3 B, float3 N,
-                       const float *nd_area_vector, float total_area,
+                       const float *nd_area_vector, float total_area, float3 box_c,
                        __constant const float *pixel_solid_angle)
 {
     /* Per channel: 9 SH coefficients of power, then its power vector (records.h). */
@@ -220,9 +223,15 @@ inline void node_splat(RASTER_SPACE raster_cube *rc,
     float vl = length(v);
     float3 pn = vl >= FLAT_CLUSTER * total_area ?
         (float3)(dot(v, T), dot(v, B), dot(v, N)) / vl : (float3)(0.0f);
+    float4 plane = (float4)(0.0f);
+    if (vl >= FLAT_CLUSTER * total_area) {
+        float3 n = v / vl;
+        float pd = -dist * dot(n, w); /* the area center -w dist lies on the plane */
+        plane = pd >= 0.0f ? (float4)(n, pd) : (float4)(-n, -pd);
+    }
     if (u.z > 0.0f)
         splat_square(rc, u, omega, fmax(pc, 0.0f) / area, dist, dot(fabs(w), he), pn,
-                     length(he), pixel_solid_angle);
+                     length(he), plane, box_c, he, pixel_solid_angle);
 }
 
 /* A node accepted as one splat, shared by both traversals (power: the node's terms, copied
@@ -236,8 +245,12 @@ inline void splat_counted(RASTER_SPACE raster_cube *rc, const pbgi_node *nd, con
 #if PBGI_COMPLETENESS
     *completeness += nd->sh_area[0] / (M_PI_F * 0.28209479177387814f);
 #else
+    /* The box center relative to the receiver: the area center is at -w dist. */
+    float3 box_c = 0.5f * (vload3(0, nd->lo) + vload3(0, nd->hi)) - vload3(0, nd->center)
+                   - w * dist;
     node_splat(rc, power, y, w, area, omega, dist, he, T, B, N, nd->area_vector,
-               nd->sh_area[0] * (1.0f / (M_PI_F * 0.28209479177387814f)), pixel_solid_angle);
+               nd->sh_area[0] * (1.0f / (M_PI_F * 0.28209479177387814f)), box_c,
+               pixel_solid_angle);
 #if PBGI_COUNTERS
     counters[1] += 1;
 #endif

@@ -15,8 +15,10 @@
  * to the back layer, a nearer one pushes the front layer back and becomes the new front. A pixel
  * shows the front layer plus as much of the back layer as fits in the coverage the front leaves
  * free (coverages add; they are not multiplied, so pieces of one surface that land in both
- * layers still fill the pixel). addon/core/gather_reference.py is
- * the numpy twin.
+ * layers still fill the pixel). A front layer that fills the pixel, half of it or more by one
+ * plane, hides every fragment whose box lies wholly behind that plane, whatever its depth range:
+ * depth ranges alone let a lit room beyond a wall join the wall's layer. addon/core/
+ * gather_reference.py is the numpy twin.
  */
 #ifndef PBGI_RASTER_H
 #define PBGI_RASTER_H
@@ -39,6 +41,15 @@
 #endif
 #ifndef BACK_TOL
 #define BACK_TOL 0.05f /* relative depth past the back layer's nearest that it hides */
+#endif
+#ifndef PLANE_SAME_COS
+#define PLANE_SAME_COS 0.99f
+#endif
+#ifndef PLANE_FILLS
+#define PLANE_FILLS 0.5f
+#endif
+#ifndef PLANE_TOL
+#define PLANE_TOL 0.02f
 #endif
 #ifndef CLAMP_FRONT
 #define CLAMP_FRONT 0
@@ -77,6 +88,8 @@ typedef struct {
     cube_value back_cov[NPIX];
     cube_value back_rgb[3 * NPIX];
     float back_z[NPIX];     /* nearest depth in the back layer */
+    float front_plane[4 * NPIX]; /* the front layer's largest flat fragment: n (world), d */
+    float front_plane_cov[NPIX]; /* its coverage; 0: no plane */
 } raster_cube;
 
 inline void raster_clear(RASTER_SPACE raster_cube *rc)
@@ -87,6 +100,7 @@ inline void raster_clear(RASTER_SPACE raster_cube *rc)
         CUBE_SET(rc->front_cov, p, 0.0f);
         CUBE_SET(rc->back_cov, p, 0.0f);
         rc->back_z[p] = INFINITY;
+        rc->front_plane_cov[p] = 0.0f;
     }
     for (int p = 0; p < 3 * NPIX; ++p) {
         CUBE_SET(rc->front_rgb, p, 0.0f);
@@ -101,6 +115,7 @@ inline void raster_cover_all(RASTER_SPACE raster_cube *rc)
         CUBE_SET(rc->front_cov, p, 1.0f);
         rc->front_z[p] = 0.0f;
         rc->front_zmax[p] = 0.0f;
+        rc->front_plane_cov[p] = 0.0f;
         CUBE_SET(rc->back_cov, p, 0.0f);
     }
     for (int p = 0; p < 3 * NPIX; ++p) {
@@ -109,12 +124,51 @@ inline void raster_cover_all(RASTER_SPACE raster_cube *rc)
     }
 }
 
+/* The front layer keeps the plane of its largest flat fragment and the coverage of that plane's
+ * pieces (coplanar fragments add to it; a fragment on another plane with more coverage takes
+ * its place). */
+inline void raster_keep_plane(RASTER_SPACE raster_cube *rc, int p, float cov, float4 plane,
+                              bool replace)
+{
+    if (!replace && plane.w > 0.0f && rc->front_plane_cov[p] > 0.0f) {
+        float4 fp = vload4(p, rc->front_plane);
+        if (fp.x * plane.x + fp.y * plane.y + fp.z * plane.z > PLANE_SAME_COS
+                && fabs(fp.w - plane.w) <= PLANE_TOL * fp.w) {
+            rc->front_plane_cov[p] += cov; /* another piece of the same plane */
+            return;
+        }
+    }
+    if (plane.w > 0.0f && (replace || cov > rc->front_plane_cov[p])) {
+        vstore4(plane, p, rc->front_plane);
+        rc->front_plane_cov[p] = cov;
+    } else if (replace) {
+        rc->front_plane_cov[p] = 0.0f;
+    }
+}
+
+/* One fragment: coverage cov of pixel p, radiance col, depth z +- extent; its plane
+ * (plane.xyz: unit normal in world space, plane.w = d > 0: the plane n . (q - x) = d with the
+ * receiver x on its near side; w <= 0: not flat) and its box (center box_c relative to x, half
+ * extents box_he; box_he.x < 0: none, never hidden by a plane). */
 inline void raster_add(RASTER_SPACE raster_cube *rc,
-                       int p, float cov, float3 col, float z, float extent)
+                       int p, float cov, float3 col, float z, float extent, float4 plane,
+                       float3 box_c, float3 box_he)
 {
     if (!(cov > 0.0f))
         return;
     float zlo = z - extent, zhi = z + extent;
+    /* Behind the plane of a front layer that fills the pixel: hidden, however far its depth
+     * range reaches forward (a lit ceiling beyond a wall, seen at an angle, overlapped the
+     * wall's depth range and was added to the wall's layer: light leaked through walls). The
+     * whole fragment's box must lie behind the plane, so surfaces that meet the front's
+     * (a corner, a curved surface's pieces) still add up. */
+    if (CUBE_GET(rc->front_cov, p) >= 1.0f && rc->front_plane_cov[p] >= PLANE_FILLS
+            && box_he.x >= 0.0f) {
+        float4 fp = vload4(p, rc->front_plane);
+        float3 n = (float3)(fp.x, fp.y, fp.z);
+        if (dot(n, box_c) - dot(fabs(n), box_he) > fp.w * (1.0f + PLANE_TOL))
+            return;
+    }
     if (zlo > rc->front_zmax[p] * (1.0f + DEPTH_TOL)) {
         /* Behind a back layer that already fills the pixel: hidden twice over (the bright
          * room beyond a thick wall showed through the gaps of its near face). */
@@ -128,6 +182,7 @@ inline void raster_add(RASTER_SPACE raster_cube *rc,
     } else if (zhi >= rc->front_z[p] * (1.0f - DEPTH_TOL)) {
         rc->front_z[p] = fmin(rc->front_z[p], zlo);
         rc->front_zmax[p] = fmax(rc->front_zmax[p], zhi);
+        raster_keep_plane(rc, p, cov, plane, false);
         CUBE_ADD(rc->front_cov, p, cov);
         CUBE_ADD(rc->front_rgb, 3 * p + 0, cov * col.x);
         CUBE_ADD(rc->front_rgb, 3 * p + 1, cov * col.y);
@@ -140,6 +195,7 @@ inline void raster_add(RASTER_SPACE raster_cube *rc,
         CUBE_ADD(rc->back_rgb, 3 * p + 2, CUBE_GET(rc->front_rgb, 3 * p + 2));
         rc->front_z[p] = zlo;
         rc->front_zmax[p] = zhi;
+        raster_keep_plane(rc, p, cov, plane, true);
         CUBE_SET(rc->front_cov, p, cov);
         CUBE_SET(rc->front_rgb, 3 * p + 0, cov * col.x);
         CUBE_SET(rc->front_rgb, 3 * p + 1, cov * col.y);
@@ -258,8 +314,8 @@ inline float splat_depth(float3 dir, float3 u, float z, float3 pn, float reach)
 }
 
 inline void splat_square(RASTER_SPACE raster_cube *rc, float3 u, float omega, float3 col, float z,
-                         float extent, float3 pn, float reach,
-                         __constant const float *pixel_solid_angle)
+                         float extent, float3 pn, float reach, float4 plane, float3 box_c,
+                         float3 box_he, __constant const float *pixel_solid_angle)
 {
     const bool planar = pn.x != 0.0f || pn.y != 0.0f || pn.z != 0.0f;
     float fa[5], fb[5], fh[5], share = 0.0f;
@@ -302,7 +358,8 @@ inline void splat_square(RASTER_SPACE raster_cube *rc, float3 u, float omega, fl
                     zp = splat_depth(normalize(face_direction(face, -1.0f + (ii + 0.5f) * PIX_D,
                                                               bmin + (jj + 0.5f) * PIX_D)),
                                      u, z, pn, reach);
-                raster_add(rc, p, oa * ob * scale / pixel_solid_angle[p], col, zp, extent);
+                raster_add(rc, p, oa * ob * scale / pixel_solid_angle[p], col, zp, extent,
+                           plane, box_c, box_he);
             }
         }
     }
@@ -387,7 +444,7 @@ inline void splat_exact(RASTER_SPACE raster_cube *rc,
                 }
                 if (hits)
                     raster_add(rc, face_pixel(face, ii, jj), hits * weight, col, zsum / hits,
-                               0.0f);
+                               0.0f, (float4)(0.0f), (float3)(0.0f), (float3)(-1.0f));
             }
         }
     }

@@ -29,6 +29,9 @@ FLAT_CLUSTER = 0.99
 SLIVER_REACH = 64.0
 CONTACT_COS = 0.5
 CONTACT_REACH = 1.5
+PLANE_SAME_COS = 0.99
+PLANE_FILLS = 0.5
+PLANE_TOL = 0.02
 
 
 def _overlap(lo0: float, hi0: float, lo1: float, hi1: float) -> float:
@@ -56,16 +59,40 @@ class RasterCube:
         self.back_cov = np.zeros(self.npix)
         self.back_rgb = np.zeros((self.npix, 3))
         self.back_z = np.full(self.npix, np.inf)
+        self.front_plane = np.zeros((self.npix, 4))
+        self.front_plane_cov = np.zeros(self.npix)
         self.solid_angle = pixel_solid_angles(res)
 
     def pixel(self, face: int, i: int, j: int) -> int:
         r = self.res
         return i + r * j if face == 0 else r * r + (face - 1) * r * (r // 2) + i + r * j
 
-    def add(self, p: int, cov: float, col: np.ndarray, z: float, extent: float) -> None:
+    def keep_plane(self, p: int, cov: float, plane, replace: bool) -> None:
+        """raster.h raster_keep_plane: the front layer's largest flat fragment's plane, with
+        the coverage of its coplanar pieces."""
+        if not replace and plane is not None and self.front_plane_cov[p] > 0:
+            fp = self.front_plane[p]
+            if fp[:3] @ plane[:3] > PLANE_SAME_COS and abs(fp[3] - plane[3]) <= PLANE_TOL * fp[3]:
+                self.front_plane_cov[p] += cov
+                return
+        if plane is not None and (replace or cov > self.front_plane_cov[p]):
+            self.front_plane[p] = plane
+            self.front_plane_cov[p] = cov
+        elif replace:
+            self.front_plane_cov[p] = 0.0
+
+    def add(self, p: int, cov: float, col: np.ndarray, z: float, extent: float,
+            plane: np.ndarray | None = None, box: tuple | None = None) -> None:
+        """One fragment (raster.h raster_add); `plane`: (n world, d > 0) or None, `box`:
+        (center relative to the receiver, half extents) or None."""
         if not cov > 0:
             return
         zlo, zhi = z - extent, z + extent
+        if (box is not None and self.front_cov[p] >= 1.0
+                and self.front_plane_cov[p] >= PLANE_FILLS):
+            n, d = self.front_plane[p, :3], self.front_plane[p, 3]
+            if n @ box[0] - np.abs(n) @ box[1] > d * (1 + PLANE_TOL):
+                return  # wholly behind the plane of a front layer that fills the pixel
         if zlo > self.front_zmax[p] * (1 + DEPTH_TOL):
             if self.back_cov[p] >= 1.0 and zlo > self.back_z[p] * (1 + BACK_TOL):
                 return  # behind a back layer that fills the pixel
@@ -75,6 +102,7 @@ class RasterCube:
         elif zhi >= self.front_z[p] * (1 - DEPTH_TOL):
             self.front_z[p] = min(self.front_z[p], zlo)
             self.front_zmax[p] = max(self.front_zmax[p], zhi)
+            self.keep_plane(p, cov, plane, False)
             self.front_cov[p] += cov
             self.front_rgb[p] += cov * col
         else:
@@ -82,6 +110,7 @@ class RasterCube:
             self.back_cov[p] += self.front_cov[p]
             self.back_rgb[p] += self.front_rgb[p]
             self.front_z[p], self.front_zmax[p] = zlo, zhi
+            self.keep_plane(p, cov, plane, True)
             self.front_cov[p] = cov
             self.front_rgb[p] = cov * col
 
@@ -129,7 +158,8 @@ class RasterCube:
     def face_direction(face: int, a: float, b: float) -> np.ndarray:
         return np.array([(a, b, 1.0), (1.0, a, b), (-1.0, a, b), (a, 1.0, b), (a, -1.0, b)][face])
 
-    def splat_square(self, u, omega, col, z, extent, pn=None, reach=0.0) -> None:
+    def splat_square(self, u, omega, col, z, extent, pn=None, reach=0.0, plane=None,
+                     box=None) -> None:
         """A square of solid angle omega toward u; with a plane normal `pn` (local frame),
         each pixel's depth is on that plane, within `reach` of z (raster.h splat_depth)."""
         d = self.d
@@ -161,7 +191,8 @@ class RasterCube:
                     if pn is not None:
                         w = self.face_direction(face, -1 + (ii + 0.5) * d, bmin + (jj + 0.5) * d)
                         zp = _splat_depth(w / np.linalg.norm(w), u, z, pn, reach)
-                    self.add(p, oa * ob * scale / self.solid_angle[p], col, zp, extent)
+                    self.add(p, oa * ob * scale / self.solid_angle[p], col, zp, extent,
+                             plane, box)
 
     def splat_exact(self, is_triangle: bool, p, v1, v2, r, col) -> None:
         """A near triangle piece (corner p, edges v1, v2) or disk (center p, normal v1,
@@ -302,8 +333,9 @@ def render_cube(tree: ClusterTree, power: np.ndarray, radiance: np.ndarray, x0: 
                     total = float(nd["sh_area"][0]) / (np.pi * 0.28209479177387814)
                     vl = float(np.linalg.norm(v))
                     pn = frame @ v / vl if vl >= FLAT_CLUSTER * total else None
+                    plane = _oriented_plane(v / vl, -w * dist) if pn is not None else None
                     rc.splat_square(u, omega, col, dist, float(np.abs(w) @ he), pn,
-                                    float(np.linalg.norm(he)))
+                                    float(np.linalg.norm(he)), plane, (bc - x, he))
                 continue
         if nd["first_child"] >= 0:
             stack.append(int(nd["first_child"]) + 1)
@@ -354,7 +386,17 @@ def _draw_surfel(rc: RasterCube, s, radiance, x, frame, nn, near_omega,
             rc.splat_exact(False, cl, nl, nl, r, radiance)
     elif cl[2] > 0:
         rc.splat_square(cl / d, omega, radiance, d, r * np.sqrt(max(0.0, 1 - cos_emit**2)),
-                        frame @ n, r)
+                        frame @ n, r, _oriented_plane(n, c),
+                        (c, r * np.sqrt(np.maximum(0.0, 1.0 - n * n))))
+
+
+def _oriented_plane(n: np.ndarray, point: np.ndarray) -> np.ndarray | None:
+    """The plane through `point` (relative to the receiver) with normal n, as (n, d) with
+    d > 0 (the receiver on its near side); None through the receiver (gather.cl)."""
+    d = float(n @ point)
+    if d == 0.0:
+        return None
+    return np.append(n, d) if d > 0 else np.append(-n, -d)
 
 
 RAY_OFFSET = 1e-4  # ray origins this far along the normal (in scene units)

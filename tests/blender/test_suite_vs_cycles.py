@@ -27,16 +27,19 @@ refdata = suite_eval.refdata  # tests/reference, put on sys.path by suite_eval
 GOAL = 0.05  # relative RMSE every suite scene should reach at default settings (issue 10)
 # Guards: measured relative RMSE (corner domain) at the commit that set them, plus a margin.
 GUARD = {
-    "hard_indirect_b1": 0.065,      # 5.73% at the commit that set these
+    "hard_indirect_b1": 0.065,      # 5.71% at the commit that set these (5.73% before planes)
     "hard_direct": 0.025,           # 1.91%
-    "hard_combined_b8": 0.055,      # 4.91%
+    "hard_combined_b8": 0.057,      # 5.15% (4.91%)
     "interior_direct": 0.015,       # 0.97%
-    "interior_indirect_b1": 0.08,   # 6.62% (9.23% before slivers and the back layer's depth)
-    "interior_indirect_b8": 0.14,   # 12.70% (15.91%)
-    "interior_combined_b8": 0.07,   # 6.00% (6.81%)
-    "enclosed_indirect_b8": 0.042,  # 3.65%
+    "interior_indirect_b1": 0.07,   # 6.03% (6.62% before the front layer's plane hid the
+                                    # lit room beyond the wall; 9.23% before slivers)
+    "interior_indirect_b8": 0.13,   # 12.05% (12.70%; 15.91%)
+    "interior_combined_b8": 0.065,  # 5.70% (6.00%; 6.81%)
+    "enclosed_indirect_b8": 0.045,  # 4.07% (3.71%: pixels over-counted through merged
+                                    # layers, now hidden, had offset a thin slab's double
+                                    # coverage; docs/design.md section 9)
 }
-DARK_ROOM_GUARD = 0.04  # 3.0% measured; the goal is 1%
+DARK_ROOM_GUARD = 0.015  # 0.74% measured (3.0% before the front layer's plane); goal 1%
 ROWS: list[str] = []
 
 
