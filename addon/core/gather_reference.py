@@ -2,7 +2,11 @@
 
 Same traversal order, same splatting, same compositing, one receiver at a time in Python:
 tests compare it with the kernel on small random scenes. Constants mirror the kernel's
-defaults (DEPTH_TOL, NEAR_RADII, NEAR_OMEGA, SUBS).
+defaults (DEPTH_TOL, BACK_TOL, PLANE_*, NEAR_RADII, NEAR_OMEGA, SUBS).
+
+`raytraced_gather` is a second, independent answer to what the gather estimates: the same
+surfel radiance seen by brute-force ray tracing against the triangles
+(`tests/bench/gather_vs_raytrace.py` compares the two at chosen points).
 """
 
 from __future__ import annotations
