@@ -138,8 +138,7 @@ inline int draw_surfel(RASTER_SPACE raster_cube *rc, __global const pbgi_surfel 
     }
     if (cl.z > 0.0f) {
         float3 nl = (float3)(dot(n, T), dot(n, B), dot(n, N));
-        float pd = dot(n, c);
-        float4 plane = pd >= 0.0f ? (float4)(n, pd) : (float4)(-n, -pd);
+        float4 plane = oriented_plane(n, dot(n, c));
         float3 box_he = r * sqrt(fmax((float3)(0.0f), (float3)(1.0f) - n * n));
         splat_square(rc, cl / d, omega, radiance, d,
                      r * sqrt(fmax(0.0f, 1.0f - cos_emit * cos_emit)), nl, r, plane, c, box_he,
@@ -221,13 +220,12 @@ inline void node_splat(RASTER_SPACE raster_cube *rc,
     /* A flat cluster (its area vector as long as its area) is drawn on its plane. */
     float3 v = vload3(0, nd_area_vector);
     float vl = length(v);
-    float3 pn = vl >= FLAT_CLUSTER * total_area ?
-        (float3)(dot(v, T), dot(v, B), dot(v, N)) / vl : (float3)(0.0f);
+    float3 pn = (float3)(0.0f);
     float4 plane = (float4)(0.0f);
     if (vl >= FLAT_CLUSTER * total_area) {
         float3 n = v / vl;
-        float pd = -dist * dot(n, w); /* the area center -w dist lies on the plane */
-        plane = pd >= 0.0f ? (float4)(n, pd) : (float4)(-n, -pd);
+        pn = (float3)(dot(n, T), dot(n, B), dot(n, N));
+        plane = oriented_plane(n, -dist * dot(n, w)); /* the area center -w dist is on it */
     }
     if (u.z > 0.0f)
         splat_square(rc, u, omega, fmax(pc, 0.0f) / area, dist, dot(fabs(w), he), pn,

@@ -124,6 +124,14 @@ inline void raster_cover_all(RASTER_SPACE raster_cube *rc)
     }
 }
 
+/* The plane with unit normal n (world) through a point whose offset from the receiver has
+ * component d along n, as raster_add takes it: flipped so that its w is >= 0 (w = 0: through
+ * the receiver, which raster_add treats as no plane). */
+inline float4 oriented_plane(float3 n, float d)
+{
+    return d >= 0.0f ? (float4)(n, d) : (float4)(-n, -d);
+}
+
 /* The front layer keeps the plane of its largest flat fragment and the coverage of that plane's
  * pieces (coplanar fragments add to it; a fragment on another plane with more coverage takes
  * its place). */

@@ -41,7 +41,7 @@ from .errors import DeviceError, PbgiError, raise_if_cancelled
 from .gather import Gatherer
 from .scene import Receivers, SceneArrays
 from .settings import BakeSettings
-from .surfels import make_surfels, target_surfel_area, with_back_emission
+from .surfels import Surfels, make_surfels, target_surfel_area, with_back_emission
 
 ProgressFn = Callable[[str, float], None]
 CancelFn = Callable[[], bool]
@@ -194,6 +194,19 @@ def _surfels_and_gatherer(rt: Runtime, scene: SceneArrays, settings: BakeSetting
     return surfels, tree, gatherer, radius0
 
 
+def direct_at_surfels(rt: Runtime, scene: SceneArrays, surfels: Surfels,
+                      straddling: StraddlingSurfels,
+                      settings: BakeSettings, bvh: TriangleBVH,
+                      cancel: CancelFn | None = None) -> np.ndarray:
+    """Lamps and world at every surfel, float32 (S, 3): at its center, a straddling surfel at
+    its open points (step 2 of the module docstring, before emission)."""
+    return straddling.direct(
+        direct_light(rt, scene, surfels.position, surfels.normal, settings, bvh=bvh,
+                     cancel=cancel),
+        lambda p, n: direct_light(rt, scene, p, n, settings, bvh=bvh, cancel=cancel),
+        surfels.normal)
+
+
 def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: BakeSettings,
              stages: _Stages, progress: ProgressFn | None, cancel: CancelFn | None,
              bounce_gathers: int) -> BakeResult:
@@ -225,11 +238,7 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
     radiance_sum = np.zeros_like(emission)
     if settings.use_indirect:
         stages.start("direct at surfels")
-        direct_s = straddling.direct(
-            direct_light(rt, scene, surfels.position, surfels.normal, settings, bvh=bvh,
-                         cancel=cancel),
-            lambda p, n: direct_light(rt, scene, p, n, settings, bvh=bvh, cancel=cancel),
-            surfels.normal)
+        direct_s = direct_at_surfels(rt, scene, surfels, straddling, settings, bvh, cancel)
         stages.finish()
         if has_emission or bounce_gathers:
             # Light that bounces is smooth: gather once per flat leaf, not at every surfel.

@@ -83,6 +83,23 @@ def _concentric_disk(u: np.ndarray) -> np.ndarray:
     return np.stack([r * np.cos(phi), r * np.sin(phi)], axis=-1)
 
 
+def triangle_edges(scene: SceneArrays) -> np.ndarray:
+    """The scene's triangles as float64 (T, 3, 3): v0, e1 = v1 - v0, e2 = v2 - v0 (what the
+    brute-force ray casts here take)."""
+    tv = scene.triangle_vertices.astype(np.float64)
+    return np.stack([tv[:, 0], tv[:, 1] - tv[:, 0], tv[:, 2] - tv[:, 0]], axis=1)
+
+
+def cosine_hemisphere(normal: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Cosine-distributed unit directions about unit normals (N, 3) from points u (N, K, 2) of
+    the unit square (concentric disk, lifted): float64 (N, K, 3)."""
+    d = _concentric_disk(u)
+    z = np.sqrt(np.maximum(1.0 - np.sum(d * d, axis=-1), 0.0))
+    t, b = tangent_frame(normal)
+    return _unit(t[:, None] * d[..., :1] + b[:, None] * d[..., 1:]
+                 + normal[:, None] * z[..., None])
+
+
 def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.linalg.norm(v, axis=-1, keepdims=True)
 
@@ -173,14 +190,10 @@ def back_face_fraction_reference(scene: SceneArrays, position, normal,
     p, n = check_points(position, normal)
     p, n = p.astype(np.float64), _unit(n.astype(np.float64))
     count = p.shape[0]
-    tv = scene.triangle_vertices.astype(np.float64)
-    tris = np.stack([tv[:, 0], tv[:, 1] - tv[:, 0], tv[:, 2] - tv[:, 0]], axis=1)
+    tris = triangle_edges(scene)
     org = ray_origins(p, n, float(np.float32(shadow_epsilon(scene, p.astype(np.float32)))))
     rot = _sample_rotation(_point_seed(p.astype(np.float32)), -1)
-    d = _concentric_disk(_samples2(samples, rot))
-    z = np.sqrt(np.maximum(1.0 - np.sum(d * d, axis=-1), 0.0))
-    t, b = tangent_frame(n)
-    w = _unit(t[:, None] * d[..., :1] + b[:, None] * d[..., 1:] + n[:, None] * z[..., None])
+    w = cosine_hemisphere(n, _samples2(samples, rot))
     facing = _first_facing(np.repeat(org, samples, axis=0), w.reshape(-1, 3), tris,
                            two_sided_triangles(scene))
     back = facing.reshape(count, samples) < 0
@@ -319,8 +332,7 @@ def direct_light_reference(scene: SceneArrays, position, normal, settings: BakeS
     if count == 0:
         return out.astype(np.float32)
     # v0, e1, e2 rounded to float32 as TriangleBVH stores them, so both test the same triangles.
-    tv = scene.triangle_vertices.astype(np.float64)
-    tris = np.stack([tv[:, 0], tv[:, 1] - tv[:, 0], tv[:, 2] - tv[:, 0]], axis=1)
+    tris = triangle_edges(scene)
     tris = tris.astype(np.float32).astype(np.float64)
     lights = scene.lights
     sphere = ~soft_falloff_of(lights, soft_falloff)

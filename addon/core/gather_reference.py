@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from .cluster_tree import ClusterTree
-from .direct_reference import nearest_hits
+from .direct_reference import cosine_hemisphere, nearest_hits, triangle_edges
 from .frame import tangent_frame
 from .gather import GEO_SAME_COS
 from .raster_cube import pixel_directions, pixel_solid_angles, pixel_weights
@@ -36,6 +36,7 @@ CONTACT_REACH = 1.5
 PLANE_SAME_COS = 0.99
 PLANE_FILLS = 0.5
 PLANE_TOL = 0.02
+RAY_OFFSET = 1e-4  # raytraced_gather: ray origins this far along the normal
 
 
 def _overlap(lo0: float, hi0: float, lo1: float, hi1: float) -> float:
@@ -403,18 +404,6 @@ def _oriented_plane(n: np.ndarray, point: np.ndarray) -> np.ndarray | None:
     return np.append(n, d) if d > 0 else np.append(-n, -d)
 
 
-RAY_OFFSET = 1e-4  # ray origins this far along the normal (in scene units)
-
-
-def cosine_directions(normal: np.ndarray, count: int, rng: np.random.Generator) -> np.ndarray:
-    """float64 (count, 3) cosine-distributed unit directions about the unit `normal`."""
-    t, b = tangent_frame(normal)
-    u1, u2 = rng.random(count), rng.random(count)
-    r, phi = np.sqrt(u1), 2.0 * np.pi * u2
-    return (np.outer(r * np.cos(phi), t) + np.outer(r * np.sin(phi), b)
-            + np.outer(np.sqrt(1.0 - u1), normal))
-
-
 def raytraced_gather(scene: SceneArrays, surfels: Surfels, radiance: np.ndarray,
                      point: np.ndarray, normal: np.ndarray, count: int = 20000,
                      seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -425,9 +414,9 @@ def raytraced_gather(scene: SceneArrays, surfels: Surfels, radiance: np.ndarray,
     an emitter's backward twin its emission. Returns (float64 (3,), float64 (count, 6): each
     ray's direction and radiance)."""
     rng = np.random.default_rng(seed)
-    d = cosine_directions(normal, count, rng)
-    tv = scene.triangle_vertices.astype(np.float64)
-    tris = np.stack([tv[:, 0], tv[:, 1] - tv[:, 0], tv[:, 2] - tv[:, 0]], axis=1)
+    normal = np.asarray(normal, np.float64)
+    d = cosine_hemisphere(normal[None], rng.random((1, count, 2)))[0]
+    tris = triangle_edges(scene)
     org = np.broadcast_to(point + RAY_OFFSET * normal, d.shape)
     index, t, front = nearest_hits(org, d, tris)
     hit_point = org + d * np.where(index >= 0, t, 0.0)[:, None]
@@ -440,7 +429,7 @@ def raytraced_gather(scene: SceneArrays, surfels: Surfels, radiance: np.ndarray,
     # are the surfels nearest to its centroid.
     orphan = hit_tris[starts[hit_tris + 1] == starts[hit_tris]]
     nearest_to = {}
-    centroid = tv[orphan].mean(axis=1)
+    centroid = tris[orphan, 0] + (tris[orphan, 1] + tris[orphan, 2]) / 3.0
     for s in range(0, len(orphan), 64):
         d2 = np.sum((centroid[s:s + 64, None] - surfels.position[None]) ** 2, axis=2)
         near = np.argpartition(d2, min(16, surfels.count - 1), axis=1)[:, :16]

@@ -34,10 +34,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
+from addon.core.bake import direct_at_surfels  # noqa: E402
 from addon.core.bvh import TriangleBVH  # noqa: E402
 from addon.core.cl_runtime import get_runtime  # noqa: E402
 from addon.core.cluster_tree import build_cluster_tree  # noqa: E402
-from addon.core.direct import direct_light  # noqa: E402
 from addon.core.enclosure import StraddlingSurfels  # noqa: E402
 from addon.core.gather import Gatherer  # noqa: E402
 from addon.core.gather_reference import raytraced_gather, render_cube  # noqa: E402
@@ -52,9 +52,7 @@ def first_bounce_radiance(rt, scene: SceneArrays, surfels, settings: BakeSetting
     albedo x direct light (closed-shell openness applied), plus emission. float32 (S, 3)."""
     bvh = TriangleBVH.build(scene)
     straddling = StraddlingSurfels.find(rt, scene, surfels, bvh)
-    direct = straddling.direct(
-        direct_light(rt, scene, surfels.position, surfels.normal, settings, bvh=bvh),
-        lambda p, n: direct_light(rt, scene, p, n, settings, bvh=bvh), surfels.normal)
+    direct = direct_at_surfels(rt, scene, surfels, straddling, settings, bvh)
     return ((surfels.albedo * direct + surfels.emission) * straddling.open[:, None]
             ).astype(np.float32)
 
