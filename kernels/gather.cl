@@ -58,6 +58,10 @@
 #define CONTACT_REACH 1.5f /* ... and the receiver is within this many of its radii */
 #endif
 
+#ifndef BACK_FACING_SHARE
+#define BACK_FACING_SHARE 0.02f /* a cluster faces away below this share of its area */
+#endif
+
 #ifndef SPHERE_FACTOR
 #define SPHERE_FACTOR 4.0f
 #endif
@@ -103,7 +107,8 @@ inline int draw_surfel(RASTER_SPACE raster_cube *rc, __global const pbgi_surfel 
         return 0;
     float d = sqrt(d2);
     float cos_emit = -dot(n, c) / d;
-    if (cos_emit < 0.0f) { /* back-facing: sends nothing this way, but hides what is behind */
+    const bool facing = cos_emit >= 0.0f;
+    if (!facing) { /* back-facing: sends nothing this way, but hides what is behind */
         if (s->flags & PBGI_SURFEL_TWO_SIDED)
             return 0; /* its backward twin draws this side */
         cos_emit = -cos_emit;
@@ -129,10 +134,10 @@ inline int draw_surfel(RASTER_SPACE raster_cube *rc, __global const pbgi_surfel 
             float3 a = vload3(0, s->v0) - x, e1 = vload3(0, s->e1), e2 = vload3(0, s->e2);
             splat_exact(rc, true, (float3)(dot(a, T), dot(a, B), dot(a, N)),
                         (float3)(dot(e1, T), dot(e1, B), dot(e1, N)),
-                        (float3)(dot(e2, T), dot(e2, B), dot(e2, N)), 0.0f, radiance);
+                        (float3)(dot(e2, T), dot(e2, B), dot(e2, N)), 0.0f, radiance, facing);
         } else {
             float3 nl = (float3)(dot(n, T), dot(n, B), dot(n, N));
-            splat_exact(rc, false, cl, nl, nl, r, radiance);
+            splat_exact(rc, false, cl, nl, nl, r, radiance, facing);
         }
         return 2;
     }
@@ -142,7 +147,7 @@ inline int draw_surfel(RASTER_SPACE raster_cube *rc, __global const pbgi_surfel 
         float3 box_he = r * sqrt(fmax((float3)(0.0f), (float3)(1.0f) - n * n));
         splat_square(rc, cl / d, omega, radiance, d,
                      r * sqrt(fmax(0.0f, 1.0f - cos_emit * cos_emit)), nl, r, plane, c, box_he,
-                     pixel_solid_angle);
+                     facing, pixel_solid_angle);
         return 1;
     }
     return 0;
@@ -209,7 +214,7 @@ inline void node_splat(RASTER_SPACE raster_cube *rc,
                        const float *power, const float *y, float3 w, float area,
                        float omega, float dist, float3 he, float3 T, float3 B, float3 N,
                        const float *nd_area_vector, float total_area, float3 box_c,
-                       __constant const float *pixel_solid_angle)
+                       bool facing, __constant const float *pixel_solid_angle)
 {
     /* Per channel: 9 SH coefficients of power, then its power vector (records.h). */
     const float *r = power, *g = power + PBGI_POWER_TERMS, *b = power + 2 * PBGI_POWER_TERMS;
@@ -229,7 +234,7 @@ inline void node_splat(RASTER_SPACE raster_cube *rc,
     }
     if (u.z > 0.0f)
         splat_square(rc, u, omega, fmax(pc, 0.0f) / area, dist, dot(fabs(w), he), pn,
-                     length(he), plane, box_c, he, pixel_solid_angle);
+                     length(he), plane, box_c, he, facing, pixel_solid_angle);
 }
 
 /* A node accepted as one splat, shared by both traversals (power: the node's terms, copied
@@ -246,8 +251,12 @@ inline void splat_counted(RASTER_SPACE raster_cube *rc, const pbgi_node *nd, con
     /* The box center relative to the receiver: the area center is at -w dist. */
     float3 box_c = 0.5f * (vload3(0, nd->lo) + vload3(0, nd->hi)) - vload3(0, nd->center)
                    - w * dist;
+    /* Back-facing (raster.h): its one-sided area toward the receiver is a sliver of the
+     * two-sided one. */
+    const bool facing = sh_eval_lobe(y, nd->sh_area, vload3(0, nd->area_vector), w)
+                        > BACK_FACING_SHARE * area;
     node_splat(rc, power, y, w, area, omega, dist, he, T, B, N, nd->area_vector,
-               nd->sh_area[0] * (1.0f / (M_PI_F * 0.28209479177387814f)), box_c,
+               nd->sh_area[0] * (1.0f / (M_PI_F * 0.28209479177387814f)), box_c, facing,
                pixel_solid_angle);
 #if PBGI_COUNTERS
     counters[1] += 1;

@@ -17,8 +17,13 @@
  * free (coverages add; they are not multiplied, so pieces of one surface that land in both
  * layers still fill the pixel). A front layer that fills the pixel, half of it or more by one
  * plane, hides every fragment whose box lies wholly behind that plane, whatever its depth range:
- * depth ranges alone let a lit room beyond a wall join the wall's layer. addon/core/
- * gather_reference.py is the numpy twin.
+ * depth ranges alone let a lit room beyond a wall join the wall's layer. A fragment that faces
+ * away from the receiver (black: the far side of a slab, a box's back) and does not lie in
+ * front of a front layer holding a fragment that faces the receiver is hidden: a closed
+ * surface's back faces lie behind its front faces, and added to the front layer's coverage
+ * they hid what the pixel shows past the surface's edge (a ceiling's hot spot seen past a
+ * table's edge read 0.8x of Cycles). Back faces with no facing surface in front of them (a
+ * receiver inside another box, at a contact) still cover. addon/core/gather_reference.py is the numpy twin.
  */
 #ifndef PBGI_RASTER_H
 #define PBGI_RASTER_H
@@ -90,6 +95,7 @@ typedef struct {
     float back_z[NPIX];     /* nearest depth in the back layer */
     float front_plane[4 * NPIX]; /* the front layer's largest flat fragment: n (world), d */
     float front_plane_cov[NPIX]; /* its coverage; 0: no plane */
+    float front_facing[NPIX];    /* 1: the front layer holds a fragment facing the receiver */
 } raster_cube;
 
 inline void raster_clear(RASTER_SPACE raster_cube *rc)
@@ -101,6 +107,7 @@ inline void raster_clear(RASTER_SPACE raster_cube *rc)
         CUBE_SET(rc->back_cov, p, 0.0f);
         rc->back_z[p] = INFINITY;
         rc->front_plane_cov[p] = 0.0f;
+        rc->front_facing[p] = 0.0f;
     }
     for (int p = 0; p < 3 * NPIX; ++p) {
         CUBE_SET(rc->front_rgb, p, 0.0f);
@@ -116,6 +123,7 @@ inline void raster_cover_all(RASTER_SPACE raster_cube *rc)
         rc->front_z[p] = 0.0f;
         rc->front_zmax[p] = 0.0f;
         rc->front_plane_cov[p] = 0.0f;
+        rc->front_facing[p] = 0.0f;
         CUBE_SET(rc->back_cov, p, 0.0f);
     }
     for (int p = 0; p < 3 * NPIX; ++p) {
@@ -157,10 +165,11 @@ inline void raster_keep_plane(RASTER_SPACE raster_cube *rc, int p, float cov, fl
 /* One fragment: coverage cov of pixel p, radiance col, depth z +- extent; its plane
  * (plane.xyz: unit normal in world space, plane.w = d > 0: the plane n . (q - x) = d with the
  * receiver x on its near side; w <= 0: not flat) and its box (center box_c relative to x, half
- * extents box_he; box_he.x < 0: none, never hidden by a plane). */
+ * extents box_he; box_he.x < 0: none, never hidden by a plane); facing: it faces the
+ * receiver (false: a back face, drawn black). */
 inline void raster_add(RASTER_SPACE raster_cube *rc,
                        int p, float cov, float3 col, float z, float extent, float4 plane,
-                       float3 box_c, float3 box_he)
+                       float3 box_c, float3 box_he, bool facing)
 {
     if (!(cov > 0.0f))
         return;
@@ -177,6 +186,11 @@ inline void raster_add(RASTER_SPACE raster_cube *rc,
         if (dot(n, box_c) - dot(fabs(n), box_he) > fp.w * (1.0f + PLANE_TOL))
             return;
     }
+    /* A back face not in front of a front layer that holds a surface facing the receiver:
+     * that surface hides it (the far side of a slab, the top of a table seen from below). */
+    const bool overlaps = zhi >= rc->front_z[p] * (1.0f - DEPTH_TOL);
+    if (overlaps && !facing && rc->front_facing[p] > 0.0f)
+        return;
     if (zlo > rc->front_zmax[p] * (1.0f + DEPTH_TOL)) {
         /* Behind a back layer that already fills the pixel: hidden twice over (the bright
          * room beyond a thick wall showed through the gaps of its near face). */
@@ -187,7 +201,9 @@ inline void raster_add(RASTER_SPACE raster_cube *rc,
         CUBE_ADD(rc->back_rgb, 3 * p + 0, cov * col.x);
         CUBE_ADD(rc->back_rgb, 3 * p + 1, cov * col.y);
         CUBE_ADD(rc->back_rgb, 3 * p + 2, cov * col.z);
-    } else if (zhi >= rc->front_z[p] * (1.0f - DEPTH_TOL)) {
+    } else if (overlaps) {
+        if (facing)
+            rc->front_facing[p] = 1.0f;
         rc->front_z[p] = fmin(rc->front_z[p], zlo);
         rc->front_zmax[p] = fmax(rc->front_zmax[p], zhi);
         raster_keep_plane(rc, p, cov, plane, false);
@@ -203,6 +219,7 @@ inline void raster_add(RASTER_SPACE raster_cube *rc,
         CUBE_ADD(rc->back_rgb, 3 * p + 2, CUBE_GET(rc->front_rgb, 3 * p + 2));
         rc->front_z[p] = zlo;
         rc->front_zmax[p] = zhi;
+        rc->front_facing[p] = facing ? 1.0f : 0.0f;
         raster_keep_plane(rc, p, cov, plane, true);
         CUBE_SET(rc->front_cov, p, cov);
         CUBE_SET(rc->front_rgb, 3 * p + 0, cov * col.x);
@@ -323,7 +340,7 @@ inline float splat_depth(float3 dir, float3 u, float z, float3 pn, float reach)
 
 inline void splat_square(RASTER_SPACE raster_cube *rc, float3 u, float omega, float3 col, float z,
                          float extent, float3 pn, float reach, float4 plane, float3 box_c,
-                         float3 box_he, __constant const float *pixel_solid_angle)
+                         float3 box_he, bool facing, __constant const float *pixel_solid_angle)
 {
     const bool planar = pn.x != 0.0f || pn.y != 0.0f || pn.z != 0.0f;
     float fa[5], fb[5], fh[5], share = 0.0f;
@@ -367,7 +384,7 @@ inline void splat_square(RASTER_SPACE raster_cube *rc, float3 u, float omega, fl
                                                               bmin + (jj + 0.5f) * PIX_D)),
                                      u, z, pn, reach);
                 raster_add(rc, p, oa * ob * scale / pixel_solid_angle[p], col, zp, extent,
-                           plane, box_c, box_he);
+                           plane, box_c, box_he, facing);
             }
         }
     }
@@ -413,7 +430,7 @@ inline float exact_hit(bool is_triangle, float3 ws, float3 p, float3 v1, float3 
  *   angle, evenly covered surface). */
 inline void splat_exact(RASTER_SPACE raster_cube *rc,
                         bool is_triangle, float3 p, float3 v1, float3 v2,
-                        float r, float3 col)
+                        float r, float3 col, bool facing)
 {
     float3 c = p;
     float reach = r * DISK_SPREAD, weight = 1.0f / (SUBS * SUBS * DISK_SPREAD * DISK_SPREAD);
@@ -452,7 +469,7 @@ inline void splat_exact(RASTER_SPACE raster_cube *rc,
                 }
                 if (hits)
                     raster_add(rc, face_pixel(face, ii, jj), hits * weight, col, zsum / hits,
-                               0.0f, (float4)(0.0f), (float3)(0.0f), (float3)(-1.0f));
+                               0.0f, (float4)(0.0f), (float3)(0.0f), (float3)(-1.0f), facing);
             }
         }
     }

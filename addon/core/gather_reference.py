@@ -36,6 +36,7 @@ CONTACT_REACH = 1.5
 PLANE_SAME_COS = 0.99
 PLANE_FILLS = 0.5
 PLANE_TOL = 0.02
+BACK_FACING_SHARE = 0.02  # a cluster faces away below this share of its two-sided area
 RAY_OFFSET = 1e-4  # raytraced_gather: ray origins this far along the normal
 
 
@@ -66,6 +67,7 @@ class RasterCube:
         self.back_z = np.full(self.npix, np.inf)
         self.front_plane = np.zeros((self.npix, 4))
         self.front_plane_cov = np.zeros(self.npix)
+        self.front_facing = np.zeros(self.npix, bool)  # the front holds a facing fragment
         self.solid_angle = pixel_solid_angles(res)
 
     def pixel(self, face: int, i: int, j: int) -> int:
@@ -87,9 +89,11 @@ class RasterCube:
             self.front_plane_cov[p] = 0.0
 
     def add(self, p: int, cov: float, col: np.ndarray, z: float, extent: float,
-            plane: np.ndarray | None = None, box: tuple | None = None) -> None:
+            plane: np.ndarray | None = None, box: tuple | None = None,
+            facing: bool = True) -> None:
         """One fragment (raster.h raster_add); `plane`: (n world, d > 0) or None, `box`:
-        (center relative to the receiver, half extents) or None."""
+        (center relative to the receiver, half extents) or None; `facing`: False for a back
+        face (black), hidden unless it lies in front of a front layer holding a facing fragment."""
         if not cov > 0:
             return
         zlo, zhi = z - extent, z + extent
@@ -98,13 +102,17 @@ class RasterCube:
             n, d = self.front_plane[p, :3], self.front_plane[p, 3]
             if n @ box[0] - np.abs(n) @ box[1] > d * (1 + PLANE_TOL):
                 return  # wholly behind the plane of a front layer that fills the pixel
+        overlaps = zhi >= self.front_z[p] * (1 - DEPTH_TOL)
+        if overlaps and not facing and self.front_facing[p]:
+            return  # a back face not in front of a surface facing the receiver: hidden
         if zlo > self.front_zmax[p] * (1 + DEPTH_TOL):
             if self.back_cov[p] >= 1.0 and zlo > self.back_z[p] * (1 + BACK_TOL):
                 return  # behind a back layer that fills the pixel
             self.back_z[p] = min(self.back_z[p], zlo)
             self.back_cov[p] += cov
             self.back_rgb[p] += cov * col
-        elif zhi >= self.front_z[p] * (1 - DEPTH_TOL):
+        elif overlaps:
+            self.front_facing[p] |= facing
             self.front_z[p] = min(self.front_z[p], zlo)
             self.front_zmax[p] = max(self.front_zmax[p], zhi)
             self.keep_plane(p, cov, plane, False)
@@ -115,6 +123,7 @@ class RasterCube:
             self.back_cov[p] += self.front_cov[p]
             self.back_rgb[p] += self.front_rgb[p]
             self.front_z[p], self.front_zmax[p] = zlo, zhi
+            self.front_facing[p] = facing
             self.keep_plane(p, cov, plane, True)
             self.front_cov[p] = cov
             self.front_rgb[p] = cov * col
@@ -140,6 +149,7 @@ class RasterCube:
         self.front_cov[:] = 1.0
         self.front_z[:] = 0.0
         self.front_zmax[:] = 0.0
+        self.front_facing[:] = False
 
     def integrate_open(self, weights: np.ndarray, geometric: np.ndarray | None = None
                        ) -> np.ndarray:
@@ -164,7 +174,7 @@ class RasterCube:
         return np.array([(a, b, 1.0), (1.0, a, b), (-1.0, a, b), (a, 1.0, b), (a, -1.0, b)][face])
 
     def splat_square(self, u, omega, col, z, extent, pn=None, reach=0.0, plane=None,
-                     box=None) -> None:
+                     box=None, facing: bool = True) -> None:
         """A square of solid angle omega toward u; with a plane normal `pn` (local frame),
         each pixel's depth is on that plane, within `reach` of z (raster.h splat_depth)."""
         d = self.d
@@ -197,9 +207,9 @@ class RasterCube:
                         w = self.face_direction(face, -1 + (ii + 0.5) * d, bmin + (jj + 0.5) * d)
                         zp = _splat_depth(w / np.linalg.norm(w), u, z, pn, reach)
                     self.add(p, oa * ob * scale / self.solid_angle[p], col, zp, extent,
-                             plane, box)
+                             plane, box, facing)
 
-    def splat_exact(self, is_triangle: bool, p, v1, v2, r, col) -> None:
+    def splat_exact(self, is_triangle: bool, p, v1, v2, r, col, facing: bool = True) -> None:
         """A near triangle piece (corner p, edges v1, v2) or disk (center p, normal v1,
         radius r) drawn with SUBS x SUBS rays per pixel (kernels/raster.h splat_exact)."""
         d = self.d
@@ -234,7 +244,8 @@ class RasterCube:
                                 hits += 1
                                 zsum += t
                     if hits:
-                        self.add(self.pixel(face, ii, jj), hits * weight, col, zsum / hits, 0.0)
+                        self.add(self.pixel(face, ii, jj), hits * weight, col, zsum / hits, 0.0,
+                                 facing=facing)
 
 
 def _exact_hit(is_triangle: bool, w: np.ndarray, a: np.ndarray, e1: np.ndarray,
@@ -339,8 +350,10 @@ def render_cube(tree: ClusterTree, power: np.ndarray, radiance: np.ndarray, x0: 
                     vl = float(np.linalg.norm(v))
                     pn = frame @ v / vl if vl >= FLAT_CLUSTER * total else None
                     plane = _oriented_plane(v / vl, -w * dist) if pn is not None else None
+                    facing = float(eval_lobe_corrected(nd["sh_area"], nd["area_vector"], w)) \
+                        > BACK_FACING_SHARE * area
                     rc.splat_square(u, omega, col, dist, float(np.abs(w) @ he), pn,
-                                    float(np.linalg.norm(he)), plane, (bc - x, he))
+                                    float(np.linalg.norm(he)), plane, (bc - x, he), facing)
                 continue
         if nd["first_child"] >= 0:
             stack.append(int(nd["first_child"]) + 1)
@@ -367,7 +380,8 @@ def _draw_surfel(rc: RasterCube, s, radiance, x, frame, nn, near_omega,
         return
     d = np.sqrt(d2)
     cos_emit = -(n @ c) / d
-    if cos_emit < 0:  # back-facing: black, but it hides what is behind it
+    facing = cos_emit >= 0
+    if not facing:  # back-facing: black, but it hides what is behind it
         if int(s["flags"]) & SURFEL_TWO_SIDED:
             return  # its backward twin draws this side
         cos_emit, radiance = -cos_emit, np.zeros(3)
@@ -385,14 +399,14 @@ def _draw_surfel(rc: RasterCube, s, radiance, x, frame, nn, near_omega,
     if near:
         if int(s["flags"]) & SURFEL_TRIANGLE:
             rc.splat_exact(True, frame @ (s["v0"] - x), frame @ s["e1"].astype(np.float64),
-                           frame @ s["e2"].astype(np.float64), 0.0, radiance)
+                           frame @ s["e2"].astype(np.float64), 0.0, radiance, facing)
         else:
             nl = frame @ n
-            rc.splat_exact(False, cl, nl, nl, r, radiance)
+            rc.splat_exact(False, cl, nl, nl, r, radiance, facing)
     elif cl[2] > 0:
         rc.splat_square(cl / d, omega, radiance, d, r * np.sqrt(max(0.0, 1 - cos_emit**2)),
                         frame @ n, r, _oriented_plane(n, c),
-                        (c, r * np.sqrt(np.maximum(0.0, 1.0 - n * n))))
+                        (c, r * np.sqrt(np.maximum(0.0, 1.0 - n * n))), facing)
 
 
 def _oriented_plane(n: np.ndarray, point: np.ndarray) -> np.ndarray | None:

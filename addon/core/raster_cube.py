@@ -106,11 +106,12 @@ def pixel_solid_angles(res: int) -> np.ndarray:
     return _rect(_solid_angle_integral, a0, a1, b0, b1)
 
 
-CUBE_DEPTHS_PER_PIXEL = 8
+CUBE_DEPTHS_PER_PIXEL = 9
 CUBE_VALUES_PER_PIXEL = 8
-"""Per pixel of kernels/raster.h's raster_cube: 8 floats (the front range, the back layer's
-nearest depth, the front layer's plane and that plane's coverage) and 8 values (front and back
-coverage and RGB), floats or, with `cube_half`, half floats."""
+"""Per pixel of kernels/raster.h's raster_cube: 9 floats (the front range, the back layer's
+nearest depth, the front layer's plane, that plane's coverage and whether the front faces the
+receiver) and 8 values (front and back coverage and RGB), floats or, with `cube_half`, half
+floats."""
 
 
 def raster_cube_bytes(res: int, half: bool = False) -> int:

@@ -27,19 +27,21 @@ refdata = suite_eval.refdata  # tests/reference, put on sys.path by suite_eval
 GOAL = 0.05  # relative RMSE every suite scene should reach at default settings (issue 10)
 # Guards: measured relative RMSE (corner domain) at the commit that set them, plus a margin.
 GUARD = {
-    "hard_indirect_b1": 0.065,      # 5.71% at the commit that set these (5.73% before planes)
+    "hard_indirect_b1": 0.06,       # 5.24% at the commit that set these (5.71% before a
+                                    # facing surface hid the back faces behind it)
     "hard_direct": 0.025,           # 1.91%
-    "hard_combined_b8": 0.057,      # 5.15% (4.91%)
+    "hard_combined_b8": 0.05,       # 4.33% (5.15%)
     "interior_direct": 0.015,       # 0.97%
-    "interior_indirect_b1": 0.07,   # 6.03% (6.62% before the front layer's plane hid the
-                                    # lit room beyond the wall; 9.23% before slivers)
-    "interior_indirect_b8": 0.13,   # 12.05% (12.70%; 15.91%)
-    "interior_combined_b8": 0.065,  # 5.70% (6.00%; 6.81%)
-    "enclosed_indirect_b8": 0.045,  # 4.07% (3.71%: pixels over-counted through merged
+    "interior_indirect_b1": 0.06,   # 5.40% (6.03%; 6.62% before the front layer's plane hid
+                                    # the lit room beyond the wall; 9.23% before slivers)
+    "interior_indirect_b8": 0.115,  # 10.29% (12.05%; 12.70%; 15.91%)
+    "interior_combined_b8": 0.056,  # 4.94% (5.70%; 6.00%; 6.81%)
+    "enclosed_indirect_b8": 0.04,   # 3.45% (4.07%; 3.71%: pixels over-counted through merged
                                     # layers, now hidden, had offset a thin slab's double
                                     # coverage; docs/design.md section 9)
 }
-DARK_ROOM_GUARD = 0.015  # 0.74% measured (3.0% before the front layer's plane); goal 1%
+DARK_ROOM_GUARD = 0.015  # 0.99% measured (0.74% while the far faces of a wall hid what lies
+#                          beyond it; 3.0% before the front layer's plane); goal 1%
 ROWS: list[str] = []
 
 
@@ -81,7 +83,7 @@ def _room_with_box(lamp_inside: bool):
     return walls
 
 
-HIGH_GUARD = 0.045  # hard_indirect_b1 with the High preset: 3.75% measured
+HIGH_GUARD = 0.04  # hard_indirect_b1 with the High preset: 3.49% measured (3.75% before)
 
 
 def test_high_preset_is_closer(pbgi_registered):
@@ -141,7 +143,7 @@ def test_dark_room_behind_a_wall_stays_dark():
         lit.append(values[obj.name][inside & (p[:, 0] > 0.051)])
     ratio = float(np.concatenate(dark).mean() / np.concatenate(lit).mean())
     ROWS.append(f"dark room behind a 10 cm wall: {ratio:.2%} of the lit room "
-                f"(Cycles 0; guard {DARK_ROOM_GUARD:.0%})")
+                f"(Cycles 0; guard {DARK_ROOM_GUARD:.1%})")
     assert ratio <= DARK_ROOM_GUARD
 
 
@@ -165,8 +167,9 @@ def test_stray_object_far_away_changes_nothing():
     assert math.isfinite(change) and change <= 0.01
 
 
-TEXTURE_GUARD = 0.05  # 3.93% measured
-AO_TEXTURE_GUARD = {"hard_ao_texture": 0.04, "cornell_ao_texture": 0.04}
+TEXTURE_GUARD = 0.035  # 2.82% measured (3.93% before a facing surface hid back faces)
+AO_TEXTURE_GUARD = {"hard_ao_texture": 0.035, "cornell_ao_texture": 0.04}  # 2.73%, 3.21%
+# measured (3.43%, 3.41% before a facing surface hid back faces)
 
 
 def _texture_error(ref_name: str, tmp_path, settings: dict) -> tuple[float, float, list[str]]:
@@ -217,7 +220,8 @@ def test_ao_into_textures_matches_cycles(tmp_path, name):
     assert rel <= AO_TEXTURE_GUARD[name]
 
 
-AO_GUARD = {"interior_ao": 0.025, "cornell_ao": 0.035}  # 1.70% and 2.83% when set
+AO_GUARD = {"interior_ao": 0.025, "cornell_ao": 0.03}  # 1.87%, 2.27% (1.70%, 2.83% before
+# a facing surface hid back faces)
 AO_GOAL = 0.03
 
 

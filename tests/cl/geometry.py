@@ -50,6 +50,12 @@ def inward_box(half: float = 1.0, n: int = 8) -> np.ndarray:
     return np.concatenate(faces)
 
 
+def outward_box(lo, hi, n: int = 8) -> np.ndarray:
+    """Closed box [lo, hi] (a slab, a table top) with normals pointing outside."""
+    lo, hi = np.asarray(lo, np.float64), np.asarray(hi, np.float64)
+    return (inward_box(1.0, n)[:, ::-1] + 1.0) * 0.5 * (hi - lo) + lo
+
+
 def flat_normals(tv: np.ndarray) -> np.ndarray:
     n = np.cross(tv[:, 1] - tv[:, 0], tv[:, 2] - tv[:, 0])
     n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-30)

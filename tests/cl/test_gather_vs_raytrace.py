@@ -1,6 +1,7 @@
 """The brute-force ray-traced gather (`gather_reference.raytraced_gather`, what
 `tests/bench/gather_vs_raytrace.py` compares the gather with) against a closed form, and the
-kernel's gather against it in a closed box lit only on its ceiling."""
+kernel's gather against it: in a closed box lit only on its ceiling, and under a lit ceiling
+seen past the edge of a thick slab."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ from addon.core.gather import Gatherer
 from addon.core.gather_reference import raytraced_gather
 from addon.core.settings import BakeSettings
 from addon.core.surfels import make_surfels
-from geometry import inward_box, make_scene
+from geometry import inward_box, make_scene, outward_box, quad
 
 
 def ceiling_view_factor() -> float:
@@ -63,3 +64,26 @@ def test_kernel_gather_agrees_with_ray_tracing(runtime, lit_ceiling):
         want, _ = raytraced_gather(scene, surfels, radiance, points[k], normals[k],
                                    count=20000, seed=k)
         np.testing.assert_allclose(got[k], want, rtol=0.04, err_msg=f"point {points[k]}")
+
+
+def test_lit_ceiling_past_the_edge_of_a_thick_slab(runtime):
+    """A lit ceiling (z = 2) seen from the floor past the edge of a closed 10 cm slab (x < 0,
+    z in [0.9, 1]): the pixels along the edge show the slab's dark bottom and the ceiling
+    beyond. The slab's top faces away from the receivers; were it to add its coverage to the
+    bottom's layer, the ceiling's share of those pixels would be lost (measured: 0.958x and
+    0.948x of the ray-traced value; 0.991x and 1.017x with raster.h's rule that a surface
+    facing the receiver hides the back faces behind it)."""
+    ceiling = quad((0.0, 0.0, 2.0), (0.0, 3.0, 0.0), (3.0, 0.0, 0.0), 12)  # normal -z
+    slab = outward_box((-2.0, -2.0, 0.9), (0.0, 2.0, 1.0), 8)
+    scene = make_scene([(ceiling, (0.5,) * 3, (0, 0, 0)), (slab, (0.5,) * 3, (0, 0, 0))])
+    surfels = make_surfels(scene, BakeSettings(surfel_budget=8000))
+    on_ceiling = (surfels.position[:, 2] > 1.999) & (surfels.normal[:, 2] < -0.999)
+    radiance = np.where(on_ceiling[:, None], 1.0, 0.0).astype(np.float32) * np.ones(3, np.float32)
+    points = np.array([[0.3, 0.0, 0.0], [0.6, 0.0, 0.0]])
+    normals = np.tile([0.0, 0.0, 1.0], (len(points), 1))
+    gatherer = Gatherer(runtime, build_cluster_tree(surfels), offset=1e-4)
+    got = gatherer.gather(points.astype(np.float32), normals.astype(np.float32), radiance)
+    for k in range(len(points)):
+        want, _ = raytraced_gather(scene, surfels, radiance, points[k], normals[k],
+                                   count=20000, seed=10 + k)
+        np.testing.assert_allclose(got[k], want, rtol=0.035, err_msg=f"point {points[k]}")
