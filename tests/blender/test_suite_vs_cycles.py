@@ -58,13 +58,20 @@ def test_guards_cover_the_suite():
     assert set(suite.SUITE) <= set(refdata.available())
 
 
-@pytest.mark.parametrize("name", list(suite.SUITE))
+# interior_combined_b8 (50 s) is left to full runs: interior_indirect_b8 covers the interior's
+# bounces, interior_direct its direct light and hard_combined_b8 the passes combined with color.
+SLOW_REFERENCES = {"interior_combined_b8"}
+
+
+@pytest.mark.parametrize("name", [
+    pytest.param(name, marks=pytest.mark.slow) if name in SLOW_REFERENCES else name
+    for name in suite.SUITE])
 def test_suite_reference(name):
     """Relative RMSE over all corners within the guard; the per-object table (with the worst
     corners and where they are) is printed when it fails."""
     corner, point, floor, seconds = suite_eval.evaluate(name)
     ROWS.append(f"{name:24s} corner {corner.rel_rmse:7.2%}  point {point.rel_rmse:7.2%}  "
-                f"guard {GUARD[name]:.0%}  goal {GOAL:.0%}  noise floor {floor:.2%}  "
+                f"guard {GUARD[name]:.1%}  goal {GOAL:.0%}  noise floor {floor:.2%}  "
                 f"{seconds:.1f} s")
     assert corner.rel_rmse <= GUARD[name], f"{name}:\n{corner.table()}"
     assert point.rel_rmse <= GUARD[name], f"{name} (POINT domain):\n{point.table()}"
