@@ -31,39 +31,37 @@
 #include "sh.h"
 #include "raster.h"
 
+/* The rule constants below come from addon/core/gather_rules.py, their one home (the numpy
+ * twin uses the same): every build passes them as -D options. */
+#ifndef NEAR_RADII
+#error "NEAR_RADII: built without addon/core/gather_rules.py kernel_defines()"
+#endif
+#ifndef SLIVER_REACH
+#error "SLIVER_REACH: built without addon/core/gather_rules.py kernel_defines()"
+#endif
+#ifndef FLAT_CLUSTER
+#error "FLAT_CLUSTER: built without addon/core/gather_rules.py kernel_defines()"
+#endif
+#ifndef BACK_FACING_SHARE
+#error "BACK_FACING_SHARE: built without addon/core/gather_rules.py kernel_defines()"
+#endif
+#ifndef SPHERE_FACTOR
+#error "SPHERE_FACTOR: built without addon/core/gather_rules.py kernel_defines()"
+#endif
+#ifndef CONTACT_COS
+#error "CONTACT_COS: built without addon/core/gather_rules.py kernel_defines()"
+#endif
+#ifndef CONTACT_REACH
+#error "CONTACT_REACH: built without addon/core/gather_rules.py kernel_defines()"
+#endif
 #ifndef STACK_SIZE
 #define STACK_SIZE 64
-#endif
-#ifndef NEAR_RADII
-#define NEAR_RADII 4.0f
 #endif
 #ifndef NEAR_OMEGA
 #define NEAR_OMEGA (2.0f * PIX_D * PIX_D)
 #endif
-
-#ifndef FLAT_CLUSTER
-#define FLAT_CLUSTER 0.99f /* |area vector| / area from which a cluster is drawn on its plane */
-#endif
-
-#ifndef SLIVER_REACH
-#define SLIVER_REACH 64.0f /* slivers longer than this many radii are squares past there */
-#endif
 #ifndef PBGI_CONTACT
 #define PBGI_CONTACT PBGI_OCCLUSION /* the contact rule below (for light too it measured worse) */
-#endif
-#ifndef CONTACT_COS
-#define CONTACT_COS 0.5f /* AO contact: the other surface faces the receiver this squarely */
-#endif
-#ifndef CONTACT_REACH
-#define CONTACT_REACH 1.5f /* ... and the receiver is within this many of its radii */
-#endif
-
-#ifndef BACK_FACING_SHARE
-#define BACK_FACING_SHARE 0.02f /* a cluster faces away below this share of its area */
-#endif
-
-#ifndef SPHERE_FACTOR
-#define SPHERE_FACTOR 4.0f
 #endif
 
 #ifndef PBGI_COMPLETENESS

@@ -41,30 +41,34 @@
 #define HALF_RES (RES / 2)
 #define NPIX (3 * RES * RES)
 #define PIX_D (2.0f / RES)
+/* The rule constants below come from addon/core/gather_rules.py, their one home (the numpy
+ * twin uses the same): every build passes them as -D options. */
 #ifndef DEPTH_TOL
-#define DEPTH_TOL 0.02f
+#error "DEPTH_TOL: built without addon/core/gather_rules.py kernel_defines()"
 #endif
 #ifndef BACK_TOL
-#define BACK_TOL 0.05f /* relative depth past the back layer's nearest that it hides */
+#error "BACK_TOL: built without addon/core/gather_rules.py kernel_defines()"
 #endif
 #ifndef PLANE_SAME_COS
-#define PLANE_SAME_COS 0.99f
-#endif
-#ifndef PLANE_FILLS
-#define PLANE_FILLS 0.5f
+#error "PLANE_SAME_COS: built without addon/core/gather_rules.py kernel_defines()"
 #endif
 #ifndef PLANE_TOL
-#define PLANE_TOL 0.02f
+#error "PLANE_TOL: built without addon/core/gather_rules.py kernel_defines()"
+#endif
+#ifndef PLANE_FILLS
+#error "PLANE_FILLS: built without addon/core/gather_rules.py kernel_defines()"
+#endif
+#ifndef GEO_SAME_COS
+#error "GEO_SAME_COS: built without addon/core/gather_rules.py kernel_defines()"
+#endif
+#ifndef SUBS
+#error "SUBS: built without addon/core/gather_rules.py kernel_defines()"
+#endif
+#ifndef DISK_SPREAD
+#error "DISK_SPREAD: built without addon/core/gather_rules.py kernel_defines()"
 #endif
 #ifndef CLAMP_FRONT
 #define CLAMP_FRONT 0
-#endif
-#define SUBS 2 /* subsamples per pixel edge for exactly drawn disks */
-#ifndef GEO_SAME_COS
-#define GEO_SAME_COS 0.99999f /* geometric normal this close to the shading one: no mask */
-#endif
-#ifndef DISK_SPREAD
-#define DISK_SPREAD 1.25f
 #endif
 
 /* CUBE_HALF: coverages and colors stored as half floats (depths stay float): a cube of 7

@@ -28,6 +28,7 @@ from .cl_runtime import Runtime, cl
 from .cluster_tree import ClusterTree
 from .errors import DeviceError, raise_if_cancelled
 from .gather_constant import ConstantChunks
+from .gather_rules import kernel_defines
 from .raster_cube import pixel_table
 from .records import COUNTER_NAMES, POWER_FLOATS, receiver_normals
 from .records import GATHER_ERROR_PENDING_OVERFLOW as ERROR_PENDING_OVERFLOW
@@ -35,7 +36,6 @@ from .records import GATHER_ERROR_STACK_OVERFLOW as ERROR_STACK_OVERFLOW
 from .reorder import METHODS, receiver_order
 from .settings import TRAVERSALS
 
-GEO_SAME_COS = 0.99999  # raster.h: a geometric normal this close to the shading one: no mask
 BATCH_CAP = 1 << 18  # receivers per launch at most: cancel and progress stay responsive
 TOO_BIG_FIX = ("Lower the surfel budget (Quality > Surfel Budget, BakeSettings.surfel_budget) "
                "or use a device with more memory.")
@@ -107,8 +107,7 @@ class Gatherer(ConstantChunks):
         extra = int(pending_size) if traversal == "chunked_local" else 0
         self.stack_size = int(stack_size or max(16, 2 * tree.depth + 4) + extra)
         defines = {"RES": self.res, "STACK_SIZE": self.stack_size,
-                   "GEO_SAME_COS": f"{GEO_SAME_COS}f",
-                   "PBGI_COUNTERS": int(self.counters)}
+                   "PBGI_COUNTERS": int(self.counters), **kernel_defines()}
         if completeness_test:  # kernel test mode: sum of reached areas instead of light
             defines["PBGI_COMPLETENESS"] = 1
         if occlusion:  # the AO bake: the uncovered fraction of the hemisphere, not light

@@ -1,8 +1,9 @@
 """Slow, obvious numpy twin of `kernels/gather.cl` and `kernels/raster.h`.
 
 Same traversal order, same splatting, same compositing, one receiver at a time in Python:
-tests compare it with the kernel on small random scenes. Constants mirror the kernel's
-defaults (DEPTH_TOL, BACK_TOL, PLANE_*, NEAR_RADII, NEAR_OMEGA, SUBS).
+tests compare it with the kernel on small random scenes. The rule constants (DEPTH_TOL,
+BACK_TOL, PLANE_*, NEAR_RADII, SUBS, ...) are the kernel's own: both take them from
+`gather_rules.py`.
 
 `raytraced_gather` is a second, independent answer to what the gather estimates: the same
 surfel radiance seen by brute-force ray tracing against the triangles
@@ -16,27 +17,29 @@ import numpy as np
 from .cluster_tree import ClusterTree
 from .direct_reference import cosine_hemisphere, nearest_hits, triangle_edges
 from .frame import tangent_frame
-from .gather import GEO_SAME_COS
+from .gather_rules import (
+    BACK_FACING_SHARE,
+    BACK_TOL,
+    CONTACT_COS,
+    CONTACT_REACH,
+    DEPTH_TOL,
+    DISK_SPREAD,
+    FLAT_CLUSTER,
+    GEO_SAME_COS,
+    NEAR_RADII,
+    PLANE_FILLS,
+    PLANE_SAME_COS,
+    PLANE_TOL,
+    SLIVER_REACH,
+    SPHERE_FACTOR,
+    SUBS,
+)
 from .raster_cube import pixel_directions, pixel_solid_angles, pixel_weights
 from .records import SURFEL_TRIANGLE, SURFEL_TWO_SIDED
 from .scene import SceneArrays
 from .sh import eval_lobe_corrected, eval_two_sided
 from .surfels import Surfels
 
-DEPTH_TOL = 0.02
-BACK_TOL = 0.05
-NEAR_RADII = 4.0
-SUBS = 2
-SPHERE_FACTOR = 4.0
-DISK_SPREAD = 1.25
-FLAT_CLUSTER = 0.99
-SLIVER_REACH = 64.0
-CONTACT_COS = 0.5
-CONTACT_REACH = 1.5
-PLANE_SAME_COS = 0.99
-PLANE_FILLS = 0.5
-PLANE_TOL = 0.02
-BACK_FACING_SHARE = 0.02  # a cluster faces away below this share of its two-sided area
 RAY_OFFSET = 1e-4  # raytraced_gather: ray origins this far along the normal
 
 

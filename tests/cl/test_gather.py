@@ -54,12 +54,14 @@ def test_raster_cube_size_matches_python(runtime, res, half):
     """sizeof(raster_cube) is what the constant traversal allocates per receiver."""
     import pyopencl as cl
 
+    from addon.core.gather_rules import kernel_defines
     from addon.core.raster_cube import raster_cube_bytes
 
     src = ('#include "raster.h"\n'
            "__kernel void cube_size(__global int *out) { out[0] = sizeof(raster_cube); }")
     prg = cl.Program(runtime.context, expand_includes(src)).build(
-        options=list(runtime.build_options({"RES": res, "CUBE_HALF": int(half)})))
+        options=list(runtime.build_options({"RES": res, "CUBE_HALF": int(half),
+                                            **kernel_defines()})))
     out = np.zeros(1, np.int32)
     buf = cl.Buffer(runtime.context, cl.mem_flags.WRITE_ONLY, out.nbytes)
     cl.Kernel(prg, "cube_size")(runtime.queue, (1,), None, buf)

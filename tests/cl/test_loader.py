@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import shutil
 
+import pytest
+
 import addon.core.cl_runtime as cl_runtime
 from addon.core.cl_runtime import Runtime, expand_includes
+from addon.core.gather_rules import RULES, kernel_defines
 
 
 def test_kernels_build_from_a_folder_with_spaces(tmp_path, monkeypatch, runtime):
@@ -13,8 +16,9 @@ def test_kernels_build_from_a_folder_with_spaces(tmp_path, monkeypatch, runtime)
     shutil.copytree(cl_runtime.KERNEL_DIR, folder)
     monkeypatch.setattr(cl_runtime, "KERNEL_DIR", folder)
     rt = Runtime(runtime.info.id)
-    kernel = rt.kernel("gather.cl", "gather", {"RES": 8, "STACK_SIZE": 32})
-    assert kernel is rt.kernel("gather.cl", "gather", {"STACK_SIZE": 32, "RES": 8})
+    rules = kernel_defines()
+    kernel = rt.kernel("gather.cl", "gather", {"RES": 8, "STACK_SIZE": 32, **rules})
+    assert kernel is rt.kernel("gather.cl", "gather", {"STACK_SIZE": 32, "RES": 8, **rules})
     assert all("-I" not in opt for opt in rt.build_options({"RES": 8}))
 
 
@@ -22,3 +26,13 @@ def test_headers_are_inlined_once():
     text = expand_includes('#include "records.h"\n#include "raster.h"\n#include "records.h"\n')
     assert "typedef struct" in text and "#include" not in text
     assert text.count("} pbgi_node;") == 1
+
+
+def test_gather_rules_have_one_home(runtime):
+    """gather.cl defines none of the rule constants itself: without `kernel_defines` it does
+    not build, and the error names the missing one (they live in gather_rules.py only)."""
+    text = expand_includes((cl_runtime.KERNEL_DIR / "gather.cl").read_text())
+    for name in RULES:
+        assert f"#define {name} " not in text, name
+    with pytest.raises(Exception, match="DEPTH_TOL"):
+        runtime.kernel("gather.cl", "gather", {"RES": 8, "STACK_SIZE": 32})

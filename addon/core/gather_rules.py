@@ -1,0 +1,43 @@
+"""The gather's rule constants: the one home of the numbers kernels/raster.h and
+kernels/gather.cl test nodes and fragments against. They reach C as -D options
+(`kernel_defines`, which every build of gather.cl takes; the kernels define no defaults and
+refuse to build without them) and the numpy twin (gather_reference.py) imports them, so the
+kernel and its twin cannot drift apart. docs/design.md section 4 says what each rule does.
+"""
+
+from __future__ import annotations
+
+# Raster cube compositing (raster.h raster_add).
+DEPTH_TOL = 0.02        # relative depth within which a fragment joins the front layer
+BACK_TOL = 0.05         # relative depth past a full back layer's nearest that it hides
+PLANE_SAME_COS = 0.99   # two flat fragments this parallel ...
+PLANE_TOL = 0.02        # ... and this close (relative distance) lie on one plane
+PLANE_FILLS = 0.5       # a front plane covering this much of a full pixel hides what is behind
+GEO_SAME_COS = 0.99999  # a geometric normal this close to the shading one: no mask
+
+# Drawing (raster.h splat_exact, gather.cl draw_surfel / node_test / node_splat).
+SUBS = 2                # subsamples per pixel edge of exactly drawn primitives
+DISK_SPREAD = 1.25      # exactly drawn disks are this much wider, at 1 / DISK_SPREAD^2 coverage
+NEAR_RADII = 4.0        # surfels closer than this many radii are drawn exactly
+SLIVER_REACH = 64.0     # slivers longer than this many radii are squares past there
+FLAT_CLUSTER = 0.99     # |area vector| / area from which a cluster is drawn on its plane
+BACK_FACING_SHARE = 0.02  # a cluster faces away below this share of its two-sided area
+SPHERE_FACTOR = 4.0     # a splatted node's bounding sphere: at most this many max_solid_angle
+CONTACT_COS = 0.5       # AO contact: the other surface faces the receiver this squarely ...
+CONTACT_REACH = 1.5     # ... and the receiver is within this many of its radii
+
+RULES: dict[str, float | int] = {
+    "DEPTH_TOL": DEPTH_TOL, "BACK_TOL": BACK_TOL, "PLANE_SAME_COS": PLANE_SAME_COS,
+    "PLANE_TOL": PLANE_TOL, "PLANE_FILLS": PLANE_FILLS, "GEO_SAME_COS": GEO_SAME_COS,
+    "SUBS": SUBS, "DISK_SPREAD": DISK_SPREAD, "NEAR_RADII": NEAR_RADII,
+    "SLIVER_REACH": SLIVER_REACH, "FLAT_CLUSTER": FLAT_CLUSTER,
+    "BACK_FACING_SHARE": BACK_FACING_SHARE, "SPHERE_FACTOR": SPHERE_FACTOR,
+    "CONTACT_COS": CONTACT_COS, "CONTACT_REACH": CONTACT_REACH,
+}
+"""Name in C -> value, for `kernel_defines`."""
+
+
+def kernel_defines() -> dict[str, str]:
+    """The -D options of every gather.cl build: floats as single-precision literals."""
+    return {name: f"{value!r}f" if isinstance(value, float) else str(value)
+            for name, value in RULES.items()}
