@@ -31,22 +31,16 @@
 #error "direct.cl needs -DPBGI_LIGHT_* from addon/core/scene.py"
 #endif
 
-#ifndef AREA_NGON
-#define AREA_NGON 32
-#endif
-
-#ifndef SPOT_RINGS
-#define SPOT_RINGS 16
-#endif
-#ifndef SPOT_SECTORS
-#define SPOT_SECTORS 16
+/* The integration constants (AREA_NGON, SPOT_RINGS, SPOT_SECTORS, AREA_SMALL: lights smaller
+ * than this fraction of their distance use the point form of the irradiance, the polygon
+ * formula losing float32 precision there) and PBGI_RAY_FAR come from addon/core/direct.py
+ * kernel_defines(), their one home (the numpy twin uses the same). */
+#if !defined(AREA_NGON) || !defined(SPOT_RINGS) || !defined(SPOT_SECTORS) || \
+    !defined(AREA_SMALL) || !defined(PBGI_RAY_FAR)
+#error "direct.cl needs AREA_NGON, SPOT_*, AREA_SMALL and PBGI_RAY_FAR from addon/core/direct.py"
 #endif
 
 #define PBGI_PI 3.14159265358979f
-#define PBGI_RAY_FAR 1e30f
-/* Lights smaller than this fraction of their distance use the point form of the irradiance:
- * the polygon formula loses float32 precision there, and the point form is within ~1e-4. */
-#define AREA_SMALL 0.01f
 
 /* Mirrors addon/core/direct.py LIGHT_RECORD_DTYPE (checked by direct_light_layout). */
 typedef struct {

@@ -108,6 +108,8 @@ def kernel_defines() -> dict[str, object]:
         "AREA_NGON": AREA_NGON,
         "SPOT_RINGS": SPOT_RINGS,
         "SPOT_SECTORS": SPOT_SECTORS,
+        "AREA_SMALL": f"{AREA_SMALL!r}f",
+        "PBGI_RAY_FAR": f"{RAY_FAR!r}f",
         "PBGI_ULP_EPS": f"{ULP_EPS!r}f",
     }
 

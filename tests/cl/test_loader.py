@@ -36,3 +36,14 @@ def test_gather_rules_have_one_home(runtime):
         assert f"#define {name} " not in text, name
     with pytest.raises(Exception, match="DEPTH_TOL"):
         runtime.kernel("gather.cl", "gather", {"RES": 8, "STACK_SIZE": 32})
+
+
+def test_direct_constants_have_one_home():
+    """direct.cl takes its integration constants from addon/core/direct.py's kernel_defines
+    and defines none of them itself."""
+    from addon.core import direct
+
+    text = (cl_runtime.KERNEL_DIR / "direct.cl").read_text()
+    for name in ("AREA_NGON", "SPOT_RINGS", "SPOT_SECTORS", "AREA_SMALL", "PBGI_RAY_FAR"):
+        assert f"#define {name} " not in text, name
+        assert name in direct.kernel_defines(), name
