@@ -33,26 +33,10 @@
 
 /* The rule constants below come from addon/core/gather_rules.py, their one home (the numpy
  * twin uses the same): every build passes them as -D options. */
-#ifndef NEAR_RADII
-#error "NEAR_RADII: built without addon/core/gather_rules.py kernel_defines()"
-#endif
-#ifndef SLIVER_REACH
-#error "SLIVER_REACH: built without addon/core/gather_rules.py kernel_defines()"
-#endif
-#ifndef FLAT_CLUSTER
-#error "FLAT_CLUSTER: built without addon/core/gather_rules.py kernel_defines()"
-#endif
-#ifndef BACK_FACING_SHARE
-#error "BACK_FACING_SHARE: built without addon/core/gather_rules.py kernel_defines()"
-#endif
-#ifndef SPHERE_FACTOR
-#error "SPHERE_FACTOR: built without addon/core/gather_rules.py kernel_defines()"
-#endif
-#ifndef CONTACT_COS
-#error "CONTACT_COS: built without addon/core/gather_rules.py kernel_defines()"
-#endif
-#ifndef CONTACT_REACH
-#error "CONTACT_REACH: built without addon/core/gather_rules.py kernel_defines()"
+#if !defined(NEAR_RADII) || !defined(SLIVER_REACH) || !defined(FLAT_CLUSTER) || \
+    !defined(BACK_FACING_SHARE) || !defined(SPHERE_FACTOR) || !defined(CONTACT_COS) || \
+    !defined(CONTACT_REACH)
+#error "gather.cl: NEAR_RADII, SLIVER_REACH, FLAT_CLUSTER, BACK_FACING_SHARE, SPHERE_FACTOR, CONTACT_*: gather_rules.py"
 #endif
 #ifndef STACK_SIZE
 #define STACK_SIZE 64

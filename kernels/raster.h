@@ -23,7 +23,8 @@
  * surface's back faces lie behind its front faces, and added to the front layer's coverage
  * they hid what the pixel shows past the surface's edge (a ceiling's hot spot seen past a
  * table's edge read 0.8x of Cycles). Back faces with no facing surface in front of them (a
- * receiver inside another box, at a contact) still cover. addon/core/gather_reference.py is the numpy twin.
+ * receiver inside another box, at a contact) still cover. addon/core/gather_reference.py is
+ * the numpy twin.
  */
 #ifndef PBGI_RASTER_H
 #define PBGI_RASTER_H
@@ -43,29 +44,10 @@
 #define PIX_D (2.0f / RES)
 /* The rule constants below come from addon/core/gather_rules.py, their one home (the numpy
  * twin uses the same): every build passes them as -D options. */
-#ifndef DEPTH_TOL
-#error "DEPTH_TOL: built without addon/core/gather_rules.py kernel_defines()"
-#endif
-#ifndef BACK_TOL
-#error "BACK_TOL: built without addon/core/gather_rules.py kernel_defines()"
-#endif
-#ifndef PLANE_SAME_COS
-#error "PLANE_SAME_COS: built without addon/core/gather_rules.py kernel_defines()"
-#endif
-#ifndef PLANE_TOL
-#error "PLANE_TOL: built without addon/core/gather_rules.py kernel_defines()"
-#endif
-#ifndef PLANE_FILLS
-#error "PLANE_FILLS: built without addon/core/gather_rules.py kernel_defines()"
-#endif
-#ifndef GEO_SAME_COS
-#error "GEO_SAME_COS: built without addon/core/gather_rules.py kernel_defines()"
-#endif
-#ifndef SUBS
-#error "SUBS: built without addon/core/gather_rules.py kernel_defines()"
-#endif
-#ifndef DISK_SPREAD
-#error "DISK_SPREAD: built without addon/core/gather_rules.py kernel_defines()"
+#if !defined(DEPTH_TOL) || !defined(BACK_TOL) || !defined(PLANE_SAME_COS) || \
+    !defined(PLANE_TOL) || !defined(PLANE_FILLS) || !defined(GEO_SAME_COS) || \
+    !defined(SUBS) || !defined(DISK_SPREAD)
+#error "raster.h: DEPTH_TOL, BACK_TOL, PLANE_*, GEO_SAME_COS, SUBS, DISK_SPREAD: gather_rules.py"
 #endif
 #ifndef CLAMP_FRONT
 #define CLAMP_FRONT 0

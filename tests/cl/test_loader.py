@@ -30,7 +30,7 @@ def test_headers_are_inlined_once():
 
 def test_gather_rules_have_one_home(runtime):
     """gather.cl defines none of the rule constants itself: without `kernel_defines` it does
-    not build, and the error names the missing one (they live in gather_rules.py only)."""
+    not build, and the error names them (they live in gather_rules.py only)."""
     text = expand_includes((cl_runtime.KERNEL_DIR / "gather.cl").read_text())
     for name in RULES:
         assert f"#define {name} " not in text, name
