@@ -29,7 +29,7 @@ def set_last_report(report) -> None:
     _last_report = report
 
 
-_self_test: list = []  # preferences.SelfTestResult of the last self-test, one per device
+_self_test: list = []  # core.selftest.SelfTestResult of the last self-test, one per device
 
 
 def self_test() -> list:

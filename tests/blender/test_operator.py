@@ -10,6 +10,7 @@ import ui_stand_ins
 from addon.blender import devices, preferences, writeback
 from addon.blender.bake_scene import bake_scene
 from addon.core import bake as core_bake
+from addon.core import selftest
 from addon.core.errors import BakeCancelled, DeviceError, PbgiError
 from readback import attribute_rgba
 from scenes import diffuse_material
@@ -262,7 +263,7 @@ def test_panel_draws(pbgi_registered, target, indirect, reorder, running, previe
     """Every panel and sub-panel draws for every combination of the settings that change what
     they show, with and without a bake running, a last report, a mesh to bake (else the
     pre-flight message shows), the preview on, and self-test results."""
-    from addon.blender import panel, preferences, state
+    from addon.blender import panel, state
     from addon.blender.bake_scene import BakeReport
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
@@ -279,7 +280,7 @@ def test_panel_draws(pbgi_registered, target, indirect, reorder, running, previe
     state.set_last_report(BakeReport(baked=["Floor"], messages=["a note"], seconds=1.0, stats={
         "device": "dev", "surfels": 10, "receivers": 5, "nodes": 7, "seconds": {"tree": 0.1},
         "failed_devices": ["gpu: gone"]}) if running else None)
-    state.set_self_test([preferences.SelfTestResult("dev A", True, 0.25, 2.0)] if reorder
+    state.set_self_test([selftest.SelfTestResult("dev A", True, 0.25, 2.0)] if reorder
                         else [])
     log, labels = [], []
     try:

@@ -178,21 +178,6 @@ def test_self_test_bakes_on_every_device(pbgi_registered):
         assert "ok" in result.line() and "ms" in result.line()
 
 
-def test_self_test_scene_is_plausible_on_the_engine(pbgi_registered):
-    """The check's thresholds hold for the real result: values near 1 under the white sky,
-    red light off the wall."""
-    from addon.core.settings import BakeSettings
-
-    scene, receivers = preferences.self_test_scene()
-    rgb = core_bake.bake(scene, receivers, BakeSettings(use_direct=True, use_color=False,
-                                                        surfel_budget=5000, light_samples=1,
-                                                        world_samples=8)).rgb
-    assert preferences._check_result(rgb) == ""
-    assert "non-finite" in preferences._check_result(np.full((4, 3), np.nan, np.float32))
-    assert "red light" in preferences._check_result(np.full((4, 3), 0.9, np.float32))
-    assert "implausible" in preferences._check_result(np.full((4, 3), -1.0, np.float32))
-
-
 def test_self_test_reports_a_failing_device(pbgi_registered, monkeypatch):
     monkeypatch.setattr(cl_runtime, "_FAULTS", "launch")
     results = preferences.run_self_test()
