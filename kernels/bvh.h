@@ -95,7 +95,7 @@ static inline int bvh_triangle_hit(float3 org, float3 dir, float tmax,
  * stack: at most one entry per level. On overflow the traversal stops (as a miss, or with the
  * best hit so far) and `error` gets PBGI_ERROR_BVH_STACK, which the host turns into an
  * exception. */
-static inline int bvh_trace(float3 org, float3 dir, float tmax, int any_hit,
+static inline int bvh_trace(float3 org, float3 dir, float tmax, int any_hit, int two_sided,
                             const __global BvhNode *nodes, int node_count,
                             const __global float4 *tris, __global int *error)
 {
@@ -123,8 +123,10 @@ static inline int bvh_trace(float3 org, float3 dir, float tmax, int any_hit,
                     if (any_hit)
                         return 1;
                     best = t;
-                    /* v0.w: TWO_SIDED (bvh.py), a back that counts as a front */
-                    facing = (det > 0.0f || tris[3 * (first + k)].w > 0.0f) ? 1 : -1;
+                    /* v0.w: TWO_SIDED (bvh.py), a back that counts as a front when
+                     * two_sided is set */
+                    facing = (det > 0.0f || (two_sided && tris[3 * (first + k)].w > 0.0f))
+                        ? 1 : -1;
                 }
             }
         } else {
@@ -158,15 +160,16 @@ static inline int bvh_occluded(float3 org, float3 dir, float tmax,
                                const __global BvhNode *nodes, int node_count,
                                const __global float4 *tris, __global int *error)
 {
-    return bvh_trace(org, dir, tmax, 1, nodes, node_count, tris, error);
+    return bvh_trace(org, dir, tmax, 1, 1, nodes, node_count, tris, error);
 }
 
-/* Closest hit: which side of the nearest triangle the ray meets (1 front, -1 back, 0 none). */
-static inline int bvh_first_facing(float3 org, float3 dir, float tmax,
+/* Closest hit: which side of the nearest triangle the ray meets (1 front, -1 back, 0 none).
+ * two_sided: the back of a TWO_SIDED triangle (an emitter) counts as a front. */
+static inline int bvh_first_facing(float3 org, float3 dir, float tmax, int two_sided,
                                    const __global BvhNode *nodes, int node_count,
                                    const __global float4 *tris, __global int *error)
 {
-    return bvh_trace(org, dir, tmax, 0, nodes, node_count, tris, error);
+    return bvh_trace(org, dir, tmax, 0, two_sided, nodes, node_count, tris, error);
 }
 
 #endif /* PBGI_BVH_H */

@@ -506,7 +506,8 @@ __kernel void back_face_fraction(const int point_begin, const int point_end,
                                  __global const float *position, __global const float *normal,
                                  __global const BvhNode *nodes, const int node_count,
                                  __global const float4 *tris, const float ray_eps,
-                                 const int samples, const int max_open, __global float *out,
+                                 const int samples, const int max_open,
+                                 const int emitters_two_sided, __global float *out,
                                  __global int *error)
 {
     const int i = point_begin + (int)get_global_id(0);
@@ -523,7 +524,8 @@ __kernel void back_face_fraction(const int point_begin, const int point_end,
         const float2 d = concentric_disk(sample2(k, samples, rot));
         const float z = sqrt(fmax(1.0f - d.x * d.x - d.y * d.y, 0.0f));
         const float3 w = normalize(t * d.x + b * d.y + n * z);
-        if (bvh_first_facing(org, w, PBGI_RAY_FAR, nodes, node_count, tris, error) < 0)
+        if (bvh_first_facing(org, w, PBGI_RAY_FAR, emitters_two_sided, nodes, node_count,
+                             tris, error) < 0)
             ++back;
         else
             ++open;

@@ -241,12 +241,18 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
         direct_s = direct_at_surfels(rt, scene, surfels, straddling, settings, bvh, cancel)
         stages.finish()
         if has_emission or bounce_gathers:
-            # Light that bounces is smooth: gather once per flat leaf, not at every surfel.
-            point_pos, point_nrm, surfel_point = bounce_points(tree)
+            # Light that bounces is smooth: gather once per flat leaf, not at every surfel,
+            # except in leaves that straddle a shell's boundary (the wall behind a light
+            # panel and beside it), where it is not.
+            point_pos, point_nrm, surfel_point = bounce_points(tree, straddling.open)
         if has_emission:
             stages.start("emission at surfels")
-            at_points = run_gather(point_pos, point_nrm, emission)
-            direct_s = direct_s + at_points[surfel_point]
+            at_points = run_gather(point_pos, point_nrm, emission)[surfel_point]
+            # A straddling surfel takes the emission at its open points, as it takes the
+            # lamps' light there: the wall piece half behind a panel is lit by its front.
+            direct_s = direct_s + straddling.direct(
+                at_points, lambda p, n: run_gather(p, n, emission),
+                surfels.normal)
             stages.finish()
         bounce = surfels.albedo * direct_s
         radiance_sum += bounce

@@ -146,10 +146,18 @@ COHERENT_LEAF = 0.95
 stand for all of them in a bounce gather (`bounce_points`)."""
 
 
-def bounce_points(tree: ClusterTree) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+MIXED_OPEN = 0.01
+"""A leaf whose surfels' openness spans more than this gathers at each surfel (bounce_points)."""
+
+
+def bounce_points(tree: ClusterTree, surfel_open: np.ndarray | None = None
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Where the bounce gathers run: one point per flat leaf (its area-weighted center and mean
     normal), every surfel of the other leaves. Indirect light varies slowly across a leaf of 8
     neighboring surfels that face the same way, so this gathers about 1/8 as often.
+    `surfel_open` (float (S,), surfel order; enclosure.py's openness): a leaf whose surfels
+    differ in it straddles a shell's boundary (a wall half behind a light panel), across which
+    light is not smooth, so it gathers at every surfel too.
 
     Returns position float32 (P, 3), normal float32 (P, 3) and `surfel_point` int64 (S,), the
     point whose value each surfel (surfel order) takes.
@@ -161,6 +169,14 @@ def bounce_points(tree: ClusterTree) -> tuple[np.ndarray, np.ndarray, np.ndarray
     vlen = np.linalg.norm(vec, axis=1)
     flat = vlen >= COHERENT_LEAF * np.maximum(area, 1e-30)
     begin, count = topo.node_begin[leaves], topo.node_count[leaves]
+    if surfel_open is not None:
+        slot_open = np.asarray(surfel_open, np.float64)[tree.surfel_order]
+        leaf_of = np.repeat(np.arange(leaves.size), count)
+        values = slot_open[np.repeat(begin, count) + _ranks(count)]
+        lo, hi = np.full(leaves.size, np.inf), np.full(leaves.size, -np.inf)
+        np.minimum.at(lo, leaf_of, values)
+        np.maximum.at(hi, leaf_of, values)
+        flat &= hi - lo <= MIXED_OPEN
     # Flat leaves: one point each. Others: one point per surfel.
     flat_pos = nodes["center"][leaves[flat]].astype(np.float64)
     flat_nrm = vec[flat] / vlen[flat, None]

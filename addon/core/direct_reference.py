@@ -185,7 +185,8 @@ def _first_facing(org: np.ndarray, direction: np.ndarray, tris: np.ndarray,
 
 def back_face_fraction_reference(scene: SceneArrays, position, normal,
                                  samples: int = BACK_FACE_SAMPLES,
-                                 max_open: int | None = None) -> np.ndarray:
+                                 max_open: int | None = None,
+                                 emitters_two_sided: bool = True) -> np.ndarray:
     """The numpy twin of `back_face_fraction` (brute force over all triangles)."""
     p, n = check_points(position, normal)
     p, n = p.astype(np.float64), _unit(n.astype(np.float64))
@@ -195,7 +196,7 @@ def back_face_fraction_reference(scene: SceneArrays, position, normal,
     rot = _sample_rotation(_point_seed(p.astype(np.float32)), -1)
     w = cosine_hemisphere(n, _samples2(samples, rot))
     facing = _first_facing(np.repeat(org, samples, axis=0), w.reshape(-1, 3), tris,
-                           two_sided_triangles(scene))
+                           two_sided_triangles(scene) & emitters_two_sided)
     back = facing.reshape(count, samples) < 0
     fraction = back.mean(axis=1).astype(np.float32)
     if max_open is not None:  # the kernel stops at the max_open-th open ray: 0

@@ -50,10 +50,14 @@ def enclosure_scale(back_fraction) -> np.ndarray:
 
 
 def open_scale(rt: Runtime, scene: SceneArrays, position, normal, bvh: TriangleBVH | None,
-               cancel: Callable[[], bool] | None = None) -> np.ndarray:
-    """enclosure_scale of the points' back-face fractions. float32 (N,)."""
+               cancel: Callable[[], bool] | None = None, *,
+               emitters_two_sided: bool = True) -> np.ndarray:
+    """enclosure_scale of the points' back-face fractions. float32 (N,).
+    `emitters_two_sided` as in `back_face_fraction`: True for light arriving at the points,
+    False for light leaving them."""
     return enclosure_scale(back_face_fraction(rt, scene, position, normal, bvh=bvh,
-                                              cancel=cancel, max_open=ENCLOSURE_MAX_OPEN))
+                                              cancel=cancel, max_open=ENCLOSURE_MAX_OPEN,
+                                              emitters_two_sided=emitters_two_sided))
 
 
 @dataclass(frozen=True)
@@ -75,15 +79,16 @@ class StraddlingSurfels:
     @classmethod
     def find(cls, rt: Runtime, scene: SceneArrays, surfels: Surfels, bvh: TriangleBVH | None,
              cancel: Callable[[], bool] | None = None) -> StraddlingSurfels:
-        center = open_scale(rt, scene, surfels.position, surfels.normal, bvh, cancel)
+        center = open_scale(rt, scene, surfels.position, surfels.normal, bvh, cancel,
+                            emitters_two_sided=False)
         rows = np.flatnonzero((center < 1.0) & surfels.is_piece)
         if rows.size == 0:
             return cls(center, rows, np.zeros((0, 3, 3), np.float32), np.zeros((0, 3), np.float32))
         points = np.einsum("qc,kcx->kqx", STRADDLE_POINTS,
                            surfels.piece[rows].astype(np.float64)).astype(np.float32)
         normal = np.repeat(surfels.normal[rows], 3, axis=0)
-        point_open = open_scale(rt, scene, points.reshape(-1, 3), normal, bvh,
-                                cancel).reshape(-1, 3)
+        point_open = open_scale(rt, scene, points.reshape(-1, 3), normal, bvh, cancel,
+                                emitters_two_sided=False).reshape(-1, 3)
         center[rows] = np.maximum(center[rows], point_open.max(axis=1))
         return cls(center, rows, points, point_open)
 

@@ -73,3 +73,49 @@ def test_point_under_a_box_standing_on_a_lit_floor_gets_no_light(runtime):
                  runtime=runtime).rgb
     assert np.all(value[1] > 0.05)
     assert value[0].max() <= 1e-4 * value[1].min()
+
+
+def _panel_before_a_wall(gap: float = 0.01):
+    """A 4 x 4 m white wall (z = 0, facing +z) with a 1 x 1 m light panel `gap` in front of it,
+    facing away from it (its back toward the wall), in a black world."""
+    wall = quad((0, 0, 0), (2, 0, 0), (0, 2, 0), 16)
+    panel = quad((0, 0, gap), (0.5, 0, 0), (0, 0.5, 0), 4)
+    return make_scene([(wall, (0.8,) * 3, (0,) * 3), (panel, (0,) * 3, (1.0,) * 3)])
+
+
+def test_an_emitters_back_counts_as_a_back_only_for_light_leaving(runtime):
+    """A point on the wall behind a light panel is lit by the panel's back (Cycles' emission
+    is two-sided): not enclosed for the light arriving there (emitters_two_sided, the
+    default). For the light leaving it the panel is a lid: nearly every ray meets its back."""
+    scene = _panel_before_a_wall()
+    points = np.float32([[0.1, -0.2, 0.0], [1.5, 1.5, 0.0]])  # behind the panel, in the open
+    up = np.tile(np.float32([0, 0, 1]), (2, 1))
+    arriving = back_face_fraction(runtime, scene, points, up)
+    leaving = back_face_fraction(runtime, scene, points, up, emitters_two_sided=False)
+    np.testing.assert_array_equal(arriving, [0, 0])
+    # Rays from 1 cm under a 1 m panel miss it only within 1.2 degrees of the wall.
+    assert leaving[0] >= 31 / 32 and leaving[1] == 0
+    for two_sided in (True, False):
+        np.testing.assert_array_equal(
+            back_face_fraction(runtime, scene, points, up, emitters_two_sided=two_sided),
+            back_face_fraction_reference(scene, points, up, emitters_two_sided=two_sided))
+
+
+def test_the_wall_behind_a_light_panel_does_not_shine_through_it(runtime):
+    """Indirect light at a point 2 m in front of the panel. Exact: only the wall beside the
+    panel's edges reflects light toward it, lit by the panel's back at grazing angles:
+    integrated across an edge, 0.8 * L * gap / 2 per metre of edge, 1.6% of the panel's own
+    light (4 m of edge, 1 m^2 panel). The wall behind the panel, lit as brightly as the
+    panel itself, lies 1 cm behind it, within the raster's depth tolerance, and showed through
+    it: 77% of the direct light before its light leaving was silenced (enclosure.py), 14%
+    after (what is left: surfels within a few cm of the panel's edges, partly open)."""
+    scene = _panel_before_a_wall()
+    rec = Receivers(np.float32([[0.0, 0.0, 2.0]]), np.float32([[0, 0, -1]]), np.ones((1, 3)))
+    settings = dict(use_color=False, surfel_budget=20000)
+    direct = bake(scene, rec, BakeSettings(use_direct=True, use_indirect=False, **settings),
+                  runtime=runtime).rgb[0, 0]
+    indirect = bake(scene, rec, BakeSettings(use_direct=False, use_indirect=True, bounces=1,
+                                             **settings), runtime=runtime).rgb[0, 0]
+    print(f"direct {direct:.4f} indirect {indirect:.4f} ratio {indirect / direct:.4f}")
+    assert direct > 0.05
+    assert indirect <= 0.2 * direct

@@ -242,3 +242,27 @@ def test_bounce_points_cover_every_surfel(room):
     surfel_pos = tree.surfels["position"][np.argsort(tree.surfel_order)]
     leaf_extent = 4 * np.sqrt(tree.surfels["area"].mean())
     assert np.all(np.linalg.norm(pos[surfel_point] - surfel_pos, axis=1) < 4 * leaf_extent)
+
+
+def test_bounce_points_split_leaves_that_straddle_a_shell(room):
+    """A leaf whose surfels differ in openness (half behind a light panel, half beside it)
+    gathers at each of its surfels; leaves of one openness keep their one point."""
+    from addon.core.cluster_tree import bounce_points
+
+    tree = room[0]
+    shared, _, shared_point = bounce_points(tree)
+    s = tree.surfels.shape[0]
+    surfel_pos = tree.surfels["position"][np.argsort(tree.surfel_order)]
+    # Close the surfels on one side of a plane that cuts through many leaves.
+    cut = np.median(surfel_pos[:, 0])
+    surfel_open = np.where(surfel_pos[:, 0] < cut, 0.0, 1.0)
+    pos, _, surfel_point = bounce_points(tree, surfel_open)
+    np.testing.assert_array_equal(bounce_points(tree, np.ones(s))[2], shared_point)
+    assert pos.shape[0] > shared.shape[0]
+    # Every point serves surfels of one openness, and the split leaves' surfels are their own
+    # points (at the surfel).
+    for point in np.unique(surfel_point):
+        assert np.ptp(surfel_open[surfel_point == point]) == 0
+    alone = np.bincount(surfel_point) == 1
+    own = alone[surfel_point]
+    np.testing.assert_allclose(pos[surfel_point[own]], surfel_pos[own], atol=1e-6)
