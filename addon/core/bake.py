@@ -250,7 +250,7 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
             at_points = run_gather(point_pos, point_nrm, emission)[surfel_point]
             # A straddling surfel takes the emission at its open points, as it takes the
             # lamps' light there: the wall piece half behind a panel is lit by its front.
-            direct_s = direct_s + straddling.direct(
+            direct_s = direct_s + straddling.at_open_part(
                 at_points, lambda p, n: run_gather(p, n, emission),
                 surfels.normal)
             stages.finish()

@@ -36,9 +36,21 @@ ENCLOSED_FROM = 0.9
 # Rays that may miss back faces before a point is certainly below ENCLOSED_FROM.
 ENCLOSURE_MAX_OPEN = int(np.floor(BACK_FACE_SAMPLES * (1.0 - ENCLOSED_FROM))) + 1
 
-# Barycentric points of a piece tested when its center is enclosed: halfway between the
-# center and each corner.
-STRADDLE_POINTS = np.array([[2 / 3, 1 / 6, 1 / 6], [1 / 6, 2 / 3, 1 / 6], [1 / 6, 1 / 6, 2 / 3]])
+def _straddle_points() -> np.ndarray:
+    """Barycentric points of a piece tested when its center is enclosed: halfway between the
+    center and each corner, near each corner (90% of the way) and near each edge's middle.
+    The outer ones matter: a floor piece whose center and inner points lie under a box may
+    still reach out beside it, where it is lit, and drawn black there it darkened the box's
+    bottom edge in its neighborhood (0.3 of Cycles at a vertex beside it)."""
+    center = np.full(3, 1 / 3)
+    corners = np.eye(3)
+    mids = (np.ones((3, 3)) - np.eye(3)) / 2
+    return np.concatenate([center + 0.5 * (corners - center), center + 0.9 * (corners - center),
+                           center + 0.9 * (mids - center)])
+
+
+STRADDLE_POINTS = _straddle_points()
+STRADDLE_COUNT = STRADDLE_POINTS.shape[0]
 
 
 def enclosure_scale(back_fraction) -> np.ndarray:
@@ -67,8 +79,8 @@ class StraddlingSurfels:
     - `open`: float32 (S,), each surfel's openness: its center's, raised to its most open
       point's for the straddling ones.
     - `rows`: int64 (K,), the surfels whose center is enclosed and that stand for one piece.
-    - `points`: float32 (K, 3, 3), their STRADDLE_POINTS in world space.
-    - `point_open`: float32 (K, 3), the points' openness.
+    - `points`: float32 (K, Q, 3), their Q = STRADDLE_COUNT STRADDLE_POINTS in world space.
+    - `point_open`: float32 (K, Q), the points' openness.
     """
 
     open: np.ndarray
@@ -83,12 +95,13 @@ class StraddlingSurfels:
                             emitters_two_sided=False)
         rows = np.flatnonzero((center < 1.0) & surfels.is_piece)
         if rows.size == 0:
-            return cls(center, rows, np.zeros((0, 3, 3), np.float32), np.zeros((0, 3), np.float32))
+            return cls(center, rows, np.zeros((0, STRADDLE_COUNT, 3), np.float32),
+                       np.zeros((0, STRADDLE_COUNT), np.float32))
         points = np.einsum("qc,kcx->kqx", STRADDLE_POINTS,
                            surfels.piece[rows].astype(np.float64)).astype(np.float32)
-        normal = np.repeat(surfels.normal[rows], 3, axis=0)
+        normal = np.repeat(surfels.normal[rows], STRADDLE_COUNT, axis=0)
         point_open = open_scale(rt, scene, points.reshape(-1, 3), normal, bvh, cancel,
-                                emitters_two_sided=False).reshape(-1, 3)
+                                emitters_two_sided=False).reshape(-1, STRADDLE_COUNT)
         center[rows] = np.maximum(center[rows], point_open.max(axis=1))
         return cls(center, rows, points, point_open)
 
@@ -103,7 +116,22 @@ class StraddlingSurfels:
         if not np.any(keep):
             return out
         rows, points, weight = self.rows[keep], self.points[keep], weight[keep]
-        at = direct_at(points.reshape(-1, 3), np.repeat(normal[rows], 3, axis=0))
-        at = at.reshape(-1, 3, 3)
+        at = direct_at(points.reshape(-1, 3), np.repeat(normal[rows], STRADDLE_COUNT, axis=0))
+        at = at.reshape(-1, STRADDLE_COUNT, 3)
         out[rows] = (at * weight[..., None]).sum(axis=1) / weight.sum(axis=1)[:, None]
+        return out
+
+    def at_open_part(self, value_at_center: np.ndarray, value_at: Callable[[np.ndarray,
+                     np.ndarray], np.ndarray], normal: np.ndarray) -> np.ndarray:
+        """Like `direct`, but `value_at` runs once per straddling surfel, at the
+        openness-weighted centroid of its open points: for a costly quantity (the emission a
+        surfel sees, a gather) where one point of the open part is close enough."""
+        out = np.array(value_at_center, np.float32, copy=True)
+        weight = self.point_open
+        keep = weight.sum(axis=1) > 0
+        if not np.any(keep):
+            return out
+        rows, points, weight = self.rows[keep], self.points[keep], weight[keep]
+        centroid = (points * weight[..., None]).sum(axis=1) / weight.sum(axis=1)[:, None]
+        out[rows] = value_at(centroid.astype(np.float32), normal[rows])
         return out
