@@ -33,8 +33,21 @@ from .surfels import Surfels
 ENCLOSED_FROM = 0.9
 """Back-face fraction above which a point counts as (partly) enclosed: see enclosure_scale."""
 
-# Rays that may miss back faces before a point is certainly below ENCLOSED_FROM.
-ENCLOSURE_MAX_OPEN = int(np.floor(BACK_FACE_SAMPLES * (1.0 - ENCLOSED_FROM))) + 1
+LEAVING_ENCLOSED_FROM = 0.5
+"""The same for the light surfels send out (StraddlingSurfels): lower, because such light
+escapes only through the open share of the surfel's hemisphere, and what hides the rest lies
+so close (the light panel 1 cm before a wall) that the raster cube cannot resolve it; from
+0.9, one open ray in 32 let a surfel behind a panel keep 31% of its light (measured on the
+interior at 1 bounce: 4.64% -> 4.34%; 0.25: 4.31%, 0: 4.29%)."""
+
+
+def max_open_rays(enclosed_from: float) -> int:
+    """Rays that may miss back faces before a point is certainly below `enclosed_from`."""
+    return int(np.floor(BACK_FACE_SAMPLES * (1.0 - enclosed_from))) + 1
+
+
+ENCLOSURE_MAX_OPEN = max_open_rays(ENCLOSED_FROM)
+
 
 def _straddle_points() -> np.ndarray:
     """Barycentric points of a piece tested when its center is enclosed: halfway between the
@@ -53,23 +66,25 @@ STRADDLE_POINTS = _straddle_points()
 STRADDLE_COUNT = STRADDLE_POINTS.shape[0]
 
 
-def enclosure_scale(back_fraction) -> np.ndarray:
+def enclosure_scale(back_fraction, enclosed_from: float = ENCLOSED_FROM) -> np.ndarray:
     """Weight of the light at points whose rays meet back faces first with the given
-    fraction: 1 up to ENCLOSED_FROM, falling linearly to 0 at 1 (fully enclosed).
+    fraction: 1 up to `enclosed_from`, falling linearly to 0 at 1 (fully enclosed).
     float32, the shape of `back_fraction`."""
     f = np.asarray(back_fraction, np.float32)
-    return np.clip((1.0 - f) / (1.0 - ENCLOSED_FROM), 0.0, 1.0).astype(np.float32)
+    return np.clip((1.0 - f) / (1.0 - enclosed_from), 0.0, 1.0).astype(np.float32)
 
 
 def open_scale(rt: Runtime, scene: SceneArrays, position, normal, bvh: TriangleBVH | None,
                cancel: Callable[[], bool] | None = None, *,
-               emitters_two_sided: bool = True) -> np.ndarray:
+               emitters_two_sided: bool = True,
+               enclosed_from: float = ENCLOSED_FROM) -> np.ndarray:
     """enclosure_scale of the points' back-face fractions. float32 (N,).
     `emitters_two_sided` as in `back_face_fraction`: True for light arriving at the points,
     False for light leaving them."""
-    return enclosure_scale(back_face_fraction(rt, scene, position, normal, bvh=bvh,
-                                              cancel=cancel, max_open=ENCLOSURE_MAX_OPEN,
-                                              emitters_two_sided=emitters_two_sided))
+    fraction = back_face_fraction(rt, scene, position, normal, bvh=bvh, cancel=cancel,
+                                  max_open=max_open_rays(enclosed_from),
+                                  emitters_two_sided=emitters_two_sided)
+    return enclosure_scale(fraction, enclosed_from)
 
 
 @dataclass(frozen=True)
@@ -92,7 +107,7 @@ class StraddlingSurfels:
     def find(cls, rt: Runtime, scene: SceneArrays, surfels: Surfels, bvh: TriangleBVH | None,
              cancel: Callable[[], bool] | None = None) -> StraddlingSurfels:
         center = open_scale(rt, scene, surfels.position, surfels.normal, bvh, cancel,
-                            emitters_two_sided=False)
+                            emitters_two_sided=False, enclosed_from=LEAVING_ENCLOSED_FROM)
         rows = np.flatnonzero((center < 1.0) & surfels.is_piece)
         if rows.size == 0:
             return cls(center, rows, np.zeros((0, STRADDLE_COUNT, 3), np.float32),
@@ -101,7 +116,8 @@ class StraddlingSurfels:
                            surfels.piece[rows].astype(np.float64)).astype(np.float32)
         normal = np.repeat(surfels.normal[rows], STRADDLE_COUNT, axis=0)
         point_open = open_scale(rt, scene, points.reshape(-1, 3), normal, bvh, cancel,
-                                emitters_two_sided=False).reshape(-1, STRADDLE_COUNT)
+                                emitters_two_sided=False,
+                                enclosed_from=LEAVING_ENCLOSED_FROM).reshape(-1, STRADDLE_COUNT)
         center[rows] = np.maximum(center[rows], point_open.max(axis=1))
         return cls(center, rows, points, point_open)
 

@@ -8,7 +8,13 @@ import numpy as np
 from addon.core.bake import bake
 from addon.core.direct import back_face_fraction
 from addon.core.direct_reference import back_face_fraction_reference
-from addon.core.enclosure import ENCLOSED_FROM, ENCLOSURE_MAX_OPEN, enclosure_scale
+from addon.core.enclosure import (
+    ENCLOSED_FROM,
+    ENCLOSURE_MAX_OPEN,
+    LEAVING_ENCLOSED_FROM,
+    enclosure_scale,
+    max_open_rays,
+)
 from addon.core.scene import Receivers
 from addon.core.settings import BakeSettings
 from geometry import inward_box, make_scene, quad
@@ -56,6 +62,13 @@ def test_closed_forms_inside_outside_and_behind_a_plane(runtime):
 def test_enclosure_scale_shape():
     np.testing.assert_allclose(enclosure_scale([0.0, ENCLOSED_FROM, 0.95, 1.0]),
                                [1.0, 1.0, 0.5, 0.0], atol=1e-6)
+    np.testing.assert_allclose(enclosure_scale([0.0, 0.5, 0.75, 31 / 32, 1.0], 0.5),
+                               [1.0, 1.0, 0.5, 1 / 16, 0.0], atol=1e-6)
+    # The early stop keeps every fraction the ramp needs: below 1 - max_open / 32 it is 1.
+    for enclosed_from in (ENCLOSED_FROM, LEAVING_ENCLOSED_FROM):
+        stop = max_open_rays(enclosed_from)
+        assert enclosure_scale(1 - stop / 32, enclosed_from) == 1.0
+        assert enclosure_scale(1 - (stop - 2) / 32, enclosed_from) < 1.0
 
 
 def test_point_under_a_box_standing_on_a_lit_floor_gets_no_light(runtime):
@@ -107,7 +120,7 @@ def test_the_wall_behind_a_light_panel_does_not_shine_through_it(runtime):
     integrated across an edge, 0.8 * L * gap / 2 per metre of edge, 1.6% of the panel's own
     light (4 m of edge, 1 m^2 panel). The wall behind the panel, lit as brightly as the
     panel itself, lies 1 cm behind it, within the raster's depth tolerance, and showed through
-    it: 77% of the direct light before its light leaving was silenced (enclosure.py), 20%
+    it: 77% of the direct light before its light leaving was silenced (enclosure.py), 10%
     after. What is left: wall pieces within a few cm of the panel's edges that reach out
     beside it are open, and each radiates the light of its open part over its whole disk."""
     scene = _panel_before_a_wall()
@@ -119,4 +132,4 @@ def test_the_wall_behind_a_light_panel_does_not_shine_through_it(runtime):
                                              **settings), runtime=runtime).rgb[0, 0]
     print(f"direct {direct:.4f} indirect {indirect:.4f} ratio {indirect / direct:.4f}")
     assert direct > 0.05
-    assert indirect <= 0.25 * direct
+    assert indirect <= 0.15 * direct
