@@ -33,12 +33,15 @@ from .surfels import Surfels
 ENCLOSED_FROM = 0.9
 """Back-face fraction above which a point counts as (partly) enclosed: see enclosure_scale."""
 
-LEAVING_ENCLOSED_FROM = 0.5
-"""The same for the light surfels send out (StraddlingSurfels): lower, because such light
-escapes only through the open share of the surfel's hemisphere, and what hides the rest lies
-so close (the light panel 1 cm before a wall) that the raster cube cannot resolve it; from
-0.9, one open ray in 32 let a surfel behind a panel keep 31% of its light (measured on the
-interior at 1 bounce: 4.64% -> 4.34%; 0.25: 4.31%, 0: 4.29%)."""
+LEAVING_ENCLOSED_FROM = 1.0 - 4 / BACK_FACE_SAMPLES
+LEAVING_ENCLOSED_AT = 1.0 - 1 / BACK_FACE_SAMPLES
+"""The same ramp for the light surfels send out (StraddlingSurfels), ending earlier: from 28
+back hits in 32 to 31, where it is 0. Such light escapes only through the open share of the
+surfel's hemisphere, and what hides the rest may lie so close (a light panel 1 cm before a
+wall) that the raster cube cannot resolve it; with the receivers' ramp one open ray in 32 let
+a surfel behind a panel keep 31% of its light. Measured on the interior at 1 bounce: 4.64% ->
+4.47% (a ramp from 50% of back hits: 4.34%, but every open surfel then traces 17 rays instead
+of 5: the Cornell box's bake 2.5 -> 4.1 s on 2 cores)."""
 
 
 def max_open_rays(enclosed_from: float) -> int:
@@ -66,25 +69,27 @@ STRADDLE_POINTS = _straddle_points()
 STRADDLE_COUNT = STRADDLE_POINTS.shape[0]
 
 
-def enclosure_scale(back_fraction, enclosed_from: float = ENCLOSED_FROM) -> np.ndarray:
+def enclosure_scale(back_fraction, enclosed_from: float = ENCLOSED_FROM,
+                    enclosed_at: float = 1.0) -> np.ndarray:
     """Weight of the light at points whose rays meet back faces first with the given
-    fraction: 1 up to `enclosed_from`, falling linearly to 0 at 1 (fully enclosed).
-    float32, the shape of `back_fraction`."""
+    fraction: 1 up to `enclosed_from`, falling linearly to 0 at `enclosed_at` (1: fully
+    enclosed). float32, the shape of `back_fraction`."""
     f = np.asarray(back_fraction, np.float32)
-    return np.clip((1.0 - f) / (1.0 - enclosed_from), 0.0, 1.0).astype(np.float32)
+    return np.clip((enclosed_at - f) / (enclosed_at - enclosed_from), 0.0, 1.0
+                   ).astype(np.float32)
 
 
 def open_scale(rt: Runtime, scene: SceneArrays, position, normal, bvh: TriangleBVH | None,
                cancel: Callable[[], bool] | None = None, *,
                emitters_two_sided: bool = True,
-               enclosed_from: float = ENCLOSED_FROM) -> np.ndarray:
+               enclosed_from: float = ENCLOSED_FROM, enclosed_at: float = 1.0) -> np.ndarray:
     """enclosure_scale of the points' back-face fractions. float32 (N,).
     `emitters_two_sided` as in `back_face_fraction`: True for light arriving at the points,
     False for light leaving them."""
     fraction = back_face_fraction(rt, scene, position, normal, bvh=bvh, cancel=cancel,
                                   max_open=max_open_rays(enclosed_from),
                                   emitters_two_sided=emitters_two_sided)
-    return enclosure_scale(fraction, enclosed_from)
+    return enclosure_scale(fraction, enclosed_from, enclosed_at)
 
 
 @dataclass(frozen=True)
@@ -107,7 +112,8 @@ class StraddlingSurfels:
     def find(cls, rt: Runtime, scene: SceneArrays, surfels: Surfels, bvh: TriangleBVH | None,
              cancel: Callable[[], bool] | None = None) -> StraddlingSurfels:
         center = open_scale(rt, scene, surfels.position, surfels.normal, bvh, cancel,
-                            emitters_two_sided=False, enclosed_from=LEAVING_ENCLOSED_FROM)
+                            emitters_two_sided=False, enclosed_from=LEAVING_ENCLOSED_FROM,
+                            enclosed_at=LEAVING_ENCLOSED_AT)
         rows = np.flatnonzero((center < 1.0) & surfels.is_piece)
         if rows.size == 0:
             return cls(center, rows, np.zeros((0, STRADDLE_COUNT, 3), np.float32),
@@ -117,7 +123,8 @@ class StraddlingSurfels:
         normal = np.repeat(surfels.normal[rows], STRADDLE_COUNT, axis=0)
         point_open = open_scale(rt, scene, points.reshape(-1, 3), normal, bvh, cancel,
                                 emitters_two_sided=False,
-                                enclosed_from=LEAVING_ENCLOSED_FROM).reshape(-1, STRADDLE_COUNT)
+                                enclosed_from=LEAVING_ENCLOSED_FROM,
+                                enclosed_at=LEAVING_ENCLOSED_AT).reshape(-1, STRADDLE_COUNT)
         center[rows] = np.maximum(center[rows], point_open.max(axis=1))
         return cls(center, rows, points, point_open)
 

@@ -27,18 +27,19 @@ refdata = suite_eval.refdata  # tests/reference, put on sys.path by suite_eval
 GOAL = 0.05  # relative RMSE every suite scene should reach at default settings (issue 10)
 # Guards: measured relative RMSE (corner domain) at the commit that set them, plus a margin.
 GUARD = {
-    "hard_indirect_b1": 0.06,       # 5.24% at the commit that set these (5.71% before a
-                                    # facing surface hid the back faces behind it)
+    "hard_indirect_b1": 0.05,       # 4.07% at the commit that set these (5.24% before a floor
+                                    # piece reaching out beside a box was tested near its
+                                    # corners; 5.71% before a facing surface hid back faces)
     "hard_direct": 0.025,           # 1.91%
-    "hard_combined_b8": 0.05,       # 4.33% (5.15%)
+    "hard_combined_b8": 0.046,      # 3.82% (4.33%; 5.15%)
     "interior_direct": 0.015,       # 0.97%
-    "interior_indirect_b1": 0.06,   # 5.40% (6.03%; 6.62% before the front layer's plane hid
-                                    # the lit room beyond the wall; 9.23% before slivers)
-    "interior_indirect_b8": 0.115,  # 10.29% (12.05%; 12.70%; 15.91%)
-    "interior_combined_b8": 0.056,  # 4.94% (5.70%; 6.00%; 6.81%)
-    "enclosed_indirect_b8": 0.04,   # 3.45% (4.07%; 3.71%: pixels over-counted through merged
-                                    # layers, now hidden, had offset a thin slab's double
-                                    # coverage; docs/design.md section 9)
+    "interior_indirect_b1": 0.052,  # 4.47% (5.40% before the wall behind the light panel was
+                                    # silenced; 6.03%; 6.62%; 9.23% before slivers)
+    "interior_indirect_b8": 0.10,   # 9.28% (10.29%; 12.05%; 12.70%; 15.91%)
+    "interior_combined_b8": 0.05,   # 4.40% (4.94%; 5.70%; 6.00%; 6.81%)
+    "enclosed_indirect_b8": 0.036,  # 3.02% (3.45%; 4.07%; 3.71%: pixels over-counted through
+                                    # merged layers, now hidden, had offset a thin slab's
+                                    # double coverage; docs/design.md section 9)
 }
 DARK_ROOM_GUARD = 0.015  # 0.99% measured (0.74% while the far faces of a wall hid what lies
 #                          beyond it; 3.0% before the front layer's plane); goal 1%
@@ -90,7 +91,7 @@ def _room_with_box(lamp_inside: bool):
     return walls
 
 
-HIGH_GUARD = 0.04  # hard_indirect_b1 with the High preset: 3.49% measured (3.75% before)
+HIGH_GUARD = 0.04  # hard_indirect_b1 with the High preset: 3.43% measured (3.49%; 3.75%)
 
 
 def test_high_preset_is_closer(pbgi_registered):
@@ -174,7 +175,7 @@ def test_stray_object_far_away_changes_nothing():
     assert math.isfinite(change) and change <= 0.01
 
 
-TEXTURE_GUARD = 0.035  # 2.82% measured (3.93% before a facing surface hid back faces)
+TEXTURE_GUARD = 0.035  # 2.68% measured (2.82%; 3.93% before a facing surface hid back faces)
 AO_TEXTURE_GUARD = {"hard_ao_texture": 0.035, "cornell_ao_texture": 0.04}  # 2.73%, 3.21%
 # measured (3.43%, 3.41% before a facing surface hid back faces)
 

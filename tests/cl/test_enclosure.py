@@ -11,6 +11,7 @@ from addon.core.direct_reference import back_face_fraction_reference
 from addon.core.enclosure import (
     ENCLOSED_FROM,
     ENCLOSURE_MAX_OPEN,
+    LEAVING_ENCLOSED_AT,
     LEAVING_ENCLOSED_FROM,
     enclosure_scale,
     max_open_rays,
@@ -62,13 +63,15 @@ def test_closed_forms_inside_outside_and_behind_a_plane(runtime):
 def test_enclosure_scale_shape():
     np.testing.assert_allclose(enclosure_scale([0.0, ENCLOSED_FROM, 0.95, 1.0]),
                                [1.0, 1.0, 0.5, 0.0], atol=1e-6)
-    np.testing.assert_allclose(enclosure_scale([0.0, 0.5, 0.75, 31 / 32, 1.0], 0.5),
-                               [1.0, 1.0, 0.5, 1 / 16, 0.0], atol=1e-6)
+    # The light surfels send out: 1 up to 28 back hits in 32, 0 from 31.
+    np.testing.assert_allclose(
+        enclosure_scale([0.0, 28 / 32, 29 / 32, 30 / 32, 31 / 32, 1.0], LEAVING_ENCLOSED_FROM,
+                        LEAVING_ENCLOSED_AT), [1.0, 1.0, 2 / 3, 1 / 3, 0.0, 0.0], atol=1e-6)
     # The early stop keeps every fraction the ramp needs: below 1 - max_open / 32 it is 1.
-    for enclosed_from in (ENCLOSED_FROM, LEAVING_ENCLOSED_FROM):
+    for enclosed_from, at in ((ENCLOSED_FROM, 1.0), (LEAVING_ENCLOSED_FROM, LEAVING_ENCLOSED_AT)):
         stop = max_open_rays(enclosed_from)
-        assert enclosure_scale(1 - stop / 32, enclosed_from) == 1.0
-        assert enclosure_scale(1 - (stop - 2) / 32, enclosed_from) < 1.0
+        assert enclosure_scale(1 - stop / 32, enclosed_from, at) == 1.0
+        assert enclosure_scale(1 - (stop - 2) / 32, enclosed_from, at) < 1.0
 
 
 def test_point_under_a_box_standing_on_a_lit_floor_gets_no_light(runtime):
@@ -120,7 +123,7 @@ def test_the_wall_behind_a_light_panel_does_not_shine_through_it(runtime):
     integrated across an edge, 0.8 * L * gap / 2 per metre of edge, 1.6% of the panel's own
     light (4 m of edge, 1 m^2 panel). The wall behind the panel, lit as brightly as the
     panel itself, lies 1 cm behind it, within the raster's depth tolerance, and showed through
-    it: 77% of the direct light before its light leaving was silenced (enclosure.py), 10%
+    it: 77% of the direct light before its light leaving was silenced (enclosure.py), 12%
     after. What is left: wall pieces within a few cm of the panel's edges that reach out
     beside it are open, and each radiates the light of its open part over its whole disk."""
     scene = _panel_before_a_wall()
