@@ -9,12 +9,19 @@ through small coverage gaps of the shell, and a lit surfel there (a lamp sealed 
 would leak its light out through clusters that mix it with the outside; `enclosure_scale`
 turns the fraction into a weight that silences both, from ENCLOSED_FROM to fully enclosed.
 
+Light arriving and light leaving differ in two ways. An emitter's back shines (Cycles'
+emission is two-sided), so for receivers it counts as a front: the wall behind a light panel
+is lit. For the light surfels send out it is a back: the panel is a lid over that wall, 1 cm
+away, closer than the raster cube can resolve, and the wall showed through it. And the
+leaving light's weight reaches 0 sooner (LEAVING_ENCLOSED_FROM, LEAVING_ENCLOSED_AT).
+
 Surfels that straddle a shell's boundary (a floor piece half under a box) are judged by
-their visible part: when the piece's center is enclosed, three more points of the piece are
-tested, and the surfel takes the openness of its most open point and the direct light of its
-open points (`StraddlingSurfels`). Seen from outside, only the outside part of such a piece
-is visible, and it is lit: a box's bottom edge then sees a lit floor beside it, as in Cycles,
-instead of dark pieces whose centers happen to lie under the box.
+their visible part: when the piece's center is enclosed, nine more points of the piece are
+tested (STRADDLE_POINTS), and the surfel takes the openness of its most open point, the
+direct light of its open points and the emission seen at their centroid
+(`StraddlingSurfels`). Seen from outside, only the outside part of such a piece is visible,
+and it is lit: a box's bottom edge then sees a lit floor beside it, as in Cycles, instead of
+dark pieces whose centers happen to lie under the box.
 """
 
 from __future__ import annotations
