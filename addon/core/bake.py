@@ -247,12 +247,15 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
             point_pos, point_nrm, surfel_point = bounce_points(tree, straddling.open)
         if has_emission:
             stages.start("emission at surfels")
-            at_points = run_gather(point_pos, point_nrm, emission)[surfel_point]
-            # A straddling surfel takes the emission at its open points, as it takes the
-            # lamps' light there: the wall piece half behind a panel is lit by its front.
-            direct_s = direct_s + straddling.at_open_part(
-                at_points, lambda p, n: run_gather(p, n, emission),
-                surfels.normal)
+            # A straddling surfel takes the emission seen at its open part, as it takes the
+            # lamps' light there (the wall piece half behind a panel is lit by its front):
+            # gathered at the centroid of its open points, in the same launch.
+            rows, centroid = straddling.open_centroids()
+            at = run_gather(np.concatenate([point_pos, centroid]),
+                            np.concatenate([point_nrm, surfels.normal[rows]]), emission)
+            emission_seen = at[:point_pos.shape[0]][surfel_point]
+            emission_seen[rows] = at[point_pos.shape[0]:]
+            direct_s = direct_s + emission_seen
             stages.finish()
         bounce = surfels.albedo * direct_s
         radiance_sum += bounce

@@ -19,7 +19,7 @@ Surfels that straddle a shell's boundary (a floor piece half under a box) are ju
 their visible part: when the piece's center is enclosed, nine more points of the piece are
 tested (STRADDLE_POINTS), and the surfel takes the openness of its most open point, the
 direct light of its open points and the emission seen at their centroid
-(`StraddlingSurfels`). Seen from outside, only the outside part of such a piece is visible,
+(`StraddlingSurfels`, `open_centroids`). Seen from outside, only the outside part of such a piece is visible,
 and it is lit: a box's bottom edge then sees a lit floor beside it, as in Cycles, instead of
 dark pieces whose centers happen to lie under the box.
 """
@@ -151,17 +151,15 @@ class StraddlingSurfels:
         out[rows] = (at * weight[..., None]).sum(axis=1) / weight.sum(axis=1)[:, None]
         return out
 
-    def at_open_part(self, value_at_center: np.ndarray, value_at: Callable[[np.ndarray,
-                     np.ndarray], np.ndarray], normal: np.ndarray) -> np.ndarray:
-        """Like `direct`, but `value_at` runs once per straddling surfel, at the
-        openness-weighted centroid of its open points: for a costly quantity (the emission a
-        surfel sees, a gather) where one point of the open part is close enough."""
-        out = np.array(value_at_center, np.float32, copy=True)
+    def open_centroids(self) -> tuple[np.ndarray, np.ndarray]:
+        """The straddling surfels with an open point, int64 (M,), and the openness-weighted
+        centroid of their open points, float32 (M, 3): where a costly quantity (the emission
+        a surfel sees: a gather) is evaluated once for the open part, close enough to the
+        mean over its points. The caller gathers these with its other points in one launch
+        (small gathers cost a GPU as much as large ones)."""
         weight = self.point_open
         keep = weight.sum(axis=1) > 0
-        if not np.any(keep):
-            return out
         rows, points, weight = self.rows[keep], self.points[keep], weight[keep]
-        centroid = (points * weight[..., None]).sum(axis=1) / weight.sum(axis=1)[:, None]
-        out[rows] = value_at(centroid.astype(np.float32), normal[rows])
-        return out
+        centroid = (points * weight[..., None]).sum(axis=1) / np.maximum(
+            weight.sum(axis=1), 1e-30)[:, None]
+        return rows, centroid.astype(np.float32)
