@@ -18,10 +18,10 @@ leaving light's weight reaches 0 sooner (LEAVING_ENCLOSED_FROM, LEAVING_ENCLOSED
 Surfels that straddle a shell's boundary (a floor piece half under a box) are judged by
 their visible part: when the piece's center is enclosed, nine more points of the piece are
 tested (STRADDLE_POINTS), and the surfel takes the openness of its most open point, the
-direct light of its open points and the emission seen at their centroid
-(`StraddlingSurfels`, `open_centroids`). Seen from outside, only the outside part of such a piece is visible,
-and it is lit: a box's bottom edge then sees a lit floor beside it, as in Cycles, instead of
-dark pieces whose centers happen to lie under the box.
+direct light of its open points and the emission seen at their centroid (`StraddlingSurfels`,
+`open_centroids`). Seen from outside, only the outside part of such a piece is visible, and
+it is lit: a box's bottom edge then sees a lit floor beside it, as in Cycles, instead of dark
+pieces whose centers happen to lie under the box.
 """
 
 from __future__ import annotations
