@@ -15,7 +15,8 @@
  * addon/core/gather_reference.py is the numpy twin.
  *
  * Two traversals share the per-node test (node_test) and the drawing:
- * - gather: a private stack per work-item over the node array in global memory.
+ * - gather: a private stack per work-item over the node array in global memory (or per part
+ *   of a receiver's cube: CUBE_PARTS, raster.h).
  * - gather_chunked_local: the paper's chunking (docs/design.md section 6) with the chunk in __local memory.
  *   Nodes are laid out in chunks (addon/core/chunks.py) whose children come after their
  *   parents. A work-group sweeps the chunks in order, loading only the next chunk that one of
@@ -340,15 +341,22 @@ inline void finish_receiver(const RASTER_SPACE raster_cube *rc,
 #endif
 
 #ifndef CONSTANT_CHUNKS /* that build draws into __global cubes (RASTER_SPACE) */
+/* With CUBE_PARTS > 1 (raster.h) work-item gid draws part gid % CUBE_PARTS of receiver
+ * gid / CUBE_PARTS: out and counters_out then hold one row per part (the host sums the light;
+ * every part counts the same nodes and splats, and part 0 alone the completeness test's area). */
 __kernel void gather(GATHER_ARGS)
 {
     int gid = get_global_id(0);
-    bool active = gid < count;
+    const int receiver = gid / CUBE_PARTS;
+    bool active = receiver < count;
     float3 x = (float3)(0.0f), T = x, B = x, N = (float3)(0.0f, 0.0f, 1.0f), G = N;
     if (active)
-        receiver_frame(first + gid, receiver_position, receiver_normal, offset, &x, &T, &B, &N,
-                       &G);
+        receiver_frame(first + receiver, receiver_position, receiver_normal, offset, &x, &T, &B,
+                       &N, &G);
     raster_cube rc;
+#if CUBE_PARTS > 1
+    rc.first = (gid % CUBE_PARTS) * PART_PIX;
+#endif
     raster_clear(&rc);
     int counters[COUNTERS] = {0, 0, 0, 0, 0, 0};
     float completeness = 0.0f;
@@ -391,6 +399,10 @@ __kernel void gather(GATHER_ARGS)
                   &completeness);
     }
     UNION_END();
+#if PBGI_COMPLETENESS && CUBE_PARTS > 1
+    if (gid % CUBE_PARTS)
+        completeness = 0.0f;
+#endif
     if (active)
         finish_receiver(&rc, completeness, counters, G, gid, pixel_weight, out, counters_out);
 }

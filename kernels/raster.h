@@ -71,22 +71,58 @@ typedef float cube_value;
 #endif
 #define CUBE_ADD(arr, i, v) CUBE_SET(arr, i, CUBE_GET(arr, i) + (v))
 
+/* CUBE_PARTS: the cube's pixels split into that many runs of PART_PIX consecutive pixels (whole
+ * rows: the top face's halves and the side faces at 6), each drawn by its own work-item that
+ * walks the whole tree and keeps only its part (raster_add drops other pixels). Every pixel
+ * composites on its own, so the parts' sums give the one-cube result: on GPUs the small state
+ * stays in cache and small bakes fill the card (gather.py `cube_parts`). */
+#ifndef CUBE_PARTS
+#define CUBE_PARTS 1
+#endif
+#define PART_PIX (NPIX / CUBE_PARTS)
+#if NPIX % CUBE_PARTS != 0 || PART_PIX % RES != 0
+#error "raster.h: CUBE_PARTS must cut the cube into runs of whole rows"
+#endif
+
 typedef struct {
-    float front_z[NPIX];    /* depth range of the front layer */
-    float front_zmax[NPIX];
-    cube_value front_cov[NPIX];
-    cube_value front_rgb[3 * NPIX];
-    cube_value back_cov[NPIX];
-    cube_value back_rgb[3 * NPIX];
-    float back_z[NPIX];     /* nearest depth in the back layer */
-    float front_plane[4 * NPIX]; /* the front layer's largest flat fragment: n (world), d */
-    float front_plane_cov[NPIX]; /* its coverage; 0: no plane */
-    float front_facing[NPIX];    /* 1: the front layer holds a fragment facing the receiver */
+    float front_z[PART_PIX];    /* depth range of the front layer */
+    float front_zmax[PART_PIX];
+    cube_value front_cov[PART_PIX];
+    cube_value front_rgb[3 * PART_PIX];
+    cube_value back_cov[PART_PIX];
+    cube_value back_rgb[3 * PART_PIX];
+    float back_z[PART_PIX];     /* nearest depth in the back layer */
+    float front_plane[4 * PART_PIX]; /* the front layer's largest flat fragment: n (world), d */
+    float front_plane_cov[PART_PIX]; /* its coverage; 0: no plane */
+    float front_facing[PART_PIX];    /* 1: the front layer holds a fragment facing the receiver */
+#if CUBE_PARTS > 1
+    int first; /* the cube pixel this part starts at */
+#endif
 } raster_cube;
+
+#if CUBE_PARTS > 1
+#define PART_FIRST(rc) ((rc)->first)
+#else
+#define PART_FIRST(rc) 0
+#endif
+
+/* Rows *j0..*j1 of face `face` that the cube (part) holds; false if none. */
+inline bool part_rows(const RASTER_SPACE raster_cube *rc, int face, int *j0, int *j1)
+{
+    *j0 = 0;
+    *j1 = (face == 0 ? RES : HALF_RES) - 1;
+#if CUBE_PARTS > 1
+    /* Parts are whole rows, so these divisions are exact. */
+    const int base = face == 0 ? 0 : RES * RES + (face - 1) * RES * HALF_RES;
+    *j0 = max(*j0, (rc->first - base) / RES);
+    *j1 = min(*j1, (rc->first + PART_PIX - base) / RES - 1);
+#endif
+    return *j0 <= *j1;
+}
 
 inline void raster_clear(RASTER_SPACE raster_cube *rc)
 {
-    for (int p = 0; p < NPIX; ++p) {
+    for (int p = 0; p < PART_PIX; ++p) {
         rc->front_z[p] = INFINITY;
         rc->front_zmax[p] = INFINITY;
         CUBE_SET(rc->front_cov, p, 0.0f);
@@ -95,7 +131,7 @@ inline void raster_clear(RASTER_SPACE raster_cube *rc)
         rc->front_plane_cov[p] = 0.0f;
         rc->front_facing[p] = 0.0f;
     }
-    for (int p = 0; p < 3 * NPIX; ++p) {
+    for (int p = 0; p < 3 * PART_PIX; ++p) {
         CUBE_SET(rc->front_rgb, p, 0.0f);
         CUBE_SET(rc->back_rgb, p, 0.0f);
     }
@@ -104,7 +140,7 @@ inline void raster_clear(RASTER_SPACE raster_cube *rc)
 /* Everything covered by black at depth 0 (contact: raster_integrate then reads 0). */
 inline void raster_cover_all(RASTER_SPACE raster_cube *rc)
 {
-    for (int p = 0; p < NPIX; ++p) {
+    for (int p = 0; p < PART_PIX; ++p) {
         CUBE_SET(rc->front_cov, p, 1.0f);
         rc->front_z[p] = 0.0f;
         rc->front_zmax[p] = 0.0f;
@@ -112,7 +148,7 @@ inline void raster_cover_all(RASTER_SPACE raster_cube *rc)
         rc->front_facing[p] = 0.0f;
         CUBE_SET(rc->back_cov, p, 0.0f);
     }
-    for (int p = 0; p < 3 * NPIX; ++p) {
+    for (int p = 0; p < 3 * PART_PIX; ++p) {
         CUBE_SET(rc->front_rgb, p, 0.0f);
         CUBE_SET(rc->back_rgb, p, 0.0f);
     }
@@ -157,6 +193,11 @@ inline void raster_add(RASTER_SPACE raster_cube *rc,
                        int p, float cov, float3 col, float z, float extent, float4 plane,
                        float3 box_c, float3 box_he, bool facing)
 {
+#if CUBE_PARTS > 1
+    p -= rc->first; /* from here on the pixel's index in this part */
+    if ((uint)p >= (uint)PART_PIX)
+        return;
+#endif
     if (!(cov > 0.0f))
         return;
     float zlo = z - extent, zhi = z + extent;
@@ -214,7 +255,8 @@ inline void raster_add(RASTER_SPACE raster_cube *rc,
     }
 }
 
-/* Sum over pixels of the composited radiance times the pixel's cosine-weighted solid angle.
+/* Sum over the cube's (part's) pixels of the composited radiance times the pixel's
+ * cosine-weighted solid angle.
  * pixel_weight holds NPIX cosine-weighted solid angles, NPIX solid angles, then the NPIX unit
  * directions of the pixel centers (local frame). Pixels whose center lies below the plane of
  * the geometric normal g (local frame) are dropped, as Cycles drops diffuse directions below
@@ -236,23 +278,25 @@ inline float3 raster_integrate(const RASTER_SPACE raster_cube *rc,
      * layer, and uncapped they hid twice (measured: cornell_ao 7.3% -> 3.7%, interior_ao
      * 5.0% -> 3.8%); the price is that gaps between splats are not made up for by overlaps
      * (a plane 0.1 away reads 4% open, not 1%). */
-    for (int p = 0; p < NPIX; ++p) {
+    for (int q = 0; q < PART_PIX; ++q) {
+        const int p = PART_FIRST(rc) + q; /* pixel_weight's index */
         if (masked && dot(vload3(p, pixel_weight + 2 * NPIX), g) <= 0.0f)
             continue;
-        float fc = CUBE_GET(rc->front_cov, p);
-        float cover = fc + fmin(CUBE_GET(rc->back_cov, p), fmax(0.0f, 1.0f - fc));
+        float fc = CUBE_GET(rc->front_cov, q);
+        float cover = fc + fmin(CUBE_GET(rc->back_cov, q), fmax(0.0f, 1.0f - fc));
         e += (float3)((1.0f - fmin(cover, 1.0f)) * pixel_weight[p]);
     }
 #else
-    for (int p = 0; p < NPIX; ++p) {
-        float fc = CUBE_GET(rc->front_cov, p);
-        float bc = CUBE_GET(rc->back_cov, p);
+    for (int q = 0; q < PART_PIX; ++q) {
+        const int p = PART_FIRST(rc) + q; /* pixel_weight's index */
+        float fc = CUBE_GET(rc->front_cov, q);
+        float bc = CUBE_GET(rc->back_cov, q);
         if (fc <= 0.0f && bc <= 0.0f)
             continue;
         if (masked && dot(vload3(p, pixel_weight + 2 * NPIX), g) <= 0.0f)
             continue;
-        float3 f = (float3)(CUBE_GET(rc->front_rgb, 3 * p), CUBE_GET(rc->front_rgb, 3 * p + 1), CUBE_GET(rc->front_rgb, 3 * p + 2));
-        float3 b = (float3)(CUBE_GET(rc->back_rgb, 3 * p), CUBE_GET(rc->back_rgb, 3 * p + 1), CUBE_GET(rc->back_rgb, 3 * p + 2));
+        float3 f = (float3)(CUBE_GET(rc->front_rgb, 3 * q), CUBE_GET(rc->front_rgb, 3 * q + 1), CUBE_GET(rc->front_rgb, 3 * q + 2));
+        float3 b = (float3)(CUBE_GET(rc->back_rgb, 3 * q), CUBE_GET(rc->back_rgb, 3 * q + 1), CUBE_GET(rc->back_rgb, 3 * q + 2));
 #if CLAMP_FRONT
         if (fc > 1.0f) {
             f /= fc;
@@ -352,13 +396,15 @@ inline void splat_square(RASTER_SPACE raster_cube *rc, float3 u, float omega, fl
         if (h <= 0.0f)
             continue;
         float a = fa[face], b = fb[face];
+        int pj0, pj1;
+        if (!part_rows(rc, face, &pj0, &pj1))
+            continue;
         float scale = omega / (4.0f * h * h * share);
         float bmin = face == 0 ? -1.0f : 0.0f;
-        int rows = face == 0 ? RES : HALF_RES;
         int i0 = max(0, (int)floor((a - h + 1.0f) / PIX_D));
         int i1 = min(RES - 1, (int)floor((a + h + 1.0f) / PIX_D));
-        int j0 = max(0, (int)floor((b - h - bmin) / PIX_D));
-        int j1 = min(rows - 1, (int)floor((b + h - bmin) / PIX_D));
+        int j0 = max(pj0, (int)floor((b - h - bmin) / PIX_D));
+        int j1 = min(pj1, (int)floor((b + h - bmin) / PIX_D));
         for (int jj = j0; jj <= j1; ++jj) {
             float ob = overlap1(b - h, b + h, bmin + jj * PIX_D, bmin + (jj + 1) * PIX_D);
             for (int ii = i0; ii <= i1; ++ii) {
@@ -432,9 +478,11 @@ inline void splat_exact(RASTER_SPACE raster_cube *rc,
     float alpha = d > reach ? asin(reach / d) : M_PI_F;
     float cos_limit = cos(fmin(alpha + 1.5f / RES, M_PI_F));
     for (int face = 0; face < 5; ++face) {
-        int rows = face == 0 ? RES : HALF_RES;
+        int pj0, pj1;
+        if (!part_rows(rc, face, &pj0, &pj1))
+            continue;
         float bmin = face == 0 ? -1.0f : 0.0f;
-        for (int jj = 0; jj < rows; ++jj) {
+        for (int jj = pj0; jj <= pj1; ++jj) {
             for (int ii = 0; ii < RES; ++ii) {
                 float a0 = -1.0f + ii * PIX_D, b0 = bmin + jj * PIX_D;
                 float3 w = normalize(face_direction(face, a0 + 0.5f * PIX_D, b0 + 0.5f * PIX_D));

@@ -56,6 +56,10 @@ class Gatherer(ConstantChunks):
     | `local_size` | work-group size | 8 on CPUs; on GPUs 128 chunked, 64 stack |
     | `counters` | also return per-receiver counters (COUNTER_NAMES) | False |
     | `cube_half` | raster cube coverages and colors as half floats (raster.h CUBE_HALF) | False |
+    | `cube_parts` | work-items per receiver, each drawing some pixel rows (stack only) | auto |
+
+    `cube_parts` (raster.h CUBE_PARTS; None: `auto_cube_parts`) gives the same light in
+    parts: each part walks the whole tree and keeps only its rows of the cube.
 
     `chunked_constant` is the paper's variant: one launch per chunk, the chunk's nodes and power
     bound as `__constant` buffers, the receivers' raster cubes and deferred-node queues kept in
@@ -69,7 +73,8 @@ class Gatherer(ConstantChunks):
                  traversal: str = "auto", reorder: str = "morton", chunk_size: int = 64,
                  pending_size: int | None = None, chunk_order: str = "depth_first",
                  counters: bool = False, fallback_to_stack: bool = True,
-                 occlusion: bool = False, cube_half: bool = False):
+                 occlusion: bool = False, cube_half: bool = False,
+                 cube_parts: int | None = None):
         if traversal not in TRAVERSALS:
             raise ValueError(f"traversal: expected one of {TRAVERSALS}, got {traversal!r}")
         if traversal == "auto":
@@ -82,6 +87,18 @@ class Gatherer(ConstantChunks):
             traversal = "stack"
         if reorder not in METHODS:
             raise ValueError(f"reorder: expected one of {METHODS}, got {reorder!r}")
+        if cube_parts is not None:
+            cube_parts = int(cube_parts)
+            if cube_parts < 1 or (3 * int(res)) % cube_parts:
+                raise ValueError(f"cube_parts: expected a divisor of 3 * res = {3 * int(res)},"
+                                 f" got {cube_parts}")
+            if cube_parts > 1 and traversal != "stack":
+                raise ValueError(f"cube_parts: the {traversal} traversal draws whole cubes "
+                                 f"(cube_parts=1), got {cube_parts}")
+        elif traversal != "stack":
+            cube_parts = 1
+        self.cube_parts = cube_parts  # None: per gather, `auto_cube_parts`
+        self.last_cube_parts = 1
         self.rt = rt
         self.tree = tree
         self.res = int(res)
@@ -137,13 +154,16 @@ class Gatherer(ConstantChunks):
             if self.layout is not None:
                 resident.update(**{"chunk map": self.layout.node_chunk.nbytes,
                                    "chunk ranges": self.layout.chunk_begin.nbytes})
-            self._check_fits(resident, sum(self._receiver_bytes()) * self.local_size)
+            self._check_fits(resident, sum(self._receiver_bytes(MAX_AUTO_PARTS))
+                             * self.local_size)
             if self.layout is not None:
                 self.chunk_bufs = (rt.to_device(self.layout.node_chunk),
                                    rt.to_device(self.layout.chunk_begin))
-        name = {"stack": "gather", "chunked_local": "gather_chunked_local",
-                "chunked_constant": "gather_chunked_constant"}[traversal]
-        self.kernel = rt.kernel("gather.cl", name, defines)
+        self._kernel_name = {"stack": "gather", "chunked_local": "gather_chunked_local",
+                             "chunked_constant": "gather_chunked_constant"}[traversal]
+        self._defines = defines
+        self._kernels: dict[int, object] = {}
+        self.kernel = self.kernel_for(self.cube_parts or 1)
         # The constant traversal reads its nodes from the padded chunk blocks only.
         self.nodes_buf = rt.to_device(nodes) if traversal != "chunked_constant" else None
         self.surfels_buf = rt.to_device(tree.surfels)
@@ -162,7 +182,8 @@ class Gatherer(ConstantChunks):
         self._options = dict(res=res, max_solid_angle=max_solid_angle, offset=offset,
                              batch_size=batch_size, local_size=local_size,
                              completeness_test=completeness_test, reorder=reorder,
-                             counters=counters, occlusion=occlusion, cube_half=cube_half)
+                             counters=counters, occlusion=occlusion, cube_half=cube_half,
+                             cube_parts=1)
 
     def _resident_bytes(self, weights_bytes: int) -> dict[str, int]:
         """Bytes of what stays on the device for every gather, common to all traversals."""
@@ -170,9 +191,23 @@ class Gatherer(ConstantChunks):
         return {"surfels": surfels.nbytes, "surfel radiance": surfels.shape[0] * 12,
                 "pixel weights": weights_bytes}
 
-    def _receiver_bytes(self) -> list[int]:
-        """Device bytes per receiver of a batch, per buffer (stack and chunked_local)."""
-        return [12, 24, 12] + ([4 * len(COUNTER_NAMES)] if self.counters else [])
+    def kernel_for(self, parts: int):
+        """The traversal's kernel with the raster cube in `parts` parts (built once each)."""
+        if parts not in self._kernels:
+            self._kernels[parts] = self.rt.kernel("gather.cl", self._kernel_name,
+                                                  {**self._defines, "CUBE_PARTS": parts})
+        return self._kernels[parts]
+
+    def parts_for(self, n: int) -> int:
+        """Cube parts for a gather at `n` points: the option, else `auto_cube_parts`."""
+        if self.cube_parts is not None:
+            return self.cube_parts
+        return auto_cube_parts(self.rt.info.is_gpu, self.res, n)
+
+    def _receiver_bytes(self, parts: int = 1) -> list[int]:
+        """Device bytes per receiver of a batch, per buffer (stack and chunked_local): its
+        position, normals, and a result (and counters) row per cube part."""
+        return [12, 24, 12 * parts] + ([4 * len(COUNTER_NAMES) * parts] if self.counters else [])
 
     def _check_fits(self, resident: dict[str, int], headroom: int) -> None:
         """DeviceError (a PbgiError) before anything is allocated when the tree's records do
@@ -239,15 +274,21 @@ class Gatherer(ConstantChunks):
         power_buf = rt.to_device(power)
         error = np.zeros(1, np.int32)
         error_buf = rt.to_device(error)
+        parts = self.last_cube_parts = self.parts_for(n)
+        kernel = self.kernel_for(parts)
         # Receivers go up a batch at a time into buffers of `batch` receivers (first = 0).
-        batch = self._batch_capacity(n, self._receiver_bytes())
+        batch = self._batch_capacity(n, self._receiver_bytes(parts))
         pos_buf, nrm_buf = rt.empty(batch * 12), rt.empty(batch * 24)
-        out_buf = rt.empty(batch * 3 * 4)
+        out_buf = rt.empty(batch * parts * 3 * 4)
         ncounters = len(COUNTER_NAMES)
-        counters_buf = rt.empty(batch * ncounters * 4 if self.counters else 4)
+        counters_buf = rt.empty(batch * parts * ncounters * 4 if self.counters else 4)
         counters = np.zeros((n, ncounters), np.int32) if self.counters else None
         extra = self.chunk_bufs if self.layout is not None else ()
         result = np.empty((n, 3), np.float32)
+        # One row per cube part: the parts' light adds up; they count the same nodes.
+        part_rows = np.empty((batch, parts, 3), np.float32) if parts > 1 else None
+        part_counters = (np.empty((batch, parts, ncounters), np.int32)
+                         if parts > 1 and counters is not None else None)
         self.device_bytes = (self.nodes_buf.size + self.surfels_buf.size + power_buf.size
                              + radiance_buf.size + pos_buf.size + nrm_buf.size + out_buf.size
                              + counters_buf.size)
@@ -257,18 +298,25 @@ class Gatherer(ConstantChunks):
         while done < n:
             raise_if_cancelled(cancel)
             count = min(batch, n - done)
-            global_size = -(-count // self.local_size) * self.local_size
+            global_size = -(-(count * parts) // self.local_size) * self.local_size
             try:
                 rows = order[done:done + count]
                 rt.write(pos_buf, np.ascontiguousarray(pos32[rows]))
                 rt.write(nrm_buf, np.ascontiguousarray(nrm32[rows]))
-                rt.launch(self.kernel, (global_size,), (self.local_size,), np.int32(0),
+                rt.launch(kernel, (global_size,), (self.local_size,), np.int32(0),
                           np.int32(count), pos_buf, nrm_buf, self.nodes_buf, power_buf,
                           self.surfels_buf, radiance_buf, self.weights_buf,
                           accept, np.float32(self.offset), reach, out_buf,
                           counters_buf, error_buf, *extra)
-                rt.read_into(result[done:done + count], out_buf)
-                if counters is not None:
+                if part_rows is None:
+                    rt.read_into(result[done:done + count], out_buf)
+                else:
+                    rt.read_into(part_rows[:count], out_buf)
+                    np.sum(part_rows[:count], axis=1, out=result[done:done + count])
+                if part_counters is not None:
+                    rt.read_into(part_counters[:count], counters_buf)
+                    counters[done:done + count] = part_counters[:count, 0]
+                elif counters is not None:
                     rt.read_into(counters[done:done + count], counters_buf)
             except cl.Error as exc:
                 raise DeviceError(f"Gather kernel failed on {rt.info.label}: {exc}") from exc
@@ -299,3 +347,23 @@ class Gatherer(ConstantChunks):
             self.last_counters = np.empty_like(counters)
             self.last_counters[order] = counters
         return out
+
+
+MAX_AUTO_PARTS = 12
+AUTO_PARTS_ITEMS = 150_000
+"""On GPUs a gather at n points takes the most cube parts (of 12, 6, 3, 2) that keep n x parts
+work-items within AUTO_PARTS_ITEMS. Measured on an H200 (BENCHMARKS.md, issue 11): the
+Cornell box's 1,695 receivers 4.2x faster in 12 parts, 20k points of the interior 1.17x in 6;
+100k points 0.95x in 2 and 0.8x in 6, 591k 0.87x in 2: every part repeats the node tests, which
+pays only where the card would otherwise idle."""
+
+
+def auto_cube_parts(is_gpu: bool, res: int, n: int) -> int:
+    """Work-items per receiver for the stack traversal gathering at `n` points: 1 on CPUs
+    (every part walks the whole tree, so parts multiply the node tests: 4x the time in 6 parts
+    on PoCL); on GPUs see AUTO_PARTS_ITEMS."""
+    if is_gpu:
+        for parts in (12, 6, 3, 2):
+            if (3 * res) % parts == 0 and n * parts <= AUTO_PARTS_ITEMS:
+                return parts
+    return 1

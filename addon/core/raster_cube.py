@@ -114,7 +114,11 @@ receiver) and 8 values (front and back coverage and RGB), floats or, with `cube_
 floats."""
 
 
-def raster_cube_bytes(res: int, half: bool = False) -> int:
-    """sizeof(raster_cube) for raster resolution `res` (3 res^2 pixels): the __constant
-    traversal keeps the cubes in global memory (checked against the C struct in tests)."""
-    return 3 * res * res * (4 * CUBE_DEPTHS_PER_PIXEL + (2 if half else 4) * CUBE_VALUES_PER_PIXEL)
+def raster_cube_bytes(res: int, half: bool = False, parts: int = 1) -> int:
+    """sizeof(raster_cube) for raster resolution `res` (3 res^2 pixels), or of one of its
+    `parts` (raster.h CUBE_PARTS: 3 res^2 / parts pixels and the part's first pixel): the
+    __constant traversal keeps the cubes in global memory (checked against the C struct in
+    tests)."""
+    pixels = 3 * res * res // parts
+    per_pixel = 4 * CUBE_DEPTHS_PER_PIXEL + (2 if half else 4) * CUBE_VALUES_PER_PIXEL
+    return pixels * per_pixel + (4 if parts > 1 else 0)

@@ -2,7 +2,8 @@
 per kernel and per transfer kind (OpenCL profiling events), peak host and device memory.
 
     python tests/bench/bench_bake.py [--device NVIDIA] [--scenes cornell,interior,torus]
-        [--image-size 4096] [--subdivide 2] [--repeat 2] [--json out/bench_bake.json]
+        [--image-size 4096] [--subdivide 2] [--repeat 2] [--cube-parts 1,6]
+        [--json out/bench_bake.json]
 
 No bpy: the scenes are arrays (`addon.core.bake.bake` is what the Blender edge calls after
 extraction), so this runs on the GPU machine too.
@@ -20,7 +21,9 @@ extraction), so this runs on the GPU machine too.
 Each scene is baked `--repeat` times; the fastest is reported (the first also builds the
 kernels). Host memory is the tracemalloc peak of one further bake (numpy reports its arrays to
 tracemalloc), device memory the runtime's peak of live buffers. Prints a table per scene and
-writes JSON (`--json`).
+writes JSON (`--json`). `--cube-parts 1,6` bakes every scene once per value of the stack
+gather's `cube_parts` (gather.py; default: what `auto_cube_parts` picks for the device), the
+scenes' results then keyed `name/pN`.
 """
 
 from __future__ import annotations
@@ -41,6 +44,7 @@ REPO = HERE.parents[1]
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(HERE))
 
+import addon.core.gather as gather_module  # noqa: E402
 from addon.core.bake import bake  # noqa: E402
 from addon.core.cl_runtime import Runtime  # noqa: E402
 from addon.core.receivers import vertex_receivers  # noqa: E402
@@ -262,21 +266,33 @@ def main(argv=None) -> int:
     parser.add_argument("--triangles", type=int, default=200_000)
     parser.add_argument("--subdivide", type=int, default=2)
     parser.add_argument("--repeat", type=int, default=2)
+    parser.add_argument("--cube-parts", default="",
+                        help="comma-separated gather cube_parts to compare (default: auto)")
     parser.add_argument("--json", type=Path, default=REPO / "out" / "bench_bake.json")
     args = parser.parse_args(argv)
     rt = Runtime(args.device, profile=True)
     print(f"device: {rt.info.label}", flush=True)
     results = {}
     texts = []
+    parts_list = [int(p) for p in args.cube_parts.split(",") if p] or [None]
+    auto_parts = gather_module.auto_cube_parts
     for job in jobs([s for s in args.scenes.split(",") if s], args):
-        runs = [run_once(job, rt) for _ in range(max(args.repeat, 1))]
-        best = min(runs, key=lambda r: r["total"])
-        best["host_peak_bytes"] = host_peak(job, rt)
-        best["settings"] = {"bounces": job.settings.bounces,
-                            "image_size": job.texels[2] if job.texels else None}
-        results[job.name] = best
-        texts.append(table(job.name, best))
-        print(texts[-1], flush=True)
+        for parts in parts_list:
+            # The bake builds its Gatherer with the automatic cube_parts: pin it per variant.
+            gather_module.auto_cube_parts = (auto_parts if parts is None
+                                             else lambda is_gpu, res, n, p=parts: p)
+            try:
+                runs = [run_once(job, rt) for _ in range(max(args.repeat, 1))]
+                best = min(runs, key=lambda r: r["total"])
+                best["host_peak_bytes"] = host_peak(job, rt)
+            finally:
+                gather_module.auto_cube_parts = auto_parts
+            best["settings"] = {"bounces": job.settings.bounces, "cube_parts": parts,
+                                "image_size": job.texels[2] if job.texels else None}
+            name = job.name if parts is None else f"{job.name}/p{parts}"
+            results[name] = best
+            texts.append(table(name, best))
+            print(texts[-1], flush=True)
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps({"device": rt.info.label, "machine": platform.node(),
                                      "python": platform.python_version(),

@@ -2,7 +2,7 @@
 
     python tests/bench/bench_gather.py [--scene tests/bench/data/cornell_box.npz]
         [--sizes 50000,500000,2000000] [--device NVIDIA] [--json out/bench_gather.json]
-        [--quick] [--only stack/kdtree,chunked_local/kdtree/c64] [--half]
+        [--quick] [--only stack/kdtree,chunked_local/kdtree/c64] [--half] [--parts 6]
 
 For each scene size (surfel budget; the receivers are the surfels themselves, as in a bounce)
 it builds surfels, the tree and one bounce of real radiance (albedo x direct light), then times
@@ -86,16 +86,19 @@ def variants(quick: bool, is_gpu: bool, big: bool = False) -> list[dict]:
 def label(v: dict) -> str:
     half = "/half" if v.get("cube_half") else ""
     if v["traversal"] == "stack":
-        return f"stack/{v['reorder']}/wg{v['local_size']}{half}"
+        parts = f"/p{v['cube_parts']}" if v.get("cube_parts", 1) > 1 else ""
+        return f"stack/{v['reorder']}/wg{v['local_size']}{parts}{half}"
     if v["traversal"] == "chunked_constant":
         return f"chunked_constant/{v['reorder']}/c{v['chunk_size']}/wg{v['local_size']}{half}"
     return (f"chunked_local/{v['reorder']}/c{v['chunk_size']}/{v['chunk_order']}"
             f"/wg{v['local_size']}{half}")
 
 
-def selected(all_variants: list[dict], only: str, half: bool) -> list[dict]:
+def selected(all_variants: list[dict], only: str, half: bool,
+             cube_parts: list[int] = ()) -> list[dict]:
     """The variants whose label contains one of the comma-separated `only` parts (all when
-    empty), each followed by its half-float-cube twin with `half` (raster.h CUBE_HALF).
+    empty), each followed by its half-float-cube twin with `half` (raster.h CUBE_HALF) and,
+    for the stack, its twins with the cube in each of `cube_parts` parts (raster.h CUBE_PARTS).
     The unordered stack baseline always runs first: speedups are relative to it."""
     parts = [p for p in only.split(",") if p]
     base = [v for v in all_variants if v["traversal"] == "stack" and v["reorder"] == "none"][:1]
@@ -103,7 +106,9 @@ def selected(all_variants: list[dict], only: str, half: bool) -> list[dict]:
                   and (not parts or any(p in label(v) for p in parts))]
     if half:
         out = [w for v in out for w in (v, {**v, "cube_half": True})]
-    return out
+    for_parts = [{**v, "cube_parts": 1} if v["traversal"] == "stack" else v for v in out]
+    return [w for v in for_parts for w in [v] + [{**v, "cube_parts": p} for p in cube_parts
+                                                  if v["traversal"] == "stack" and p > 1]]
 
 
 def run(args) -> dict:
@@ -134,7 +139,8 @@ def run(args) -> dict:
         reference = None
         t_size = time.perf_counter()
         big = surfels.count > args.reduced_above
-        for v in selected(variants(args.quick, rt.info.is_gpu, big=big), args.only, args.half):
+        for v in selected(variants(args.quick, rt.info.is_gpu, big=big), args.only, args.half,
+                          [int(p) for p in args.parts.split(",") if p]):
             try:
                 g = Gatherer(rt, tree, offset=offset, counters=False, fallback_to_stack=False, **v)
                 g.gather(pos[:4096], nrm[:4096], radiance)  # build + warm up
@@ -241,6 +247,8 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="fewer variants")
     ap.add_argument("--only", default="", help="comma-separated label parts: run only those "
                     "variants (and the unordered stack baseline)")
+    ap.add_argument("--parts", default="", help="comma-separated cube_parts: also run each "
+                    "stack variant with the raster cube in that many parts (raster.h)")
     ap.add_argument("--half", action="store_true",
                     help="also run each variant with the half-float raster cube (CUBE_HALF)")
     ap.add_argument("--reduced-above", type=int, default=1_000_000,

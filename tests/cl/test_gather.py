@@ -49,9 +49,11 @@ def test_record_layouts_match_c_structs(runtime):
         assert out[2 * len(fields) + k] == C_STRUCTS[s].itemsize, s
 
 
-@pytest.mark.parametrize("res,half", [(8, False), (8, True), (4, False)])
-def test_raster_cube_size_matches_python(runtime, res, half):
-    """sizeof(raster_cube) is what the constant traversal allocates per receiver."""
+@pytest.mark.parametrize("res,half,parts", [(8, False, 1), (8, True, 1), (4, False, 1),
+                                            (8, False, 6)])
+def test_raster_cube_size_matches_python(runtime, res, half, parts):
+    """sizeof(raster_cube) is what the constant traversal allocates per receiver (and what
+    a work-item keeps with the cube in parts)."""
     import pyopencl as cl
 
     from addon.core.gather_rules import kernel_defines
@@ -60,13 +62,13 @@ def test_raster_cube_size_matches_python(runtime, res, half):
     src = ('#include "raster.h"\n'
            "__kernel void cube_size(__global int *out) { out[0] = sizeof(raster_cube); }")
     prg = cl.Program(runtime.context, expand_includes(src)).build(
-        options=list(runtime.build_options({"RES": res, "CUBE_HALF": int(half),
+        options=list(runtime.build_options({"RES": res, "CUBE_HALF": int(half), "CUBE_PARTS": parts,
                                             **kernel_defines()})))
     out = np.zeros(1, np.int32)
     buf = cl.Buffer(runtime.context, cl.mem_flags.WRITE_ONLY, out.nbytes)
     cl.Kernel(prg, "cube_size")(runtime.queue, (1,), None, buf)
     cl.enqueue_copy(runtime.queue, out, buf)
-    assert out[0] == raster_cube_bytes(res, half)
+    assert out[0] == raster_cube_bytes(res, half, parts)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -109,14 +111,61 @@ def test_half_cube_matches_numpy_twin(runtime, traversal):
                                    rtol=1e-2, atol=2e-3 * max(1.0, want.max()))
 
 
-def test_completeness_every_surfel_once(runtime):
-    """Sum of the areas the traversal reaches (culling off) = total surfel area, everywhere."""
+@pytest.mark.parametrize("parts,occlusion", [(2, False), (6, False), (24, False), (6, True)])
+def test_cube_parts_give_the_whole_cube(runtime, parts, occlusion):
+    """The cube split over `parts` work-items per receiver (raster.h CUBE_PARTS): the parts'
+    light (or AO) adds up to the one-cube stack traversal's, every part counts the same nodes
+    and splats, and a batch boundary inside the receivers changes nothing."""
+    rng = np.random.default_rng(11)
+    scene = make_scene([(rng.uniform(-1, 1, (40, 3, 3)), (0.5, 0.5, 0.5), (0, 0, 0))])
+    surfels, tree = _tree(scene, 2000)
+    radiance = rng.uniform(0, 2, (surfels.count, 3)).astype(np.float32)
+    pos = rng.uniform(-1.2, 1.2, (77, 3))
+    nrm = rng.normal(size=(77, 3))
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    whole = Gatherer(runtime, tree, cube_parts=1, counters=True, occlusion=occlusion)
+    want = whole.gather(pos, nrm, radiance)
+    split = Gatherer(runtime, tree, cube_parts=parts, counters=True, occlusion=occlusion,
+                     batch_size=40)
+    got = split.gather(pos, nrm, radiance)
+    np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-6 * max(1.0, want.max()))
+    np.testing.assert_array_equal(split.last_counters[:, :5], whole.last_counters[:, :5])
+    assert want.max() > 0
+
+
+def test_auto_cube_parts_by_device_and_size():
+    """CPUs draw whole cubes; GPUs split small gathers, most where the card would idle."""
+    from addon.core.gather import AUTO_PARTS_ITEMS, auto_cube_parts
+
+    assert auto_cube_parts(False, 8, 100) == 1
+    assert auto_cube_parts(True, 8, 1695) == 12
+    assert auto_cube_parts(True, 8, 20_000) == 6
+    assert auto_cube_parts(True, 8, AUTO_PARTS_ITEMS) == 1
+    assert auto_cube_parts(True, 6, 1695) == 6  # 3 * 6 = 18 rows' worth: 12 does not divide
+    for res in (4, 6, 8, 16):
+        for n in (1, 5000, 40_000, 10**6):
+            assert (3 * res) % auto_cube_parts(True, res, n) == 0
+
+
+def test_cube_parts_must_cut_whole_rows(runtime):
+    surfels, tree = _tree(make_scene([(np.random.default_rng(0).uniform(-1, 1, (4, 3, 3)),
+                                       (0.5, 0.5, 0.5), (0, 0, 0))]), 50)
+    with pytest.raises(ValueError, match="cube_parts"):
+        Gatherer(runtime, tree, cube_parts=5)
+    with pytest.raises(ValueError, match="cube_parts"):
+        Gatherer(runtime, tree, cube_parts=2, traversal="chunked_local")
+
+
+@pytest.mark.parametrize("parts", [1, 6])
+def test_completeness_every_surfel_once(runtime, parts):
+    """Sum of the areas the traversal reaches (culling off) = total surfel area, everywhere
+    (with the cube in parts, once over the parts too)."""
     rng = np.random.default_rng(5)
     scene = make_scene([(rng.uniform(-2, 2, (300, 3, 3)), (0.5,) * 3, (0, 0, 0))])
     surfels, tree = _tree(scene, 5000)
     pos = rng.uniform(-3, 3, (256, 3))
     nrm = rng.normal(size=(256, 3))
-    g = Gatherer(runtime, tree, completeness_test=True)
+    g = Gatherer(runtime, tree, completeness_test=True, cube_parts=parts)
     got = g.gather(pos, nrm, np.ones((surfels.count, 3), np.float32))[:, 0]
     np.testing.assert_allclose(got, surfels.area.sum(dtype=np.float64), rtol=1e-4)
 
