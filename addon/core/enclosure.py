@@ -17,7 +17,8 @@ leaving light's weight reaches 0 sooner (LEAVING_ENCLOSED_FROM, LEAVING_ENCLOSED
 
 Surfels that straddle a shell's boundary (a floor piece half under a box) are judged by
 their visible part: when the piece's center is enclosed, nine more points of the piece are
-tested (STRADDLE_POINTS), and the surfel takes the openness of its most open point, the
+tested (STRADDLE_POINTS: the three near its corners first, the other six only when one of
+those is open), and the surfel takes the openness of its most open point, the
 direct light of its open points and the emission seen at their centroid (`StraddlingSurfels`,
 `open_centroids`). Seen from outside, only the outside part of such a piece is visible, and
 it is lit: a box's bottom edge then sees a lit floor beside it, as in Cycles, instead of dark
@@ -74,6 +75,9 @@ def _straddle_points() -> np.ndarray:
 
 STRADDLE_POINTS = _straddle_points()
 STRADDLE_COUNT = STRADDLE_POINTS.shape[0]
+STRADDLE_CORNERS = np.arange(3, 6)
+STRADDLE_INNER = np.array([0, 1, 2, 6, 7, 8])
+"""Rows of STRADDLE_POINTS: the three near the corners (tested first) and the others."""
 
 
 def enclosure_scale(back_fraction, enclosed_from: float = ENCLOSED_FROM,
@@ -127,27 +131,48 @@ class StraddlingSurfels:
                        np.zeros((0, STRADDLE_COUNT), np.float32))
         points = np.einsum("qc,kcx->kqx", STRADDLE_POINTS,
                            surfels.piece[rows].astype(np.float64)).astype(np.float32)
-        normal = np.repeat(surfels.normal[rows], STRADDLE_COUNT, axis=0)
-        point_open = open_scale(rt, scene, points.reshape(-1, 3), normal, bvh, cancel,
-                                emitters_two_sided=False,
-                                enclosed_from=LEAVING_ENCLOSED_FROM,
-                                enclosed_at=LEAVING_ENCLOSED_AT).reshape(-1, STRADDLE_COUNT)
+        normal = surfels.normal[rows]
+
+        def openness(k: np.ndarray, q: np.ndarray) -> np.ndarray:
+            """Openness of points q (STRADDLE_POINTS rows) of the pieces k (rows of rows)."""
+            return open_scale(rt, scene, points[k][:, q].reshape(-1, 3),
+                              np.repeat(normal[k], q.size, axis=0), bvh, cancel,
+                              emitters_two_sided=False, enclosed_from=LEAVING_ENCLOSED_FROM,
+                              enclosed_at=LEAVING_ENCLOSED_AT).reshape(k.size, q.size)
+
+        # Corners first: a piece whose corners are all enclosed lies inside the shell's
+        # footprint where that is convex (a box on a floor), so its other points are tested
+        # only when a corner is open.
+        point_open = np.zeros((rows.size, STRADDLE_COUNT), np.float32)
+        every = np.arange(rows.size)
+        point_open[:, STRADDLE_CORNERS] = openness(every, STRADDLE_CORNERS)
+        edge = np.flatnonzero(point_open[:, STRADDLE_CORNERS].max(axis=1) > 0)
+        if edge.size:
+            point_open[np.ix_(edge, STRADDLE_INNER)] = openness(edge, STRADDLE_INNER)
         center[rows] = np.maximum(center[rows], point_open.max(axis=1))
         return cls(center, rows, points, point_open)
+
+    def _open_part(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The straddling surfels with an open point (int64 (M,)), their points (float32
+        (M, Q, 3)) and the points' openness (float32 (M, Q))."""
+        keep = self.point_open.sum(axis=1) > 0
+        return self.rows[keep], self.points[keep], self.point_open[keep]
 
     def direct(self, direct_at_center: np.ndarray, direct_at: Callable[[np.ndarray,
                np.ndarray], np.ndarray], normal: np.ndarray) -> np.ndarray:
         """Direct light per surfel (float32 (S, 3)): at the center, except for straddling
         surfels with an open point, which take the openness-weighted mean over their open
-        points. `direct_at(points (M, 3), normals (M, 3))` computes direct light."""
+        points. `direct_at(points (M, 3), normals (M, 3))` computes direct light; it is called
+        at the open points only (closed ones weigh nothing)."""
         out = np.array(direct_at_center, np.float32, copy=True)
-        weight = self.point_open
-        keep = weight.sum(axis=1) > 0
-        if not np.any(keep):
+        rows, points, weight = self._open_part()
+        if rows.size == 0:
             return out
-        rows, points, weight = self.rows[keep], self.points[keep], weight[keep]
-        at = direct_at(points.reshape(-1, 3), np.repeat(normal[rows], STRADDLE_COUNT, axis=0))
-        at = at.reshape(-1, STRADDLE_COUNT, 3)
+        is_open = weight > 0
+        at = np.zeros(points.shape, np.float32)
+        at[is_open] = direct_at(points[is_open],
+                                np.repeat(normal[rows][:, None], STRADDLE_COUNT,
+                                          axis=1)[is_open])
         out[rows] = (at * weight[..., None]).sum(axis=1) / weight.sum(axis=1)[:, None]
         return out
 
@@ -157,9 +182,7 @@ class StraddlingSurfels:
         a surfel sees: a gather) is evaluated once for the open part, close enough to the
         mean over its points. The caller gathers these with its other points in one launch
         (small gathers cost a GPU as much as large ones)."""
-        weight = self.point_open
-        keep = weight.sum(axis=1) > 0
-        rows, points, weight = self.rows[keep], self.points[keep], weight[keep]
+        rows, points, weight = self._open_part()
         centroid = (points * weight[..., None]).sum(axis=1) / np.maximum(
             weight.sum(axis=1), 1e-30)[:, None]
         return rows, centroid.astype(np.float32)
