@@ -276,15 +276,20 @@ inline float3 raster_integrate(const RASTER_SPACE raster_cube *rc,
      * the face's plane count as covered (Cycles traces no AO ray there). Coverage is capped
      * at 1 per pixel: where two surfaces meet (a box on the floor) both fall into the front
      * layer, and uncapped they hid twice (measured: cornell_ao 7.3% -> 3.7%, interior_ao
-     * 5.0% -> 3.8%); the price is that gaps between splats are not made up for by overlaps
-     * (a plane 0.1 away reads 4% open, not 1%). */
+     * 5.0% -> 3.8%); except for the excess of the front layer's plane, the pieces of one
+     * surface (gaps between splats read open: a room's corner 0.03-0.045 too open; with it
+     * 0.005-0.02, cornell_ao 2.27% -> 1.69%). */
     for (int q = 0; q < PART_PIX; ++q) {
         const int p = PART_FIRST(rc) + q; /* pixel_weight's index */
         if (masked && dot(vload3(p, pixel_weight + 2 * NPIX), g) <= 0.0f)
             continue;
         float fc = CUBE_GET(rc->front_cov, q);
         float cover = fc + fmin(CUBE_GET(rc->back_cov, q), fmax(0.0f, 1.0f - fc));
-        e += (float3)((1.0f - fmin(cover, 1.0f)) * pixel_weight[p]);
+        /* The front plane's own coverage past 1 still counts (the pixel may read below 0):
+         * one surface's squares overlap in some pixels and leave gaps in their neighbours,
+         * and its overlaps make up for its gaps. */
+        cover = fmin(cover, 1.0f) + fmax(0.0f, rc->front_plane_cov[q] - 1.0f);
+        e += (float3)((1.0f - cover) * pixel_weight[p]);
     }
 #else
     for (int q = 0; q < PART_PIX; ++q) {

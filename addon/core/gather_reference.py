@@ -162,7 +162,10 @@ class RasterCube:
             weights = np.where(pixel_directions(self.res) @ geometric > 0, weights, 0.0)
         fc = self.front_cov
         cover = fc + np.minimum(self.back_cov, np.maximum(0.0, 1.0 - fc))
-        return np.full(3, float(((1.0 - np.minimum(cover, 1.0)) * weights).sum()))
+        # Capped at 1 but for the front plane's excess (one surface's overlaps make up for
+        # its gaps), as raster.h.
+        cover = np.minimum(cover, 1.0) + np.maximum(0.0, self.front_plane_cov - 1.0)
+        return np.full(3, float(((1.0 - cover) * weights).sum()))
 
     @staticmethod
     def face_coords(face: int, u: np.ndarray) -> tuple[float, float, float]:

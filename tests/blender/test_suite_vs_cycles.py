@@ -176,8 +176,9 @@ def test_stray_object_far_away_changes_nothing():
 
 
 TEXTURE_GUARD = 0.035  # 2.68% measured (2.82%; 3.93% before a facing surface hid back faces)
-AO_TEXTURE_GUARD = {"hard_ao_texture": 0.035, "cornell_ao_texture": 0.04}  # 2.73%, 3.21%
-# measured (3.43%, 3.41% before a facing surface hid back faces)
+AO_TEXTURE_GUARD = {"hard_ao_texture": 0.03, "cornell_ao_texture": 0.025}  # 2.36%, 1.95%
+# measured (2.73%, 3.21% with every pixel's coverage capped, the front plane's excess too;
+# 3.43%, 3.41% before a facing surface hid back faces)
 
 
 def _texture_error(ref_name: str, tmp_path, settings: dict) -> tuple[float, float, list[str]]:
@@ -228,8 +229,8 @@ def test_ao_into_textures_matches_cycles(tmp_path, name):
     assert rel <= AO_TEXTURE_GUARD[name]
 
 
-AO_GUARD = {"interior_ao": 0.025, "cornell_ao": 0.03}  # 1.87%, 2.27% (1.70%, 2.83% before
-# a facing surface hid back faces)
+AO_GUARD = {"interior_ao": 0.025, "cornell_ao": 0.022}  # 1.90%, 1.69% (1.87%, 2.27% with
+# every pixel's coverage capped; 1.70%, 2.83% before a facing surface hid back faces)
 AO_GOAL = 0.03
 
 

@@ -75,8 +75,9 @@ def test_ao_under_a_square_plate(runtime):
     """Points on the axis under a square plate of half-width 1 at heights h (D infinite):
     AO = 1 - 4 F_corner, F_corner the point-to-rectangle form factor with X = Y = 1 / h:
     F = (X / sqrt(1 + X^2) atan(Y / sqrt(1 + X^2)) + (X <-> Y)) / (2 pi).
-    Coverage is capped per raster pixel (raster.h), so the gaps between splats read open:
-    measured 0.03-0.04 too open below h = 1, exact above; the bound holds that."""
+    Coverage is capped per raster pixel (raster.h) but for the front plane's excess, so the
+    gaps between the plate's splats are made up for by its overlaps: measured 0.015 too open
+    at h = 0.1, 0.005 at 0.5, exact above (0.03-0.04 below h = 1 with every pixel capped)."""
     h = np.array([0.1, 0.5, 1.0, 2.0])
     plate = quad((0, 0, 0), (0, 1, 0), (1, 0, 0), 16)  # faces -z
     scene = make_scene([(plate, (0.5,) * 3, (0, 0, 0))])
@@ -85,8 +86,38 @@ def test_ao_under_a_square_plate(runtime):
                runtime=runtime).rgb[:, 0]
     x = 1 / h
     corner = 2 * x / np.sqrt(1 + x * x) * np.arctan(x / np.sqrt(1 + x * x)) / (2 * np.pi)
-    np.testing.assert_allclose(got, 1 - 4 * corner, atol=0.045)
-    assert np.all(got >= 1 - 4 * corner - 0.01)  # gaps only ever open, never hide
+    np.testing.assert_allclose(got, 1 - 4 * corner, atol=0.02)
+    assert np.all(got >= 1 - 4 * corner - 0.01)  # overlaps make up for gaps, not more
+
+
+def test_ao_in_a_room_corner(runtime):
+    """Points on a wall near the edges it shares with a perpendicular wall and the floor, AO
+    distance D = 1, against Monte Carlo ray casting of the three planes (cosine-weighted,
+    400k rays: standard error 0.0008). Corners are where the gaps between splats of the
+    near walls read open when every pixel's coverage is capped at 1: 0.02-0.045 too open,
+    now at most 0.0225 (measured)."""
+    size = 3.0
+    back = quad((size / 2, 0, size / 2), (0, 0, size / 2), (size / 2, 0, 0), 24)  # y = 0, +y
+    side = quad((0, size / 2, size / 2), (0, size / 2, 0), (0, 0, size / 2), 24)  # x = 0, +x
+    floor = quad((size / 2, size / 2, 0), (size / 2, 0, 0), (0, size / 2, 0), 24)  # z = 0, +z
+    scene = make_scene([(t, (0.5,) * 3, (0, 0, 0)) for t in (back, side, floor)])
+    s = np.array([0.02, 0.05, 0.1, 0.2, 0.4])
+    pos = np.concatenate([np.column_stack([s, 0 * s, s]), np.column_stack([s, 0 * s, 1 + 0 * s])])
+    rec = _receivers(pos, normal=(0.0, 1.0, 0.0))
+    got = bake(scene, rec, BakeSettings(bake_type="ao", ao_distance=1.0, surfel_budget=20000),
+               runtime=runtime).rgb[:, 0]
+    rng = np.random.default_rng(0)
+    u1, u2 = rng.random(400_000), rng.random(400_000)
+    r, phi = np.sqrt(u1), 2 * np.pi * u2
+    d = np.column_stack([r * np.cos(phi), np.sqrt(1 - u1), r * np.sin(phi)])  # about +y
+    exact = []
+    for p in pos:
+        with np.errstate(divide="ignore"):
+            tx = np.where(d[:, 0] < 0, p[0] / -d[:, 0], np.inf)
+            tz = np.where(d[:, 2] < 0, p[2] / -d[:, 2], np.inf)
+        exact.append(np.mean(np.minimum(tx, tz) >= 1.0))
+    np.testing.assert_allclose(got, exact, atol=0.03)
+    assert np.mean(got - np.array(exact)) < 0.012, got - np.array(exact)
 
 
 def test_ao_beside_a_wall_within_the_distance(runtime):
