@@ -27,7 +27,8 @@
 #include "frame.h"
 
 #if !defined(PBGI_LIGHT_POINT) || !defined(PBGI_LIGHT_SPOT) || !defined(PBGI_LIGHT_SUN) || \
-    !defined(PBGI_LIGHT_AREA_RECT) || !defined(PBGI_LIGHT_AREA_DISK)
+    !defined(PBGI_LIGHT_AREA_RECT) || !defined(PBGI_LIGHT_AREA_DISK) || \
+    !defined(PBGI_LIGHT_TRIANGLE) || !defined(PBGI_LIGHT_FLAG_TWO_SIDED)
 #error "direct.cl needs -DPBGI_LIGHT_* from addon/core/scene.py"
 #endif
 
@@ -179,6 +180,10 @@ static inline float3 area_vertex(const LightRecord *lt, int k, float3 p)
     const float3 c = f3(lt->position) - p;
     const float3 u = f3(lt->axis_u);
     const float3 v = f3(lt->axis_v);
+    if (lt->kind == PBGI_LIGHT_TRIANGLE) { /* corner 0, the edges to corners 1 and 2 */
+        k %= 3;
+        return k == 0 ? c : (k == 1 ? c + u : c + v);
+    }
     if (lt->kind == PBGI_LIGHT_AREA_RECT) {
         k &= 3;
         const float su = (k == 0 || k == 3) ? -1.0f : 1.0f;
@@ -197,7 +202,8 @@ static inline float3 area_vertex(const LightRecord *lt, int k, float3 p)
  * start at the entry point Y, and the closing edge X -> Y lies in the tangent plane. */
 static inline float polygon_irradiance_factor(const LightRecord *lt, float3 p, float3 n)
 {
-    const int nv = lt->kind == PBGI_LIGHT_AREA_RECT ? 4 : AREA_NGON;
+    const int nv = lt->kind == PBGI_LIGHT_TRIANGLE ? 3
+                   : (lt->kind == PBGI_LIGHT_AREA_RECT ? 4 : AREA_NGON);
     float sum = 0.0f;
     float3 ex = (float3)(0.0f), en = (float3)(0.0f);
     int has_ex = 0, has_en = 0;
@@ -228,6 +234,8 @@ static inline float polygon_irradiance_factor(const LightRecord *lt, float3 p, f
 static inline float area_of(const LightRecord *lt)
 {
     const float a = length(cross(f3(lt->axis_u), f3(lt->axis_v)));
+    if (lt->kind == PBGI_LIGHT_TRIANGLE)
+        return 0.5f * a;
     return lt->kind == PBGI_LIGHT_AREA_RECT ? 4.0f * a : PBGI_PI * a;
 }
 
@@ -393,17 +401,21 @@ static float3 light_contribution(const LightRecord *lt, int li, float3 p, float3
         return power * (cosb * frac / (4.0f * PBGI_PI * PBGI_PI * dd));
     }
 
-    /* Area lights: rectangle or ellipse, emitting towards `direction` only. */
-    const float3 c = f3(lt->position);
+    /* Area lights: rectangle or ellipse, emitting towards `direction` only; or an emissive
+     * triangle (corner `position`, edges axis_u, axis_v), from both sides with
+     * PBGI_LIGHT_FLAG_TWO_SIDED as Cycles' emission shines. */
+    const int triangle = lt->kind == PBGI_LIGHT_TRIANGLE;
+    const int two_sided = (lt->flags & PBGI_LIGHT_FLAG_TWO_SIDED) != 0;
+    const float3 u = f3(lt->axis_u);
+    const float3 v = f3(lt->axis_v);
+    const float3 c = triangle ? f3(lt->position) + (u + v) * (1.0f / 3.0f) : f3(lt->position);
     const float3 nl = f3(lt->direction);
     const float3 pc = p - c;
-    if (dot(nl, pc) <= 0.0f)
+    if (two_sided ? dot(nl, pc) == 0.0f : dot(nl, pc) <= 0.0f)
         return (float3)(0.0f);
     const float area = area_of(lt);
     if (area <= 0.0f)
         return (float3)(0.0f);
-    const float3 u = f3(lt->axis_u);
-    const float3 v = f3(lt->axis_v);
     const float d2 = dot(pc, pc);
     const float extent = length(u) + length(v);
     /* E / pi = L * factor, radiance L = P / (pi A); the point form for lights small against
@@ -411,7 +423,7 @@ static float3 light_contribution(const LightRecord *lt, int li, float3 p, float3
     float factor;
     if (extent * extent < AREA_SMALL * AREA_SMALL * d2) {
         const float cr = fmax(-dot(n, pc), 0.0f) * rsqrt(d2);
-        const float cl = dot(nl, pc) * rsqrt(d2);
+        const float cl = fabs(dot(nl, pc)) * rsqrt(d2);
         factor = area * cr * cl / (PBGI_PI * d2);
     } else {
         factor = polygon_irradiance_factor(lt, p, n) / (2.0f * PBGI_PI);
@@ -422,18 +434,27 @@ static float3 light_contribution(const LightRecord *lt, int li, float3 p, float3
     float num = 0.0f, den = 0.0f;
     for (int k = 0; k < samples; ++k) {
         const float2 s = sample2(k, samples, rot);
-        const float2 q2 = rect ? (float2)(2.0f * s.x - 1.0f, 2.0f * s.y - 1.0f)
-                               : concentric_disk(s);
-        const float3 q = c + u * q2.x + v * q2.y;
+        float3 q;
+        if (triangle) { /* uniform on the triangle */
+            const float sq = sqrt(s.x);
+            q = f3(lt->position) + u * (sq * (1.0f - s.y)) + v * (sq * s.y);
+        } else {
+            const float2 q2 = rect ? (float2)(2.0f * s.x - 1.0f, 2.0f * s.y - 1.0f)
+                                   : concentric_disk(s);
+            q = c + u * q2.x + v * q2.y;
+        }
         const float3 dq = q - org;
         const float r2 = dot(dq, dq);
         if (r2 <= 0.0f)
             continue;
         const float rinv = rsqrt(r2);
         const float3 w = dq * rinv;
-        const float wgt = fmax(dot(n, w), 0.0f) * fmax(-dot(nl, w), 0.0f) / r2;
+        const float wgt = fmax(dot(n, w), 0.0f)
+                          * (two_sided ? fabs(dot(nl, w)) : fmax(-dot(nl, w), 0.0f)) / r2;
         den += wgt;
-        if (wgt > 0.0f && !bvh_occluded(org, w, r2 * rinv, nodes, node_count, tris, error))
+        /* An emissive triangle is in the BVH itself: the ray stops just short of it. */
+        const float tmax = triangle ? r2 * rinv * (1.0f - EMITTER_RAY_SHORT) : r2 * rinv;
+        if (wgt > 0.0f && !bvh_occluded(org, w, tmax, nodes, node_count, tris, error))
             num += wgt;
     }
     const float frac = den > 0.0f ? num / den : 1.0f;

@@ -5,8 +5,9 @@ Lambertian surface would reflect (Cycles' Diffuse bake convention):
 
 1. surfels cover the scene (emissive ones twice, once facing backward: Cycles' emission shines
    from both sides of a face); the cluster tree is built over them once.
-2. direct light D at every surfel: lamps and world with shadow rays, plus emission seen directly
-   (a gather of the emitted radiance, once per flat leaf of the tree as the bounces below).
+2. direct light D at every surfel: lamps and world with shadow rays, plus emission seen directly:
+   emissive triangles as lamps too (emitters.py) where there are few, else a gather of the
+   emitted radiance, once per flat leaf of the tree as the bounces below.
 3. bounces: B_1 = albedo * D, B_{k+1} = albedo * gather(B_k) at the surfels (one gather per flat
    leaf of the tree, shared by its surfels: bounced light is smooth); the tree's SH power sums
    are recomputed each time, the topology is not.
@@ -28,7 +29,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -36,10 +37,11 @@ from .bvh import TriangleBVH
 from .cl_runtime import Runtime, get_runtime, list_devices
 from .cluster_tree import bounce_points, build_cluster_tree
 from .direct import direct_light
+from .emitters import EMITTER_SAMPLES, emitter_lights, emitters_only, traced_at_receivers
 from .enclosure import StraddlingSurfels, open_scale
 from .errors import DeviceError, PbgiError, raise_if_cancelled
 from .gather import Gatherer
-from .scene import Receivers, SceneArrays
+from .scene import Lights, Receivers, SceneArrays
 from .settings import BakeSettings
 from .surfels import Surfels, make_surfels, target_surfel_area, with_back_emission
 
@@ -197,14 +199,22 @@ def _surfels_and_gatherer(rt: Runtime, scene: SceneArrays, settings: BakeSetting
 def direct_at_surfels(rt: Runtime, scene: SceneArrays, surfels: Surfels,
                       straddling: StraddlingSurfels,
                       settings: BakeSettings, bvh: TriangleBVH,
-                      cancel: CancelFn | None = None) -> np.ndarray:
-    """Lamps and world at every surfel, float32 (S, 3): at its center, a straddling surfel at
-    its open points (step 2 of the module docstring, before emission)."""
-    return straddling.direct(
-        direct_light(rt, scene, surfels.position, surfels.normal, settings, bvh=bvh,
-                     cancel=cancel),
-        lambda p, n: direct_light(rt, scene, p, n, settings, bvh=bvh, cancel=cancel),
-        surfels.normal)
+                      cancel: CancelFn | None = None,
+                      emitters: Lights | None = None) -> np.ndarray:
+    """Lamps and world at every surfel, float32 (S, 3), and the `emitters` (emissive
+    triangles as lamps, emitters.py) at EMITTER_SAMPLES rays each: at its center, a
+    straddling surfel at its open points (step 2 of the module docstring)."""
+    lit_by_emitters = None if emitters is None else emitters_only(scene, emitters)
+    emitter_settings = replace(settings, light_samples=EMITTER_SAMPLES)
+
+    def at(p: np.ndarray, n: np.ndarray) -> np.ndarray:
+        light = direct_light(rt, scene, p, n, settings, bvh=bvh, cancel=cancel)
+        if lit_by_emitters is not None:
+            light = light + direct_light(rt, lit_by_emitters, p, n, emitter_settings, bvh=bvh,
+                                         cancel=cancel)
+        return light
+
+    return straddling.direct(at(surfels.position, surfels.normal), at, surfels.normal)
 
 
 def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: BakeSettings,
@@ -236,16 +246,22 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
     emission = surfels.emission.astype(np.float32)
     has_emission = bool(np.any(emission > 0))
     radiance_sum = np.zeros_like(emission)
+    # Few emissive triangles: lamps for the surfels and, in smaller bakes, the receivers, ray
+    # traced (emitters.py).
+    emitters = emitter_lights(scene) if has_emission else None
+    gather_emission = has_emission and emitters is None
+    trace_emitters_at_receivers = traced_at_receivers(receivers.count, emitters)
     if settings.use_indirect:
         stages.start("direct at surfels")
-        direct_s = direct_at_surfels(rt, scene, surfels, straddling, settings, bvh, cancel)
+        direct_s = direct_at_surfels(rt, scene, surfels, straddling, settings, bvh, cancel,
+                                     emitters)
         stages.finish()
-        if has_emission or bounce_gathers:
+        if gather_emission or bounce_gathers:
             # Light that bounces is smooth: gather once per flat leaf, not at every surfel,
             # except in leaves that straddle a shell's boundary (the wall behind a light
             # panel and beside it), where it is not.
             point_pos, point_nrm, surfel_point = bounce_points(tree, straddling.open)
-        if has_emission:
+        if gather_emission:
             stages.start("emission at surfels")
             # A straddling surfel takes the emission seen at its open part, as it takes the
             # lamps' light there (the wall piece half behind a panel is lit by its front):
@@ -270,7 +286,7 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
             stages.finish()
 
     final_radiance = radiance_sum if settings.use_indirect else np.zeros_like(emission)
-    if settings.use_direct:
+    if settings.use_direct and not trace_emitters_at_receivers:
         final_radiance = final_radiance + emission
     position = inset_receivers(receivers, INSET_RADII * radius0)
     value = np.zeros((receivers.count, 3), np.float32)
@@ -287,6 +303,9 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
         stages.start("direct at receivers")
         value += direct_light(rt, scene, position, receivers.normal, settings, bvh=bvh,
                               cancel=cancel)
+        if trace_emitters_at_receivers:
+            value += direct_light(rt, emitters_only(scene, emitters), position,
+                                  receivers.normal, settings, bvh=bvh, cancel=cancel)
         stages.finish()
     if settings.use_color:
         value = value * receivers.albedo

@@ -35,13 +35,14 @@ import numpy as np
 from .bvh import TriangleBVH
 from .cl_runtime import cl
 from .errors import DeviceError, PbgiError, raise_if_cancelled
-from .records import BVH_ERROR_STACK, LIGHT_FLAG_SPHERE, LIGHT_RECORD_DTYPE
+from .records import BVH_ERROR_STACK, LIGHT_FLAG_SPHERE, LIGHT_FLAG_TWO_SIDED, LIGHT_RECORD_DTYPE
 from .scene import (
     LIGHT_AREA_DISK,
     LIGHT_AREA_RECT,
     LIGHT_POINT,
     LIGHT_SPOT,
     LIGHT_SUN,
+    LIGHT_TRIANGLE,
     Lights,
     SceneArrays,
     robust_size,
@@ -93,6 +94,7 @@ def light_records(lights: Lights, soft_falloff=None) -> np.ndarray:
         if key != "flags":
             rec[key] = getattr(lights, key)
     rec["flags"] = np.where(soft_falloff_of(lights, soft_falloff), 0, LIGHT_FLAG_SPHERE)
+    rec["flags"] |= np.where(lights.kind == LIGHT_TRIANGLE, LIGHT_FLAG_TWO_SIDED, 0)
     return rec
 
 
@@ -104,15 +106,21 @@ def kernel_defines() -> dict[str, object]:
         "PBGI_LIGHT_SUN": LIGHT_SUN,
         "PBGI_LIGHT_AREA_RECT": LIGHT_AREA_RECT,
         "PBGI_LIGHT_AREA_DISK": LIGHT_AREA_DISK,
+        "PBGI_LIGHT_TRIANGLE": LIGHT_TRIANGLE,
         "BVH_STACK_SIZE": BVH_STACK_SIZE,
         "AREA_NGON": AREA_NGON,
         "SPOT_RINGS": SPOT_RINGS,
         "SPOT_SECTORS": SPOT_SECTORS,
         "AREA_SMALL": f"{AREA_SMALL!r}f",
+        "EMITTER_RAY_SHORT": f"{EMITTER_RAY_SHORT!r}f",
         "PBGI_RAY_FAR": f"{RAY_FAR!r}f",
         "PBGI_ULP_EPS": f"{ULP_EPS!r}f",
     }
 
+
+EMITTER_RAY_SHORT = 1e-4
+"""Shadow rays toward a point on an emissive triangle (LIGHT_TRIANGLE) stop this fraction of
+their length short of it: the triangle is in the BVH, and its own hit must not shadow it."""
 
 ULP_EPS = 8.0 * 2.0**-23
 """Per point, shadow-ray origins also move this many times its largest coordinate (a few float32
@@ -164,7 +172,7 @@ def rays_per_point(scene: SceneArrays, settings: BakeSettings) -> int:
     `world_samples` when the world is not black."""
     lt = scene.lights
     soft = ((lt.kind == LIGHT_AREA_RECT) | (lt.kind == LIGHT_AREA_DISK)
-            | ((lt.kind == LIGHT_SUN) & (lt.sun_half_angle > 0))
+            | (lt.kind == LIGHT_TRIANGLE) | ((lt.kind == LIGHT_SUN) & (lt.sun_half_angle > 0))
             | (((lt.kind == LIGHT_POINT) | (lt.kind == LIGHT_SPOT)) & (lt.radius > 0)))
     rays = int(np.sum(np.where(soft, settings.light_samples, 1)))
     if np.any(scene.world_color > 0):

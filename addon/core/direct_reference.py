@@ -15,6 +15,7 @@ from .direct import (
     AREA_NGON,
     AREA_SMALL,
     BACK_FACE_SAMPLES,
+    EMITTER_RAY_SHORT,
     RAY_FAR,
     SPOT_RINGS,
     SPOT_SECTORS,
@@ -24,7 +25,15 @@ from .direct import (
     soft_falloff_of,
 )
 from .frame import tangent_frame
-from .scene import LIGHT_AREA_RECT, LIGHT_POINT, LIGHT_SPOT, LIGHT_SUN, Lights, SceneArrays
+from .scene import (
+    LIGHT_AREA_RECT,
+    LIGHT_POINT,
+    LIGHT_SPOT,
+    LIGHT_SUN,
+    LIGHT_TRIANGLE,
+    Lights,
+    SceneArrays,
+)
 from .settings import BakeSettings
 
 
@@ -227,6 +236,8 @@ def _area_polygon(lights: Lights, li: int) -> np.ndarray:
     c = lights.position[li].astype(np.float64)
     u = lights.axis_u[li].astype(np.float64)
     v = lights.axis_v[li].astype(np.float64)
+    if lights.kind[li] == LIGHT_TRIANGLE:  # corner c, edges u and v
+        return np.stack([c, c + u, c + v])
     if lights.kind[li] == LIGHT_AREA_RECT:
         su = np.array([-1.0, 1.0, 1.0, -1.0])
         sv = np.array([-1.0, -1.0, 1.0, 1.0])
@@ -399,34 +410,42 @@ def direct_light_reference(scene: SceneArrays, position, normal, settings: BakeS
             e = np.where((cosb > 0) & (d2 > 0), cosb * frac / (4 * np.pi**2 * dd), 0.0)
             out += e[:, None] * power
         else:
-            c = lights.position[li].astype(np.float64)
+            triangle = kind == LIGHT_TRIANGLE  # two-sided, like Cycles' emission
+            corner = lights.position[li].astype(np.float64)
             nl = lights.direction[li].astype(np.float64)
             u = lights.axis_u[li].astype(np.float64)
             v = lights.axis_v[li].astype(np.float64)
+            c = corner + (u + v) / 3 if triangle else corner
             a = np.linalg.norm(np.cross(u, v))
-            area = 4 * a if kind == LIGHT_AREA_RECT else np.pi * a
+            area = 0.5 * a if triangle else (4 * a if kind == LIGHT_AREA_RECT else np.pi * a)
             pc = p - c
-            front = pc @ nl > 0
+            front = pc @ nl != 0 if triangle else pc @ nl > 0
             if area <= 0 or not np.any(front):
                 continue
             d2 = _dot(pc, pc)
             extent = np.linalg.norm(u) + np.linalg.norm(v)
             small = extent**2 < AREA_SMALL**2 * d2
             cr = np.maximum(-_dot(n, pc), 0.0) / np.sqrt(d2)
-            cl_ = (pc @ nl) / np.sqrt(d2)
+            cl_ = (np.abs(pc @ nl) if triangle else pc @ nl) / np.sqrt(d2)
             factor = np.where(small, area * cr * cl_ / (np.pi * d2),
                               _polygon_factor(_area_polygon(lights, li), p, n) / (2 * np.pi))
             s2 = _samples2(ks, rot)
-            if kind == LIGHT_AREA_RECT:
-                q2 = 2.0 * s2.astype(np.float64) - 1.0
+            if triangle:  # uniform on the triangle
+                sq = np.sqrt(s2[..., :1].astype(np.float64))
+                q = corner + sq * (1 - s2[..., 1:]) * u + sq * s2[..., 1:] * v
             else:
-                q2 = _concentric_disk(s2)
-            q = c + q2[..., :1] * u + q2[..., 1:] * v
+                if kind == LIGHT_AREA_RECT:
+                    q2 = 2.0 * s2.astype(np.float64) - 1.0
+                else:
+                    q2 = _concentric_disk(s2)
+                q = c + q2[..., :1] * u + q2[..., 1:] * v
             dq = q - org[:, None]
             r2 = _dot(dq, dq)
             w = dq / np.sqrt(r2)[..., None]
-            wgt = np.maximum(_dot(n[:, None], w), 0.0) * np.maximum(-(w @ nl), 0.0) / r2
-            frac = _ratio(_visible_weight(org, w, np.sqrt(r2), wgt, tris), wgt.sum(axis=1))
+            facing = np.abs(w @ nl) if triangle else np.maximum(-(w @ nl), 0.0)
+            wgt = np.maximum(_dot(n[:, None], w), 0.0) * facing / r2
+            tmax = np.sqrt(r2) * (1 - EMITTER_RAY_SHORT if triangle else 1.0)
+            frac = _ratio(_visible_weight(org, w, tmax, wgt, tris), wgt.sum(axis=1))
             e = np.where(front & (factor > 0), factor * frac / (np.pi * area), 0.0)
             out += e[:, None] * power
     world = scene.world_color.astype(np.float64)

@@ -100,6 +100,7 @@ LIGHT_RECORD_DTYPE = np.dtype(
 )
 assert LIGHT_RECORD_DTYPE.itemsize == 84
 LIGHT_FLAG_SPHERE = 1  # point/spot with radius is a sphere (Blender's "Soft Falloff" off)
+LIGHT_FLAG_TWO_SIDED = 2  # an area light that shines from both sides (emissive triangles)
 
 
 C_STRUCTS = {"pbgi_surfel": SURFEL_DTYPE, "pbgi_node": NODE_DTYPE}
@@ -112,7 +113,9 @@ def record_defines() -> dict[str, int]:
             "PBGI_ERROR_STACK_OVERFLOW": GATHER_ERROR_STACK_OVERFLOW,
             "PBGI_ERROR_PENDING_OVERFLOW": GATHER_ERROR_PENDING_OVERFLOW,
             "PBGI_ERROR_BVH_STACK": BVH_ERROR_STACK, "PBGI_COUNTERS_COUNT": len(COUNTER_NAMES),
-            "PBGI_LIGHT_FLAG_SPHERE": LIGHT_FLAG_SPHERE, "PBGI_UNION_WORDS": UNION_BITS // 32}
+            "PBGI_LIGHT_FLAG_SPHERE": LIGHT_FLAG_SPHERE,
+            "PBGI_LIGHT_FLAG_TWO_SIDED": LIGHT_FLAG_TWO_SIDED,
+            "PBGI_UNION_WORDS": UNION_BITS // 32}
 
 
 def receiver_normals(normal: np.ndarray, geometric_normal: np.ndarray | None) -> np.ndarray:

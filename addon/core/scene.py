@@ -21,6 +21,7 @@ LIGHT_SPOT = 1
 LIGHT_SUN = 2
 LIGHT_AREA_RECT = 3
 LIGHT_AREA_DISK = 4
+LIGHT_TRIANGLE = 5  # an emissive triangle as a light (emitters.py): two-sided, like Cycles'
 
 MAX_EMISSION = 1e20
 """Largest emitted radiance the engine takes: its float32 sums (radiance times area, SH power
@@ -49,7 +50,8 @@ class Lights:
     - `direction`: float32 (L, 3), unit vector the light points along (spot axis, sun travel
       direction, area light emitting side); the light object's local -Z.
     - `axis_u`, `axis_v`: float32 (L, 3), area lights: half-extent vectors of the rectangle
-      (or the ellipse's semi-axes) in world space, object scale included; zero otherwise.
+      (or the ellipse's semi-axes) in world space, object scale included; triangles: the
+      edges from corner `position` to the other two; zero otherwise.
     - `power`: float32 (L, 3), RGB: watts for point/spot/area (color * energy), W/m^2 for sun.
     - `radius`: float32 (L,), point/spot sphere radius (soft shadows); 0 = hard.
     - `spot_cos_half`: float32 (L,), cos(spot_size / 2); spot lights only.
@@ -92,7 +94,7 @@ class Lights:
             if arr.dtype.kind == "f":
                 _finite(f"Lights.{key}", arr)
             object.__setattr__(self, key, arr)
-        if np.any((self.kind < LIGHT_POINT) | (self.kind > LIGHT_AREA_DISK)):
+        if np.any((self.kind < LIGHT_POINT) | (self.kind > LIGHT_TRIANGLE)):
             raise ValueError("Lights.kind: unknown light type")
         if np.any(self.power < 0) or np.any(self.radius < 0):
             raise ValueError("Lights.power and Lights.radius must be >= 0")

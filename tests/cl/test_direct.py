@@ -17,6 +17,7 @@ from addon.core.scene import (
     LIGHT_POINT,
     LIGHT_SPOT,
     LIGHT_SUN,
+    LIGHT_TRIANGLE,
     Lights,
     SceneArrays,
     make_light,
@@ -104,7 +105,14 @@ def random_lights(rng) -> Lights:
                    power=100),
         make_light(LIGHT_AREA_DISK, position=up(), direction=d2, axis_u=u2, axis_v=v2,
                    power=100),
+        triangle_light(up(), u1 * 2, v1 * 2 + u1, 60),  # two-sided, an emissive triangle
     ])
+
+
+def triangle_light(corner, e1, e2, power) -> Lights:
+    """A LIGHT_TRIANGLE lamp as emitters.py makes them: corner, edges, normal e1 x e2."""
+    return make_light(LIGHT_TRIANGLE, position=corner, direction=np.cross(e1, e2), axis_u=e1,
+                      axis_v=e2, power=power)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -216,6 +224,53 @@ def test_large_square_light_matches_exact_form_factor(runtime):
 
     want = np.array([radiance * ff(x) for x in xs])  # E / pi = L F
     np.testing.assert_allclose(got, want, rtol=2e-5)
+
+
+@pytest.mark.parametrize("side", [1.0, -1.0])
+def test_emissive_square_as_two_triangles_matches_the_form_factor(runtime, side):
+    """A square emitter of radiance L made of two LIGHT_TRIANGLE lamps (emitters.py: power =
+    L pi area), above the floor facing it (side 1) or facing away (-1: Cycles' emission is
+    two-sided): E / pi = L F, the rectangle's exact form factor, on both sides alike; and the
+    triangles, which lie in the BVH here, do not shadow themselves."""
+    from addon.core.emitters import emitter_lights
+
+    half, h, radiance = 1.0, 0.5, 2.0
+    panel = quad((0, 0, h), (half, 0, 0), (0, -side * half, 0))  # normal -z (side 1) or +z
+    tris = np.concatenate([floor(), panel]).astype(np.float32)
+    scene = SceneArrays(tris, np.zeros_like(tris), np.array([0, 0, 1, 1], np.int32),
+                        np.full((2, 3), 0.5, np.float32),
+                        np.array([[0, 0, 0], [radiance] * 3], np.float32))
+    lights = emitter_lights(scene)
+    assert lights.count == 2 and np.all(lights.kind == LIGHT_TRIANGLE)
+    assert np.allclose(lights.direction[:, 2], -side)
+    np.testing.assert_allclose(lights.power[:, 0].sum(), radiance * PI * (2 * half) ** 2,
+                               rtol=1e-6)
+    xs = np.array([0.0, 0.4, 0.9, 1.6])
+    p, n = on_floor(xs)
+    lit = SceneArrays(tris, np.zeros_like(tris), scene.triangle_material,
+                      scene.material_albedo, scene.material_emission, lights=lights)
+    got = run(runtime, lit, p, n)[:, 0]
+
+    def corner(x, y):
+        return np.sign(x) * np.sign(y) * rect_corner_form_factor(abs(x), abs(y), h)
+
+    want = np.array([radiance * (corner(half - x, half) - corner(-half - x, half)
+                                 - corner(half - x, -half) + corner(-half - x, -half))
+                     for x in xs])
+    np.testing.assert_allclose(got, want, rtol=2e-5)
+
+
+def test_triangle_light_is_shadowed_by_what_stands_between(runtime):
+    """A blocker between an emissive triangle and the floor: the point under both is dark, one
+    beside the blocker's shadow is not, kernel and twin alike."""
+    light = triangle_light((-0.3, -0.3, 1.0), (0.6, 0, 0), (0, 0.6, 0), 50.0)
+    blocker = quad((0, 0, 0.5), (0.4, 0, 0), (0, 0.4, 0))
+    scene = scene_of(floor(), blocker, lights=light)
+    p, n = on_floor([0.0, 1.5])
+    got = run(runtime, scene, p, n)[:, 0]
+    want = direct_light_reference(scene, p, n, BakeSettings(use_direct=True))[:, 0]
+    assert got[0] == 0 and got[1] > 0
+    np.testing.assert_allclose(got, want, rtol=1e-4)
 
 
 def quadrature_irradiance(center, u, v, nl, shape, p, n, m=1500):
