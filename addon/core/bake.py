@@ -37,7 +37,7 @@ from .bvh import TriangleBVH
 from .cl_runtime import Runtime, get_runtime, list_devices
 from .cluster_tree import bounce_points, build_cluster_tree
 from .direct import direct_light
-from .emitters import EMITTER_SAMPLES, emitter_lights, emitters_only, traced_at_receivers
+from .emitters import emitter_lights, emitter_samples, emitters_only, traced_at_receivers
 from .enclosure import StraddlingSurfels, open_scale
 from .errors import DeviceError, PbgiError, raise_if_cancelled
 from .gather import Gatherer
@@ -202,10 +202,11 @@ def direct_at_surfels(rt: Runtime, scene: SceneArrays, surfels: Surfels,
                       cancel: CancelFn | None = None,
                       emitters: Lights | None = None) -> np.ndarray:
     """Lamps and world at every surfel, float32 (S, 3), and the `emitters` (emissive
-    triangles as lamps, emitters.py) at EMITTER_SAMPLES rays each: at its center, a
+    triangles as lamps, emitters.py) at `emitter_samples` rays each: at its center, a
     straddling surfel at its open points (step 2 of the module docstring)."""
     lit_by_emitters = None if emitters is None else emitters_only(scene, emitters)
-    emitter_settings = replace(settings, light_samples=EMITTER_SAMPLES)
+    emitter_settings = (settings if emitters is None
+                        else replace(settings, light_samples=emitter_samples(emitters)))
 
     def at(p: np.ndarray, n: np.ndarray) -> np.ndarray:
         light = direct_light(rt, scene, p, n, settings, bvh=bvh, cancel=cancel)

@@ -10,9 +10,9 @@ triangle becomes a `LIGHT_TRIANGLE` lamp instead: Lambert's exact polygon irradi
 visible share of `light_samples` shadow rays, from both sides (Cycles' emission is
 two-sided), the path area lamps take in `direct.cl`. A scene with more than
 MAX_EMITTER_LIGHTS emissive triangles (an emissive mesh of thousands) keeps the gather: every
-surfel would trace rays to every triangle. The receivers' own view of emitters (the direct
-pass) is traced the same way while receivers x triangles stays within RECEIVER_EMITTER_PAIRS,
-else it comes from the final gather.
+surfel would trace rays to every triangle (at least one each, `emitter_samples`). The
+receivers' own view of emitters (the direct pass) is traced the same way while receivers x
+triangles stays within RECEIVER_EMITTER_PAIRS, else it comes from the final gather.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ import numpy as np
 
 from .scene import LIGHT_TRIANGLE, Lights, SceneArrays
 
-MAX_EMITTER_LIGHTS = 64
+MAX_EMITTER_LIGHTS = 256
 """Most emissive triangles sent to the surfels as lights; more are gathered (see above)."""
 
 RECEIVER_EMITTER_PAIRS = 2_000_000
@@ -34,9 +34,17 @@ resolves a panel's back side poorly: 0.1 m above a panel facing away from it, th
 read 2.24 where the panel gives 4.58 (tests/cl/test_emitters.py)."""
 
 EMITTER_SAMPLES = 4
-"""Shadow rays per surfel and emissive triangle (the lamps take `light_samples`): the surfels'
-light only bounces, and the gathers that carry it on average each receiver over many
-surfels, whose samples are rotated apart (direct.cl)."""
+EMITTER_RAYS = 64
+"""Shadow rays per surfel and emissive triangle: EMITTER_SAMPLES, fewer where there are more
+than EMITTER_RAYS / EMITTER_SAMPLES triangles (at least one each; `emitter_samples`). The
+lamps take `light_samples`, but the surfels' light only bounces, and the gathers that carry
+it average each receiver over many surfels, whose samples are rotated apart (direct.cl);
+each triangle's unshadowed share is exact whatever the count."""
+
+
+def emitter_samples(lights: Lights) -> int:
+    """Shadow rays per surfel for each of the emitter `lights` (see EMITTER_RAYS)."""
+    return int(np.clip(EMITTER_RAYS // max(lights.count, 1), 1, EMITTER_SAMPLES))
 
 
 def emitter_lights(scene: SceneArrays) -> Lights | None:

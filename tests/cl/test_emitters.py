@@ -32,8 +32,11 @@ def test_emitter_records():
     assert np.all(light_records(lights)["flags"] & LIGHT_FLAG_TWO_SIDED)
     plain = make_scene([(inward_box(1.0, 2), (0.5,) * 3, (0, 0, 0))])
     assert emitters.emitter_lights(plain) is None
-    busy = make_scene([(inward_box(1.0, 8), (0.5,) * 3, (1, 1, 1))])  # 384 emissive triangles
+    busy = make_scene([(inward_box(1.0, 8), (0.5,) * 3, (1, 1, 1))])  # 768 emissive triangles
     assert emitters.emitter_lights(busy) is None  # gathered instead (MAX_EMITTER_LIGHTS)
+    some = emitters.emitter_lights(make_scene([(inward_box(1.0, 4), (0.5,) * 3, (1, 1, 1))]))
+    assert some.count == 192 and emitters.emitter_samples(some) == 1
+    assert emitters.emitter_samples(lights) == 4
 
 
 def _form_factor(half: float, h: float) -> float:
@@ -63,7 +66,7 @@ def test_direct_pass_sees_both_sides_of_a_panel(runtime, monkeypatch):
 
 @pytest.mark.parametrize("bounces", [1, 2])
 def test_bake_with_emitter_lamps_against_the_gathered_emission(runtime, monkeypatch, bounces):
-    """Indirect light in a room lit by a panel: emitters traced as lamps (EMITTER_SAMPLES rays)
+    """Indirect light in a room lit by a panel: emitters traced as lamps (`emitter_samples`)
     or gathered from the cluster tree (MAX_EMITTER_LIGHTS = 0) light the room alike, the
     traced a little more where the gather misses the panel's back side (the ceiling above
     it: see above): on average within 8%, every receiver within 15%."""
@@ -87,3 +90,23 @@ def test_bake_with_emitter_lamps_against_the_gathered_emission(runtime, monkeypa
     assert b.min() > 0
     assert abs(a.mean() / b.mean() - 1) < 0.08, (a.mean(), b.mean())
     np.testing.assert_allclose(a, b, rtol=0.15)
+
+
+def test_furnace_lit_by_traced_emitters(runtime):
+    """A closed box of albedo 0.5 and emission 1 (192 triangles: traced as lamps, one ray each):
+    direct light L, indirect after n bounces L (rho + ... + rho^n), within 2%."""
+    scene = make_scene([(inward_box(1.0, 4), (0.5,) * 3, (1, 1, 1))])
+    assert emitters.emitter_lights(scene) is not None
+    tv = scene.triangle_vertices
+    n = np.cross(tv[:, 1] - tv[:, 0], tv[:, 2] - tv[:, 0])
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    rec = Receivers(tv.mean(axis=1), n, np.full((len(tv), 3), 0.5))
+    direct = bake(scene, rec, BakeSettings(use_direct=True, use_indirect=False, use_color=False,
+                                           surfel_budget=20000), runtime=runtime).rgb
+    assert abs(direct.mean() - 1.0) < 0.02
+    for bounces in (1, 3):
+        settings = BakeSettings(use_direct=False, use_color=False, bounces=bounces,
+                                surfel_budget=20000)
+        got = bake(scene, rec, settings, runtime=runtime).rgb
+        expected = sum(0.5**k for k in range(1, bounces + 1))
+        assert abs(got.mean() - expected) < 0.02 * expected, (bounces, got.mean(), expected)
