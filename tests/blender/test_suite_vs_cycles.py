@@ -32,9 +32,10 @@ GUARD = {
                                     # corners; 5.71% before a facing surface hid back faces)
     "hard_direct": 0.025,           # 1.91%
     "hard_combined_b8": 0.046,      # 3.82% (4.33%; 5.15%)
-    "interior_direct": 0.015,       # 0.97%
-    "interior_indirect_b1": 0.052,  # 4.47% (5.40% before the wall behind the light panel was
-                                    # silenced; 6.03%; 6.62%; 9.23% before slivers)
+    "interior_direct": 0.013,       # 0.90% (0.97% with the panel's light gathered, not traced)
+    "interior_indirect_b1": 0.052,  # 4.42% (4.47% with the panel's light gathered; 5.40%
+                                    # before the wall behind the light panel was silenced;
+                                    # 6.03%; 6.62%; 9.23% before slivers)
     "interior_indirect_b8": 0.10,   # 9.28% (10.29%; 12.05%; 12.70%; 15.91%)
     "interior_combined_b8": 0.05,   # 4.40% (4.94%; 5.70%; 6.00%; 6.81%)
     "enclosed_indirect_b8": 0.036,  # 3.02% (3.45%; 4.07%; 3.71%: pixels over-counted through
