@@ -41,7 +41,7 @@ from .emitters import emitter_lights, emitter_samples, emitters_only, traced_at_
 from .enclosure import StraddlingSurfels, open_scale
 from .errors import DeviceError, PbgiError, raise_if_cancelled
 from .gather import Gatherer
-from .scene import Lights, Receivers, SceneArrays
+from .scene import Receivers, SceneArrays
 from .settings import BakeSettings
 from .surfels import Surfels, make_surfels, target_surfel_area, with_back_emission
 
@@ -200,18 +200,17 @@ def direct_at_surfels(rt: Runtime, scene: SceneArrays, surfels: Surfels,
                       straddling: StraddlingSurfels,
                       settings: BakeSettings, bvh: TriangleBVH,
                       cancel: CancelFn | None = None,
-                      emitters: Lights | None = None) -> np.ndarray:
-    """Lamps and world at every surfel, float32 (S, 3), and the `emitters` (emissive
-    triangles as lamps, emitters.py) at `emitter_samples` rays each: at its center, a
-    straddling surfel at its open points (step 2 of the module docstring)."""
-    lit_by_emitters = None if emitters is None else emitters_only(scene, emitters)
-    emitter_settings = (settings if emitters is None
-                        else replace(settings, light_samples=emitter_samples(emitters)))
+                      lit_by_emitters: SceneArrays | None = None) -> np.ndarray:
+    """Lamps and world at every surfel, float32 (S, 3), and the lamps of `lit_by_emitters`
+    (`emitters_only`: emissive triangles as lamps) at `emitter_samples` rays each: at its
+    center, a straddling surfel at its open points (step 2 of the module docstring)."""
 
     def at(p: np.ndarray, n: np.ndarray) -> np.ndarray:
         light = direct_light(rt, scene, p, n, settings, bvh=bvh, cancel=cancel)
         if lit_by_emitters is not None:
-            light = light + direct_light(rt, lit_by_emitters, p, n, emitter_settings, bvh=bvh,
+            samples = emitter_samples(lit_by_emitters.lights)
+            light = light + direct_light(rt, lit_by_emitters, p, n,
+                                         replace(settings, light_samples=samples), bvh=bvh,
                                          cancel=cancel)
         return light
 
@@ -250,12 +249,13 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
     # Few emissive triangles: lamps for the surfels and, in smaller bakes, the receivers, ray
     # traced (emitters.py).
     emitters = emitter_lights(scene) if has_emission else None
+    lit_by_emitters = None if emitters is None else emitters_only(scene, emitters)
     gather_emission = has_emission and emitters is None
     trace_emitters_at_receivers = traced_at_receivers(receivers.count, emitters)
     if settings.use_indirect:
         stages.start("direct at surfels")
         direct_s = direct_at_surfels(rt, scene, surfels, straddling, settings, bvh, cancel,
-                                     emitters)
+                                     lit_by_emitters)
         stages.finish()
         if gather_emission or bounce_gathers:
             # Light that bounces is smooth: gather once per flat leaf, not at every surfel,
@@ -305,8 +305,8 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
         value += direct_light(rt, scene, position, receivers.normal, settings, bvh=bvh,
                               cancel=cancel)
         if trace_emitters_at_receivers:
-            value += direct_light(rt, emitters_only(scene, emitters), position,
-                                  receivers.normal, settings, bvh=bvh, cancel=cancel)
+            value += direct_light(rt, lit_by_emitters, position, receivers.normal, settings,
+                                  bvh=bvh, cancel=cancel)
         stages.finish()
     if settings.use_color:
         value = value * receivers.albedo

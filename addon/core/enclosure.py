@@ -76,7 +76,7 @@ def _straddle_points() -> np.ndarray:
 STRADDLE_POINTS = _straddle_points()
 STRADDLE_COUNT = STRADDLE_POINTS.shape[0]
 STRADDLE_CORNERS = np.arange(3, 6)
-STRADDLE_INNER = np.array([0, 1, 2, 6, 7, 8])
+STRADDLE_INNER = np.setdiff1d(np.arange(STRADDLE_COUNT), STRADDLE_CORNERS)
 """Rows of STRADDLE_POINTS: the three near the corners (tested first) and the others."""
 
 

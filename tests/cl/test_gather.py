@@ -90,19 +90,26 @@ def test_kernel_matches_numpy_twin(runtime, seed):
     assert np.all(np.isfinite(got)) and np.all(got >= 0)
 
 
+def _soup(seed: int, receivers: int):
+    """A soup of 40 crossing triangles (2000-surfel budget) with random surfel radiances, and
+    `receivers` random points with random unit normals: (tree, radiance, position, normal)."""
+    rng = np.random.default_rng(seed)
+    scene = make_scene([(rng.uniform(-1, 1, (40, 3, 3)), (0.5, 0.5, 0.5), (0, 0, 0))])
+    surfels, tree = _tree(scene, 2000)
+    radiance = rng.uniform(0, 2, (surfels.count, 3)).astype(np.float32)
+    pos = rng.uniform(-1.2, 1.2, (receivers, 3))
+    nrm = rng.normal(size=(receivers, 3))
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    return tree, radiance, pos, nrm
+
+
 @pytest.mark.parametrize("traversal", ["stack", "chunked_local", "chunked_constant"])
 def test_half_cube_matches_numpy_twin(runtime, traversal):
     """CUBE_HALF (coverage and colors in half floats) stays within half precision's sums of
     the float cube, with every traversal (the constant one keeps the cubes in global memory);
     the float stack traversal against the twin too. (The chunked ones draw in another order,
     which random soups of crossing triangles make matter: test_traversals.py.)"""
-    rng = np.random.default_rng(7)
-    scene = make_scene([(rng.uniform(-1, 1, (40, 3, 3)), (0.5, 0.5, 0.5), (0, 0, 0))])
-    surfels, tree = _tree(scene, 2000)
-    radiance = rng.uniform(0, 2, (surfels.count, 3)).astype(np.float32)
-    pos = rng.uniform(-1.2, 1.2, (64, 3))
-    nrm = rng.normal(size=(64, 3))
-    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    tree, radiance, pos, nrm = _soup(7, 64)
     got = Gatherer(runtime, tree, traversal=traversal, cube_half=True).gather(pos, nrm, radiance)
     want = Gatherer(runtime, tree, traversal=traversal).gather(pos, nrm, radiance)
     np.testing.assert_allclose(got, want, rtol=1e-2, atol=2e-3 * max(1.0, want.max()))
@@ -116,13 +123,7 @@ def test_cube_parts_give_the_whole_cube(runtime, parts, occlusion):
     """The cube split over `parts` work-items per receiver (raster.h CUBE_PARTS): the parts'
     light (or AO) adds up to the one-cube stack traversal's, every part counts the same nodes
     and splats, and a batch boundary inside the receivers changes nothing."""
-    rng = np.random.default_rng(11)
-    scene = make_scene([(rng.uniform(-1, 1, (40, 3, 3)), (0.5, 0.5, 0.5), (0, 0, 0))])
-    surfels, tree = _tree(scene, 2000)
-    radiance = rng.uniform(0, 2, (surfels.count, 3)).astype(np.float32)
-    pos = rng.uniform(-1.2, 1.2, (77, 3))
-    nrm = rng.normal(size=(77, 3))
-    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    tree, radiance, pos, nrm = _soup(11, 77)
     whole = Gatherer(runtime, tree, cube_parts=1, counters=True, occlusion=occlusion)
     want = whole.gather(pos, nrm, radiance)
     split = Gatherer(runtime, tree, cube_parts=parts, counters=True, occlusion=occlusion,
