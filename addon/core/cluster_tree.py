@@ -118,12 +118,16 @@ def build_cluster_tree(surfels: Surfels, leaf_size: int = LEAF_SIZE) -> ClusterT
     # Coverage (projected area) leaves out backward twins: the two-sided area of the surfel they
     # copy already covers both sides. Their power counts (node_power uses surfel_sh).
     covers = area if surfels.twin is None else np.where(surfels.twin[order], 0.0, area)
-    sh = clamped_cosine_sh(nrm, area)
+    unit_sh = clamped_cosine_sh(nrm, np.ones_like(area))  # linear in the area: one basis pass
+    sh = unit_sh * area[:, None]
     low, high = pos - radius[:, None], pos + radius[:, None]
     if surfels.piece is not None and np.any(is_triangle):
         # A sliver piece reaches past its disk: the box holds the piece's corners too.
         corners = np.where(is_triangle[:, None, None], piece, pos[:, None, :])
-        low, high = np.minimum(low, corners.min(axis=1)), np.maximum(high, corners.max(axis=1))
+        # Three corners: elementwise min/max (a reduction over a length-3 axis is slower).
+        low = np.minimum(low, np.minimum(np.minimum(corners[:, 0], corners[:, 1]), corners[:, 2]))
+        high = np.maximum(high, np.maximum(np.maximum(corners[:, 0], corners[:, 1]),
+                                           corners[:, 2]))
     lo, hi = node_bounds(topo, low, high)
     node_area = reduce_to_nodes(topo, area)
     center = reduce_to_nodes(topo, pos * area[:, None]) / np.maximum(node_area, 1e-30)[:, None]
@@ -135,7 +139,7 @@ def build_cluster_tree(surfels: Surfels, leaf_size: int = LEAF_SIZE) -> ClusterT
     nodes["first_child"] = topo.node_first_child
     nodes["surfel_begin"] = topo.node_begin
     nodes["surfel_count"] = topo.node_count
-    nodes["sh_area"] = reduce_to_nodes(topo, clamped_cosine_sh(nrm, covers))
+    nodes["sh_area"] = reduce_to_nodes(topo, unit_sh * covers[:, None])
     nodes["area_vector"] = reduce_to_nodes(topo, nrm * covers[:, None])
     return ClusterTree(nodes=nodes, surfels=rec, surfel_order=order,
                        surfel_sh=sh.astype(np.float32), topology=topo)

@@ -3,7 +3,7 @@ per kernel and per transfer kind (OpenCL profiling events), peak host and device
 
     python tests/bench/bench_bake.py [--device NVIDIA] [--scenes cornell,interior,torus]
         [--image-size 4096] [--subdivide 2] [--repeat 2] [--cube-parts 1,6]
-        [--json out/bench_bake.json]
+        [--resolutions 8,12] [--json out/bench_bake.json]
 
 No bpy: the scenes are arrays (`addon.core.bake.bake` is what the Blender edge calls after
 extraction), so this runs on the GPU machine too.
@@ -23,7 +23,8 @@ kernels). Host memory is the tracemalloc peak of one further bake (numpy reports
 tracemalloc), device memory the runtime's peak of live buffers. Prints a table per scene and
 writes JSON (`--json`). `--cube-parts 1,6` bakes every scene once per value of the stack
 gather's `cube_parts` (gather.py; default: what `auto_cube_parts` picks for the device), the
-scenes' results then keyed `name/pN`.
+scenes' results then keyed `name/pN`; `--resolutions 8,12` likewise per raster resolution
+(`name/rN`), so a change of the default is timed against the old one in one run.
 """
 
 from __future__ import annotations
@@ -149,6 +150,10 @@ class Job:
         self.receivers = receivers
         self.texels = texels  # (uv, triangle count, image size) for the image target
 
+    def with_settings(self, settings: BakeSettings) -> Job:
+        """The same scene and receivers baked with other settings."""
+        return Job(self.name, self.scene, settings, self.receivers, self.texels)
+
     def make_receivers(self) -> tuple[Receivers, object]:
         """The receivers (texel receivers are made here: the "texels" stage)."""
         if self.texels is None:
@@ -268,6 +273,9 @@ def main(argv=None) -> int:
     parser.add_argument("--repeat", type=int, default=2)
     parser.add_argument("--cube-parts", default="",
                         help="comma-separated gather cube_parts to compare (default: auto)")
+    parser.add_argument("--resolutions", default="",
+                        help="comma-separated raster resolutions to compare (default: the "
+                             "settings' default)")
     parser.add_argument("--json", type=Path, default=REPO / "out" / "bench_bake.json")
     args = parser.parse_args(argv)
     rt = Runtime(args.device, profile=True)
@@ -275,9 +283,13 @@ def main(argv=None) -> int:
     results = {}
     texts = []
     parts_list = [int(p) for p in args.cube_parts.split(",") if p] or [None]
+    res_list = [int(r) for r in args.resolutions.split(",") if r] or [None]
     auto_parts = gather_module.auto_cube_parts
-    for job in jobs([s for s in args.scenes.split(",") if s], args):
-        for parts in parts_list:
+    variants = [(parts, res) for res in res_list for parts in parts_list]
+    for base_job in jobs([s for s in args.scenes.split(",") if s], args):
+        for parts, res in variants:
+            job = base_job if res is None else base_job.with_settings(
+                replace(base_job.settings, raster_resolution=res))
             # The bake builds its Gatherer with the automatic cube_parts: pin it per variant.
             gather_module.auto_cube_parts = (auto_parts if parts is None
                                              else lambda is_gpu, res, n, p=parts: p)
@@ -288,8 +300,10 @@ def main(argv=None) -> int:
             finally:
                 gather_module.auto_cube_parts = auto_parts
             best["settings"] = {"bounces": job.settings.bounces, "cube_parts": parts,
+                                "raster_resolution": job.settings.raster_resolution,
                                 "image_size": job.texels[2] if job.texels else None}
-            name = job.name if parts is None else f"{job.name}/p{parts}"
+            name = job.name + ("" if parts is None else f"/p{parts}") + (
+                "" if res is None else f"/r{res}")
             results[name] = best
             texts.append(table(name, best))
             print(texts[-1], flush=True)
