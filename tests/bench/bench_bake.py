@@ -283,13 +283,13 @@ def main(argv=None) -> int:
     results = {}
     texts = []
     parts_list = [int(p) for p in args.cube_parts.split(",") if p] or [None]
-    res_list = [int(r) for r in args.resolutions.split(",") if r] or [None]
+    resolutions = [int(r) for r in args.resolutions.split(",") if r] or [None]
     auto_parts = gather_module.auto_cube_parts
-    variants = [(parts, res) for res in res_list for parts in parts_list]
+    variants = [(parts, resolution) for resolution in resolutions for parts in parts_list]
     for base_job in jobs([s for s in args.scenes.split(",") if s], args):
-        for parts, res in variants:
-            job = base_job if res is None else base_job.with_settings(
-                replace(base_job.settings, raster_resolution=res))
+        for parts, resolution in variants:
+            job = base_job if resolution is None else base_job.with_settings(
+                replace(base_job.settings, raster_resolution=resolution))
             # The bake builds its Gatherer with the automatic cube_parts: pin it per variant.
             gather_module.auto_cube_parts = (auto_parts if parts is None
                                              else lambda is_gpu, res, n, p=parts: p)
@@ -303,7 +303,7 @@ def main(argv=None) -> int:
                                 "raster_resolution": job.settings.raster_resolution,
                                 "image_size": job.texels[2] if job.texels else None}
             name = job.name + ("" if parts is None else f"/p{parts}") + (
-                "" if res is None else f"/r{res}")
+                "" if resolution is None else f"/r{resolution}")
             results[name] = best
             texts.append(table(name, best))
             print(texts[-1], flush=True)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from addon.core.scene import Lights, SceneArrays
+from addon.core.scene import Lights, Receivers, SceneArrays
 
 
 def quad(center, half_u, half_v, n: int = 8) -> np.ndarray:
@@ -60,6 +60,13 @@ def flat_normals(tv: np.ndarray) -> np.ndarray:
     n = np.cross(tv[:, 1] - tv[:, 0], tv[:, 2] - tv[:, 0])
     n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-30)
     return np.repeat(n[:, None], 3, axis=1)
+
+
+def centroid_receivers(scene: SceneArrays, albedo: float = 0.5) -> Receivers:
+    """One receiver per triangle: its centroid and face normal, a grey albedo."""
+    tv = scene.triangle_vertices
+    return Receivers(tv.mean(axis=1), flat_normals(tv)[:, 0],
+                     np.full((len(tv), 3), albedo))
 
 
 def make_scene(parts: list[tuple[np.ndarray, tuple, tuple]], lights: Lights | None = None,

@@ -12,7 +12,7 @@ from addon.core.direct import light_records
 from addon.core.records import LIGHT_FLAG_TWO_SIDED
 from addon.core.scene import LIGHT_TRIANGLE, Receivers
 from addon.core.settings import BakeSettings
-from geometry import inward_box, make_scene, quad
+from geometry import centroid_receivers, inward_box, make_scene, quad
 
 
 def _room_with_panel():
@@ -97,10 +97,7 @@ def test_furnace_lit_by_traced_emitters(runtime):
     direct light L, indirect after n bounces L (rho + ... + rho^n), within 2%."""
     scene = make_scene([(inward_box(1.0, 4), (0.5,) * 3, (1, 1, 1))])
     assert emitters.emitter_lights(scene) is not None
-    tv = scene.triangle_vertices
-    n = np.cross(tv[:, 1] - tv[:, 0], tv[:, 2] - tv[:, 0])
-    n /= np.linalg.norm(n, axis=1, keepdims=True)
-    rec = Receivers(tv.mean(axis=1), n, np.full((len(tv), 3), 0.5))
+    rec = centroid_receivers(scene)
     direct = bake(scene, rec, BakeSettings(use_direct=True, use_indirect=False, use_color=False,
                                            surfel_budget=20000), runtime=runtime).rgb
     assert abs(direct.mean() - 1.0) < 0.02

@@ -19,7 +19,7 @@ from addon.core.records import C_STRUCTS
 from addon.core.scene import Receivers
 from addon.core.settings import BakeSettings
 from addon.core.surfels import make_surfels
-from geometry import disk, inward_box, make_scene, quad
+from geometry import centroid_receivers, disk, inward_box, make_scene, quad
 
 
 def _tree(scene, budget):
@@ -241,16 +241,9 @@ def furnace():
     return make_scene([(inward_box(1.0, 6), (0.5,) * 3, (1, 1, 1))])
 
 
-def _box_receivers(scene) -> Receivers:
-    tv = scene.triangle_vertices
-    n = np.cross(tv[:, 1] - tv[:, 0], tv[:, 2] - tv[:, 0])
-    n /= np.linalg.norm(n, axis=1, keepdims=True)
-    return Receivers(tv.mean(axis=1), n, np.full((len(tv), 3), 0.5))
-
-
 def test_furnace_direct_and_bounces(runtime, furnace):
     """Direct = L; indirect after n bounces = L (rho + ... + rho^n), within 2%, n = 1..4."""
-    rec = _box_receivers(furnace)
+    rec = centroid_receivers(furnace)
     direct = bake(furnace, rec, BakeSettings(use_direct=True, use_indirect=False, use_color=False,
                                              surfel_budget=30000), runtime=runtime).rgb
     assert abs(direct.mean() - 1.0) < 0.02
@@ -263,7 +256,7 @@ def test_furnace_direct_and_bounces(runtime, furnace):
 
 
 def test_color_pass_and_cancel(runtime, furnace):
-    rec = _box_receivers(furnace)
+    rec = centroid_receivers(furnace)
     color = bake(furnace, rec, BakeSettings(use_direct=False, use_indirect=False, use_color=True),
                  runtime=runtime)
     np.testing.assert_allclose(color.rgb, 0.5)
@@ -287,7 +280,7 @@ def test_auto_device_retries_the_next_device(runtime, furnace, monkeypatch):
     gone = DeviceInfo(id="Vanished::GPU", name="Vanished GPU", platform="Vanished",
                       global_mem_bytes=1 << 30, max_alloc_bytes=1 << 28, compute_units=1,
                       is_gpu=True)
-    rec = _box_receivers(furnace)
+    rec = centroid_receivers(furnace)
     settings = BakeSettings(surfel_budget=2000)
     monkeypatch.setattr(bake_module, "list_devices", lambda: [gone, runtime.info])
     result = bake(furnace, rec, settings)
