@@ -200,10 +200,14 @@ inline void node_splat(RASTER_SPACE raster_cube *rc,
                        bool facing, __constant const float *pixel_solid_angle)
 {
     /* Per channel: 9 SH coefficients of power, then its power vector (records.h). */
+#if CUBE_RGB
     const float *r = power, *g = power + PBGI_POWER_TERMS, *b = power + 2 * PBGI_POWER_TERMS;
     float3 pc = (float3)(sh_eval_lobe(y, r, vload3(0, r + 9), w),
                          sh_eval_lobe(y, g, vload3(0, g + 9), w),
                          sh_eval_lobe(y, b, vload3(0, b + 9), w));
+#else
+    const float3 pc = (float3)(0.0f); /* AO: the cube keeps no colors */
+#endif
     float3 u = (float3)(-dot(w, T), -dot(w, B), -dot(w, N));
     /* A flat cluster (its area vector as long as its area) is drawn on its plane. */
     float3 v = vload3(0, nd_area_vector);
@@ -259,8 +263,8 @@ inline void draw_leaf(RASTER_SPACE raster_cube *rc,
 #if PBGI_COMPLETENESS
         *completeness += surfels[s].area;
 #else
-        int kind = draw_surfel(rc, surfels + s, vload3(s, surfel_radiance), x, T, B, N,
-                               limits, pixel_solid_angle);
+        float3 radiance = CUBE_RGB ? vload3(s, surfel_radiance) : (float3)(0.0f);
+        int kind = draw_surfel(rc, surfels + s, radiance, x, T, B, N, limits, pixel_solid_angle);
 #if PBGI_COUNTERS
         if (kind)
             counters[kind == 1 ? 2 : 3] += 1;
@@ -379,7 +383,7 @@ __kernel void gather(GATHER_ARGS)
             continue;
         if (what == NODE_SPLAT) {
             float power[POWER_FLOATS];
-            for (int k = 0; k < POWER_FLOATS; ++k)
+            for (int k = 0; k < POWER_FLOATS * CUBE_RGB; ++k)
                 power[k] = node_power[POWER_FLOATS * ni + k];
             splat_counted(&rc, &nd, power, y, w, area, omega, dist, he, T, B, N,
                           pixel_weight + NPIX, counters, &completeness);
@@ -498,7 +502,7 @@ __kernel void gather_chunked_local(GATHER_ARGS,
                 continue;
             if (what == NODE_SPLAT) {
                 float power[POWER_FLOATS];
-                for (int k = 0; k < POWER_FLOATS; ++k)
+                for (int k = 0; k < POWER_FLOATS * CUBE_RGB; ++k)
                     power[k] = chunk_power[POWER_FLOATS * (ni - c0) + k];
                 splat_counted(&rc, &nd, power, y, w, area, omega, dist, he, T, B, N,
                               pixel_weight + NPIX, counters, &completeness);
@@ -653,7 +657,7 @@ __kernel void gather_chunked_constant(
             drew = true;
             if (what == NODE_SPLAT) {
                 float power[POWER_FLOATS];
-                for (int k = 0; k < POWER_FLOATS; ++k)
+                for (int k = 0; k < POWER_FLOATS * CUBE_RGB; ++k)
                     power[k] = chunk_power[POWER_FLOATS * (ni - c0) + k];
                 splat_counted(rc, &nd, power, y, w, area, omega, dist, he, T, B, N,
                               pixel_weight + NPIX, counters, &completeness);

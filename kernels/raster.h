@@ -84,13 +84,24 @@ typedef float cube_value;
 #error "raster.h: CUBE_PARTS must cut the cube into runs of whole rows"
 #endif
 
+/* The AO bake (PBGI_OCCLUSION) reads coverage only: its cube keeps no colors, which makes the
+ * state a work-item carries a quarter smaller and drops the color work of every splat. */
+#ifndef PBGI_OCCLUSION
+#define PBGI_OCCLUSION 0
+#endif
+#define CUBE_RGB (!PBGI_OCCLUSION)
+
 typedef struct {
     float front_z[PART_PIX];    /* depth range of the front layer */
     float front_zmax[PART_PIX];
     cube_value front_cov[PART_PIX];
+#if CUBE_RGB
     cube_value front_rgb[3 * PART_PIX];
+#endif
     cube_value back_cov[PART_PIX];
+#if CUBE_RGB
     cube_value back_rgb[3 * PART_PIX];
+#endif
     float back_z[PART_PIX];     /* nearest depth in the back layer */
     float front_plane[4 * PART_PIX]; /* the front layer's largest flat fragment: n (world), d */
     float front_plane_cov[PART_PIX]; /* its coverage; 0: no plane */
@@ -131,10 +142,12 @@ inline void raster_clear(RASTER_SPACE raster_cube *rc)
         rc->front_plane_cov[p] = 0.0f;
         rc->front_facing[p] = 0.0f;
     }
+#if CUBE_RGB
     for (int p = 0; p < 3 * PART_PIX; ++p) {
         CUBE_SET(rc->front_rgb, p, 0.0f);
         CUBE_SET(rc->back_rgb, p, 0.0f);
     }
+#endif
 }
 
 /* Everything covered by black at depth 0 (contact: raster_integrate then reads 0). */
@@ -148,10 +161,12 @@ inline void raster_cover_all(RASTER_SPACE raster_cube *rc)
         rc->front_facing[p] = 0.0f;
         CUBE_SET(rc->back_cov, p, 0.0f);
     }
+#if CUBE_RGB
     for (int p = 0; p < 3 * PART_PIX; ++p) {
         CUBE_SET(rc->front_rgb, p, 0.0f);
         CUBE_SET(rc->back_rgb, p, 0.0f);
     }
+#endif
 }
 
 /* The plane with unit normal n (world) through a point whose offset from the receiver has
@@ -189,6 +204,20 @@ inline void raster_keep_plane(RASTER_SPACE raster_cube *rc, int p, float cov, fl
  * receiver x on its near side; w <= 0: not flat) and its box (center box_c relative to x, half
  * extents box_he; box_he.x < 0: none, never hidden by a plane); facing: it faces the
  * receiver (false: a back face, drawn black). */
+/* Color updates of raster_add: nothing in the AO cube. */
+#if CUBE_RGB
+#define RGB_ADD(layer, p, v) do { CUBE_ADD(rc->layer, 3 * (p) + 0, (v).x); \
+    CUBE_ADD(rc->layer, 3 * (p) + 1, (v).y); CUBE_ADD(rc->layer, 3 * (p) + 2, (v).z); } while (0)
+#define RGB_SET(layer, p, v) do { CUBE_SET(rc->layer, 3 * (p) + 0, (v).x); \
+    CUBE_SET(rc->layer, 3 * (p) + 1, (v).y); CUBE_SET(rc->layer, 3 * (p) + 2, (v).z); } while (0)
+#define RGB_GET(layer, p) ((float3)(CUBE_GET(rc->layer, 3 * (p)), \
+    CUBE_GET(rc->layer, 3 * (p) + 1), CUBE_GET(rc->layer, 3 * (p) + 2)))
+#else
+#define RGB_ADD(layer, p, v) do { } while (0)
+#define RGB_SET(layer, p, v) do { } while (0)
+#define RGB_GET(layer, p) ((float3)(0.0f))
+#endif
+
 inline void raster_add(RASTER_SPACE raster_cube *rc,
                        int p, float cov, float3 col, float z, float extent, float4 plane,
                        float3 box_c, float3 box_he, bool facing)
@@ -225,9 +254,7 @@ inline void raster_add(RASTER_SPACE raster_cube *rc,
             return;
         rc->back_z[p] = fmin(rc->back_z[p], zlo);
         CUBE_ADD(rc->back_cov, p, cov);
-        CUBE_ADD(rc->back_rgb, 3 * p + 0, cov * col.x);
-        CUBE_ADD(rc->back_rgb, 3 * p + 1, cov * col.y);
-        CUBE_ADD(rc->back_rgb, 3 * p + 2, cov * col.z);
+        RGB_ADD(back_rgb, p, cov * col);
     } else if (overlaps) {
         if (facing)
             rc->front_facing[p] = 1.0f;
@@ -235,23 +262,17 @@ inline void raster_add(RASTER_SPACE raster_cube *rc,
         rc->front_zmax[p] = fmax(rc->front_zmax[p], zhi);
         raster_keep_plane(rc, p, cov, plane, false);
         CUBE_ADD(rc->front_cov, p, cov);
-        CUBE_ADD(rc->front_rgb, 3 * p + 0, cov * col.x);
-        CUBE_ADD(rc->front_rgb, 3 * p + 1, cov * col.y);
-        CUBE_ADD(rc->front_rgb, 3 * p + 2, cov * col.z);
+        RGB_ADD(front_rgb, p, cov * col);
     } else {
         rc->back_z[p] = fmin(rc->back_z[p], rc->front_z[p]);
         CUBE_ADD(rc->back_cov, p, CUBE_GET(rc->front_cov, p));
-        CUBE_ADD(rc->back_rgb, 3 * p + 0, CUBE_GET(rc->front_rgb, 3 * p + 0));
-        CUBE_ADD(rc->back_rgb, 3 * p + 1, CUBE_GET(rc->front_rgb, 3 * p + 1));
-        CUBE_ADD(rc->back_rgb, 3 * p + 2, CUBE_GET(rc->front_rgb, 3 * p + 2));
+        RGB_ADD(back_rgb, p, RGB_GET(front_rgb, p));
         rc->front_z[p] = zlo;
         rc->front_zmax[p] = zhi;
         rc->front_facing[p] = facing ? 1.0f : 0.0f;
         raster_keep_plane(rc, p, cov, plane, true);
         CUBE_SET(rc->front_cov, p, cov);
-        CUBE_SET(rc->front_rgb, 3 * p + 0, cov * col.x);
-        CUBE_SET(rc->front_rgb, 3 * p + 1, cov * col.y);
-        CUBE_SET(rc->front_rgb, 3 * p + 2, cov * col.z);
+        RGB_SET(front_rgb, p, cov * col);
     }
 }
 
@@ -262,10 +283,6 @@ inline void raster_add(RASTER_SPACE raster_cube *rc,
  * the geometric normal g (local frame) are dropped, as Cycles drops diffuse directions below
  * the geometric surface: at a smooth-shaded edge the shading normal leans over the edge, but
  * light arrives only from above the face itself. */
-#ifndef PBGI_OCCLUSION
-#define PBGI_OCCLUSION 0
-#endif
-
 inline float3 raster_integrate(const RASTER_SPACE raster_cube *rc,
                                __constant const float *pixel_weight, float3 g)
 {
@@ -300,8 +317,7 @@ inline float3 raster_integrate(const RASTER_SPACE raster_cube *rc,
             continue;
         if (masked && dot(vload3(p, pixel_weight + 2 * NPIX), g) <= 0.0f)
             continue;
-        float3 f = (float3)(CUBE_GET(rc->front_rgb, 3 * q), CUBE_GET(rc->front_rgb, 3 * q + 1), CUBE_GET(rc->front_rgb, 3 * q + 2));
-        float3 b = (float3)(CUBE_GET(rc->back_rgb, 3 * q), CUBE_GET(rc->back_rgb, 3 * q + 1), CUBE_GET(rc->back_rgb, 3 * q + 2));
+        float3 f = RGB_GET(front_rgb, q), b = RGB_GET(back_rgb, q);
 #if CLAMP_FRONT
         if (fc > 1.0f) {
             f /= fc;

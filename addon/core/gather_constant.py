@@ -65,7 +65,7 @@ class ConstantChunks:
         # result, counters, and its position and normal. A batch fits max_mem_alloc_size per
         # buffer and a share of the device's memory (Runtime.memory_budget: half on GPUs; an
         # eighth on CPUs, whose memory is the host's) next to the resident records.
-        cube_bytes = raster_cube_bytes(self.res, self.cube_half)
+        cube_bytes = raster_cube_bytes(self.res, self.cube_half, occlusion=self.occlusion)
         ls = self.local_size
         per_receiver = [cube_bytes, 4 * self.pending_size, 4, 4, 12, 12, 24]
         if self.counters:

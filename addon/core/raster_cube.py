@@ -111,14 +111,16 @@ CUBE_VALUES_PER_PIXEL = 8
 """Per pixel of kernels/raster.h's raster_cube: 9 floats (the front range, the back layer's
 nearest depth, the front layer's plane, that plane's coverage and whether the front faces the
 receiver) and 8 values (front and back coverage and RGB), floats or, with `cube_half`, half
-floats."""
+floats; the AO bake's cube (`occlusion`) keeps the 2 coverages only."""
 
 
-def raster_cube_bytes(res: int, half: bool = False, parts: int = 1) -> int:
+def raster_cube_bytes(res: int, half: bool = False, parts: int = 1,
+                      occlusion: bool = False) -> int:
     """sizeof(raster_cube) for raster resolution `res` (3 res^2 pixels), or of one of its
-    `parts` (raster.h CUBE_PARTS: 3 res^2 / parts pixels and the part's first pixel): the
-    __constant traversal keeps the cubes in global memory (checked against the C struct in
-    tests)."""
+    `parts` (raster.h CUBE_PARTS: 3 res^2 / parts pixels and the part's first pixel), without
+    colors for the AO bake (`occlusion`, raster.h PBGI_OCCLUSION): the __constant traversal
+    keeps the cubes in global memory (checked against the C struct in tests)."""
     pixels = 3 * res * res // parts
-    per_pixel = 4 * CUBE_DEPTHS_PER_PIXEL + (2 if half else 4) * CUBE_VALUES_PER_PIXEL
+    values = 2 if occlusion else CUBE_VALUES_PER_PIXEL
+    per_pixel = 4 * CUBE_DEPTHS_PER_PIXEL + (2 if half else 4) * values
     return pixels * per_pixel + (4 if parts > 1 else 0)

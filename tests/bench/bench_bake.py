@@ -1,7 +1,7 @@
 """The whole core bake, stage by stage, on one OpenCL device: wall time per stage, device time
 per kernel and per transfer kind (OpenCL profiling events), peak host and device memory.
 
-    python tests/bench/bench_bake.py [--device NVIDIA] [--scenes cornell,interior,torus]
+    python tests/bench/bench_bake.py [--device NVIDIA] [--scenes cornell,interior,interior_ao,torus]
         [--image-size 4096] [--subdivide 2] [--repeat 2] [--cube-parts 1,6]
         [--resolutions 8,12] [--json out/bench_bake.json]
 
@@ -14,6 +14,8 @@ extraction), so this runs on the GPU machine too.
 - `interior`: the accuracy suite's apartment interior (`tests/bench/data/interior.scene.npz`,
   exported by `export_suite.py`), every triangle split into 4^`--subdivide` (the mesh a user
   would have after subdividing, >= 100k vertex receivers at 2), 8 bounces.
+- `interior_ao`: the same receivers, the AO bake (`bake_type` "ao") within 1 m, as the suite's
+  `interior_ao` reference.
 - `torus`: a 200k-triangle torus on a floor, lit by a sun and a point lamp, baked into a
   `--image-size`^2 image (texel receivers: `rasterize_uv`, `texel_receivers`, `extend_margin`
   are the "texels" stage), 1 bounce.
@@ -178,11 +180,15 @@ def jobs(names: list[str], args) -> list[Job]:
         elif name == "interior":
             scene = subdivide(SceneArrays.load_npz(DATA / "interior.scene.npz"), args.subdivide)
             out.append(Job(name, scene, BakeSettings(bounces=8), scene_vertex_receivers(scene)))
+        elif name == "interior_ao":
+            scene = subdivide(SceneArrays.load_npz(DATA / "interior.scene.npz"), args.subdivide)
+            out.append(Job(name, scene, BakeSettings(bake_type="ao", ao_distance=1.0),
+                           scene_vertex_receivers(scene)))
         elif name == "torus":
             scene, uv, t = torus_scene(args.triangles)
             out.append(Job(name, scene, BakeSettings(), texels=(uv, t, args.image_size)))
         else:
-            raise SystemExit(f"unknown scene {name!r} (cornell, interior, torus)")
+            raise SystemExit(f"unknown scene {name!r} (cornell, interior, interior_ao, torus)")
     return out
 
 

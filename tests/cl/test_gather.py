@@ -49,9 +49,10 @@ def test_record_layouts_match_c_structs(runtime):
         assert out[2 * len(fields) + k] == C_STRUCTS[s].itemsize, s
 
 
-@pytest.mark.parametrize("res,half,parts", [(8, False, 1), (8, True, 1), (4, False, 1),
-                                            (8, False, 6)])
-def test_raster_cube_size_matches_python(runtime, res, half, parts):
+@pytest.mark.parametrize("res,half,parts,occlusion", [
+    (8, False, 1, False), (8, True, 1, False), (4, False, 1, False), (8, False, 6, False),
+    (8, False, 1, True), (8, True, 6, True)])
+def test_raster_cube_size_matches_python(runtime, res, half, parts, occlusion):
     """sizeof(raster_cube) is what the constant traversal allocates per receiver (and what
     a work-item keeps with the cube in parts)."""
     import pyopencl as cl
@@ -63,12 +64,13 @@ def test_raster_cube_size_matches_python(runtime, res, half, parts):
            "__kernel void cube_size(__global int *out) { out[0] = sizeof(raster_cube); }")
     prg = cl.Program(runtime.context, expand_includes(src)).build(
         options=list(runtime.build_options({"RES": res, "CUBE_HALF": int(half), "CUBE_PARTS": parts,
+                                            "PBGI_OCCLUSION": int(occlusion),
                                             **kernel_defines()})))
     out = np.zeros(1, np.int32)
     buf = cl.Buffer(runtime.context, cl.mem_flags.WRITE_ONLY, out.nbytes)
     cl.Kernel(prg, "cube_size")(runtime.queue, (1,), None, buf)
     cl.enqueue_copy(runtime.queue, out, buf)
-    assert out[0] == raster_cube_bytes(res, half, parts)
+    assert out[0] == raster_cube_bytes(res, half, parts, occlusion)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
