@@ -117,10 +117,11 @@ inline int draw_surfel(RASTER_SPACE raster_cube *rc, __global const pbgi_surfel 
             float3 a = vload3(0, s->v0) - x, e1 = vload3(0, s->e1), e2 = vload3(0, s->e2);
             splat_exact(rc, true, (float3)(dot(a, T), dot(a, B), dot(a, N)),
                         (float3)(dot(e1, T), dot(e1, B), dot(e1, N)),
-                        (float3)(dot(e2, T), dot(e2, B), dot(e2, N)), 0.0f, radiance, facing);
+                        (float3)(dot(e2, T), dot(e2, B), dot(e2, N)), 0.0f, radiance, facing,
+                        pixel_solid_angle + NPIX);
         } else {
             float3 nl = (float3)(dot(n, T), dot(n, B), dot(n, N));
-            splat_exact(rc, false, cl, nl, nl, r, radiance, facing);
+            splat_exact(rc, false, cl, nl, nl, r, radiance, facing, pixel_solid_angle + NPIX);
         }
         return 2;
     }

@@ -443,9 +443,9 @@ inline void splat_square(RASTER_SPACE raster_cube *rc, float3 u, float omega, fl
     }
 }
 
-/* Distance along the unit ray ws (from the receiver, the origin) to a near primitive, or 0 for
- * a miss: a disk (center p, unit normal v1, radius r) or a triangle (corner p, edges v1, v2;
- * Moller-Trumbore). */
+/* Parameter t along the ray ws (from the receiver, the origin; the hit is ws * t) to a near
+ * primitive, or 0 for a miss: a disk (center p, unit normal v1, radius r) or a triangle
+ * (corner p, edges v1, v2; Moller-Trumbore). */
 inline float exact_hit(bool is_triangle, float3 ws, float3 p, float3 v1, float3 v2, float r)
 {
     if (!is_triangle) {
@@ -481,9 +481,12 @@ inline float exact_hit(bool is_triangle, float3 ws, float3 p, float3 v1, float3 
  *   disks of a surface overlap and leave gaps, and up close the gaps would let light through,
  *   so each is drawn DISK_SPREAD times wider at 1 / DISK_SPREAD^2 the coverage (same solid
  *   angle, evenly covered surface). */
+/* pixel_dir: the NPIX unit directions of the pixel centers (local frame; pixel_weight's last
+ * third) for the cone test. Subsample rays are not normalized: hits do not depend on a ray's
+ * length, and a hit's distance is its parameter times that length. */
 inline void splat_exact(RASTER_SPACE raster_cube *rc,
                         bool is_triangle, float3 p, float3 v1, float3 v2,
-                        float r, float3 col, bool facing)
+                        float r, float3 col, bool facing, __constant const float *pixel_dir)
 {
     float3 c = p;
     float reach = r * DISK_SPREAD, weight = 1.0f / (SUBS * SUBS * DISK_SPREAD * DISK_SPREAD);
@@ -505,25 +508,25 @@ inline void splat_exact(RASTER_SPACE raster_cube *rc,
         float bmin = face == 0 ? -1.0f : 0.0f;
         for (int jj = pj0; jj <= pj1; ++jj) {
             for (int ii = 0; ii < RES; ++ii) {
-                float a0 = -1.0f + ii * PIX_D, b0 = bmin + jj * PIX_D;
-                float3 w = normalize(face_direction(face, a0 + 0.5f * PIX_D, b0 + 0.5f * PIX_D));
-                if (dot(w, chat) < cos_limit)
+                const int pix = face_pixel(face, ii, jj);
+                if (dot(vload3(pix, pixel_dir), chat) < cos_limit)
                     continue;
+                float a0 = -1.0f + ii * PIX_D, b0 = bmin + jj * PIX_D;
                 int hits = 0;
                 float zsum = 0.0f;
                 for (int sj = 0; sj < SUBS; ++sj) {
                     for (int si = 0; si < SUBS; ++si) {
-                        float3 ws = normalize(face_direction(face, a0 + (si + 0.5f) * PIX_D / SUBS,
-                                                             b0 + (sj + 0.5f) * PIX_D / SUBS));
+                        float3 ws = face_direction(face, a0 + (si + 0.5f) * PIX_D / SUBS,
+                                                   b0 + (sj + 0.5f) * PIX_D / SUBS);
                         float t = exact_hit(is_triangle, ws, p, v1, v2, rr);
                         if (t > 0.0f) {
                             ++hits;
-                            zsum += t;
+                            zsum += t * length(ws);
                         }
                     }
                 }
                 if (hits)
-                    raster_add(rc, face_pixel(face, ii, jj), hits * weight, col, zsum / hits,
+                    raster_add(rc, pix, hits * weight, col, zsum / hits,
                                0.0f, (float4)(0.0f), (float3)(0.0f), (float3)(-1.0f), facing);
             }
         }
