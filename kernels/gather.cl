@@ -264,7 +264,11 @@ inline void draw_leaf(RASTER_SPACE raster_cube *rc,
 #if PBGI_COMPLETENESS
         *completeness += surfels[s].area;
 #else
-        float3 radiance = CUBE_RGB ? vload3(s, surfel_radiance) : (float3)(0.0f);
+#if CUBE_RGB
+        const float3 radiance = vload3(s, surfel_radiance);
+#else
+        const float3 radiance = (float3)(0.0f);
+#endif
         int kind = draw_surfel(rc, surfels + s, radiance, x, T, B, N, limits, pixel_solid_angle);
 #if PBGI_COUNTERS
         if (kind)
@@ -384,8 +388,10 @@ __kernel void gather(GATHER_ARGS)
             continue;
         if (what == NODE_SPLAT) {
             float power[POWER_FLOATS];
-            for (int k = 0; k < POWER_FLOATS * CUBE_RGB; ++k)
+#if CUBE_RGB
+            for (int k = 0; k < POWER_FLOATS; ++k)
                 power[k] = node_power[POWER_FLOATS * ni + k];
+#endif
             splat_counted(&rc, &nd, power, y, w, area, omega, dist, he, T, B, N,
                           pixel_weight + NPIX, counters, &completeness);
             continue;
@@ -503,8 +509,10 @@ __kernel void gather_chunked_local(GATHER_ARGS,
                 continue;
             if (what == NODE_SPLAT) {
                 float power[POWER_FLOATS];
-                for (int k = 0; k < POWER_FLOATS * CUBE_RGB; ++k)
+#if CUBE_RGB
+                for (int k = 0; k < POWER_FLOATS; ++k)
                     power[k] = chunk_power[POWER_FLOATS * (ni - c0) + k];
+#endif
                 splat_counted(&rc, &nd, power, y, w, area, omega, dist, he, T, B, N,
                               pixel_weight + NPIX, counters, &completeness);
                 continue;
@@ -658,8 +666,10 @@ __kernel void gather_chunked_constant(
             drew = true;
             if (what == NODE_SPLAT) {
                 float power[POWER_FLOATS];
-                for (int k = 0; k < POWER_FLOATS * CUBE_RGB; ++k)
+#if CUBE_RGB
+                for (int k = 0; k < POWER_FLOATS; ++k)
                     power[k] = chunk_power[POWER_FLOATS * (ni - c0) + k];
+#endif
                 splat_counted(rc, &nd, power, y, w, area, omega, dist, he, T, B, N,
                               pixel_weight + NPIX, counters, &completeness);
             } else {

@@ -204,20 +204,6 @@ inline void raster_keep_plane(RASTER_SPACE raster_cube *rc, int p, float cov, fl
  * receiver x on its near side; w <= 0: not flat) and its box (center box_c relative to x, half
  * extents box_he; box_he.x < 0: none, never hidden by a plane); facing: it faces the
  * receiver (false: a back face, drawn black). */
-/* Color updates of raster_add: nothing in the AO cube. */
-#if CUBE_RGB
-#define RGB_ADD(layer, p, v) do { CUBE_ADD(rc->layer, 3 * (p) + 0, (v).x); \
-    CUBE_ADD(rc->layer, 3 * (p) + 1, (v).y); CUBE_ADD(rc->layer, 3 * (p) + 2, (v).z); } while (0)
-#define RGB_SET(layer, p, v) do { CUBE_SET(rc->layer, 3 * (p) + 0, (v).x); \
-    CUBE_SET(rc->layer, 3 * (p) + 1, (v).y); CUBE_SET(rc->layer, 3 * (p) + 2, (v).z); } while (0)
-#define RGB_GET(layer, p) ((float3)(CUBE_GET(rc->layer, 3 * (p)), \
-    CUBE_GET(rc->layer, 3 * (p) + 1), CUBE_GET(rc->layer, 3 * (p) + 2)))
-#else
-#define RGB_ADD(layer, p, v) do { } while (0)
-#define RGB_SET(layer, p, v) do { } while (0)
-#define RGB_GET(layer, p) ((float3)(0.0f))
-#endif
-
 inline void raster_add(RASTER_SPACE raster_cube *rc,
                        int p, float cov, float3 col, float z, float extent, float4 plane,
                        float3 box_c, float3 box_he, bool facing)
@@ -254,7 +240,11 @@ inline void raster_add(RASTER_SPACE raster_cube *rc,
             return;
         rc->back_z[p] = fmin(rc->back_z[p], zlo);
         CUBE_ADD(rc->back_cov, p, cov);
-        RGB_ADD(back_rgb, p, cov * col);
+#if CUBE_RGB
+        CUBE_ADD(rc->back_rgb, 3 * p + 0, cov * col.x);
+        CUBE_ADD(rc->back_rgb, 3 * p + 1, cov * col.y);
+        CUBE_ADD(rc->back_rgb, 3 * p + 2, cov * col.z);
+#endif
     } else if (overlaps) {
         if (facing)
             rc->front_facing[p] = 1.0f;
@@ -262,17 +252,29 @@ inline void raster_add(RASTER_SPACE raster_cube *rc,
         rc->front_zmax[p] = fmax(rc->front_zmax[p], zhi);
         raster_keep_plane(rc, p, cov, plane, false);
         CUBE_ADD(rc->front_cov, p, cov);
-        RGB_ADD(front_rgb, p, cov * col);
+#if CUBE_RGB
+        CUBE_ADD(rc->front_rgb, 3 * p + 0, cov * col.x);
+        CUBE_ADD(rc->front_rgb, 3 * p + 1, cov * col.y);
+        CUBE_ADD(rc->front_rgb, 3 * p + 2, cov * col.z);
+#endif
     } else {
         rc->back_z[p] = fmin(rc->back_z[p], rc->front_z[p]);
         CUBE_ADD(rc->back_cov, p, CUBE_GET(rc->front_cov, p));
-        RGB_ADD(back_rgb, p, RGB_GET(front_rgb, p));
+#if CUBE_RGB
+        CUBE_ADD(rc->back_rgb, 3 * p + 0, CUBE_GET(rc->front_rgb, 3 * p + 0));
+        CUBE_ADD(rc->back_rgb, 3 * p + 1, CUBE_GET(rc->front_rgb, 3 * p + 1));
+        CUBE_ADD(rc->back_rgb, 3 * p + 2, CUBE_GET(rc->front_rgb, 3 * p + 2));
+#endif
         rc->front_z[p] = zlo;
         rc->front_zmax[p] = zhi;
         rc->front_facing[p] = facing ? 1.0f : 0.0f;
         raster_keep_plane(rc, p, cov, plane, true);
         CUBE_SET(rc->front_cov, p, cov);
-        RGB_SET(front_rgb, p, cov * col);
+#if CUBE_RGB
+        CUBE_SET(rc->front_rgb, 3 * p + 0, cov * col.x);
+        CUBE_SET(rc->front_rgb, 3 * p + 1, cov * col.y);
+        CUBE_SET(rc->front_rgb, 3 * p + 2, cov * col.z);
+#endif
     }
 }
 
@@ -317,7 +319,10 @@ inline float3 raster_integrate(const RASTER_SPACE raster_cube *rc,
             continue;
         if (masked && dot(vload3(p, pixel_weight + 2 * NPIX), g) <= 0.0f)
             continue;
-        float3 f = RGB_GET(front_rgb, q), b = RGB_GET(back_rgb, q);
+        float3 f = (float3)(CUBE_GET(rc->front_rgb, 3 * q), CUBE_GET(rc->front_rgb, 3 * q + 1),
+                            CUBE_GET(rc->front_rgb, 3 * q + 2));
+        float3 b = (float3)(CUBE_GET(rc->back_rgb, 3 * q), CUBE_GET(rc->back_rgb, 3 * q + 1),
+                            CUBE_GET(rc->back_rgb, 3 * q + 2));
 #if CLAMP_FRONT
         if (fc > 1.0f) {
             f /= fc;
@@ -509,9 +514,9 @@ inline void splat_exact(RASTER_SPACE raster_cube *rc,
         for (int jj = pj0; jj <= pj1; ++jj) {
             for (int ii = 0; ii < RES; ++ii) {
                 const int pix = face_pixel(face, ii, jj);
+                float a0 = -1.0f + ii * PIX_D, b0 = bmin + jj * PIX_D;
                 if (dot(vload3(pix, pixel_dir), chat) < cos_limit)
                     continue;
-                float a0 = -1.0f + ii * PIX_D, b0 = bmin + jj * PIX_D;
                 int hits = 0;
                 float zsum = 0.0f;
                 for (int sj = 0; sj < SUBS; ++sj) {
