@@ -7,12 +7,14 @@
  * a, b in [-1, 1] on the top face and a in [-1, 1], b in [0, 1] (b = height above the horizon)
  * on the side faces. Pixel edge D = 2 / RES on every face.
  *
- * Compositing: each pixel keeps a front layer (depth range, coverage, premultiplied RGB) and a back
- * layer (coverage, RGB, nearest depth) that sums what lies behind it, except what lies more than
- * BACK_TOL behind the back layer's nearest once the back layer fills the pixel (hidden twice). A fragment (a depth range: its depth +-
- * the primitive's extent along the view direction) overlapping the front range, give or take
- * DEPTH_TOL (relative), adds to the front layer (pieces of one surface add up), a farther one adds
- * to the back layer, a nearer one pushes the front layer back and becomes the new front. A pixel
+ * Compositing: each pixel keeps a front layer (depth range, coverage, premultiplied RGB) and a
+ * back layer (coverage, RGB, nearest depth) that sums what lies behind it, except what lies
+ * more than BACK_TOL behind the back layer's nearest once the back layer fills the pixel
+ * (hidden twice). A fragment (a depth range: its depth +- the primitive's extent along the
+ * view direction) overlapping the front range, give or take DEPTH_TOL (relative), or lying on
+ * the front layer's plane (PLANE_JOINS), adds to the front layer (pieces of one surface add
+ * up), a farther one adds to the back layer, a nearer one pushes the front layer back and
+ * becomes the new front. A pixel
  * shows the front layer plus as much of the back layer as fits in the coverage the front leaves
  * free (coverages add; they are not multiplied, so pieces of one surface that land in both
  * layers still fill the pixel). A front layer that fills the pixel, half of it or more by one
@@ -46,7 +48,7 @@
  * twin uses the same): every build passes them as -D options. */
 #if !defined(DEPTH_TOL) || !defined(BACK_TOL) || !defined(PLANE_SAME_COS) || \
     !defined(PLANE_TOL) || !defined(PLANE_FILLS) || !defined(GEO_SAME_COS) || \
-    !defined(SUBS) || !defined(DISK_SPREAD)
+    !defined(SUBS) || !defined(DISK_SPREAD) || !defined(PLANE_JOINS)
 #error "raster.h: DEPTH_TOL, BACK_TOL, PLANE_*, GEO_SAME_COS, SUBS, DISK_SPREAD: gather_rules.py"
 #endif
 #ifndef CLAMP_FRONT
@@ -233,7 +235,18 @@ inline void raster_add(RASTER_SPACE raster_cube *rc,
     const bool overlaps = zhi >= rc->front_z[p] * (1.0f - DEPTH_TOL);
     if (overlaps && !facing && rc->front_facing[p] > 0.0f)
         return;
-    if (zlo > rc->front_zmax[p] * (1.0f + DEPTH_TOL)) {
+    /* A flat fragment on the front layer's plane joins it whatever its depth range (the far
+     * pieces of a floor seen at a grazing angle; PLANE_JOINS, gather_rules.py). */
+    bool same_plane = false;
+#if PLANE_JOINS
+    if (plane.w > 0.0f && rc->front_plane_cov[p] > 0.0f
+            && facing == (rc->front_facing[p] > 0.0f)) {
+        float4 fp = vload4(p, rc->front_plane);
+        same_plane = fp.x * plane.x + fp.y * plane.y + fp.z * plane.z > PLANE_SAME_COS
+                     && fabs(fp.w - plane.w) <= PLANE_TOL * fp.w;
+    }
+#endif
+    if (!same_plane && zlo > rc->front_zmax[p] * (1.0f + DEPTH_TOL)) {
         /* Behind a back layer that already fills the pixel: hidden twice over (the bright
          * room beyond a thick wall showed through the gaps of its near face). */
         if (CUBE_GET(rc->back_cov, p) >= 1.0f && zlo > rc->back_z[p] * (1.0f + BACK_TOL))
@@ -245,7 +258,7 @@ inline void raster_add(RASTER_SPACE raster_cube *rc,
         CUBE_ADD(rc->back_rgb, 3 * p + 1, cov * col.y);
         CUBE_ADD(rc->back_rgb, 3 * p + 2, cov * col.z);
 #endif
-    } else if (overlaps) {
+    } else if (overlaps || same_plane) {
         if (facing)
             rc->front_facing[p] = 1.0f;
         rc->front_z[p] = fmin(rc->front_z[p], zlo);

@@ -28,6 +28,7 @@ from .gather_rules import (
     GEO_SAME_COS,
     NEAR_RADII,
     PLANE_FILLS,
+    PLANE_JOINS,
     PLANE_SAME_COS,
     PLANE_TOL,
     SLIVER_REACH,
@@ -77,14 +78,20 @@ class RasterCube:
         r = self.res
         return i + r * j if face == 0 else r * r + (face - 1) * r * (r // 2) + i + r * j
 
+    def on_front_plane(self, p: int, plane) -> bool:
+        """Whether `plane` is pixel p's front-layer plane (raster.h's same-plane test)."""
+        if plane is None or not self.front_plane_cov[p] > 0:
+            return False
+        fp = self.front_plane[p]
+        return bool(fp[:3] @ plane[:3] > PLANE_SAME_COS
+                    and abs(fp[3] - plane[3]) <= PLANE_TOL * fp[3])
+
     def keep_plane(self, p: int, cov: float, plane, replace: bool) -> None:
         """raster.h raster_keep_plane: the front layer's largest flat fragment's plane, with
         the coverage of its coplanar pieces."""
-        if not replace and plane is not None and self.front_plane_cov[p] > 0:
-            fp = self.front_plane[p]
-            if fp[:3] @ plane[:3] > PLANE_SAME_COS and abs(fp[3] - plane[3]) <= PLANE_TOL * fp[3]:
-                self.front_plane_cov[p] += cov
-                return
+        if not replace and self.on_front_plane(p, plane):
+            self.front_plane_cov[p] += cov
+            return
         if plane is not None and (replace or cov > self.front_plane_cov[p]):
             self.front_plane[p] = plane
             self.front_plane_cov[p] = cov
@@ -108,13 +115,15 @@ class RasterCube:
         overlaps = zhi >= self.front_z[p] * (1 - DEPTH_TOL)
         if overlaps and not facing and self.front_facing[p]:
             return  # a back face not in front of a surface facing the receiver: hidden
-        if zlo > self.front_zmax[p] * (1 + DEPTH_TOL):
+        same_plane = bool(PLANE_JOINS and self.on_front_plane(p, plane)
+                          and bool(facing) == bool(self.front_facing[p]))
+        if not same_plane and zlo > self.front_zmax[p] * (1 + DEPTH_TOL):
             if self.back_cov[p] >= 1.0 and zlo > self.back_z[p] * (1 + BACK_TOL):
                 return  # behind a back layer that fills the pixel
             self.back_z[p] = min(self.back_z[p], zlo)
             self.back_cov[p] += cov
             self.back_rgb[p] += cov * col
-        elif overlaps:
+        elif overlaps or same_plane:
             self.front_facing[p] |= facing
             self.front_z[p] = min(self.front_z[p], zlo)
             self.front_zmax[p] = max(self.front_zmax[p], zhi)

@@ -14,6 +14,7 @@ PLANE_SAME_COS = 0.99   # two flat fragments this parallel ...
 PLANE_TOL = 0.02        # ... and this close (relative distance) lie on one plane
 PLANE_FILLS = 0.5       # a front plane covering this much of a full pixel hides what is behind
 GEO_SAME_COS = 0.99999  # a geometric normal this close to the shading one: no mask
+PLANE_JOINS = 1         # a fragment on the front layer's plane joins it whatever its depth
 
 # Drawing (raster.h splat_exact, gather.cl draw_surfel / node_test / node_splat).
 SUBS = 2                # subsamples per pixel edge of exactly drawn primitives
@@ -29,6 +30,7 @@ CONTACT_REACH = 1.5     # ... and the receiver is within this many of its radii
 RULES: dict[str, float | int] = {
     "DEPTH_TOL": DEPTH_TOL, "BACK_TOL": BACK_TOL, "PLANE_SAME_COS": PLANE_SAME_COS,
     "PLANE_TOL": PLANE_TOL, "PLANE_FILLS": PLANE_FILLS, "GEO_SAME_COS": GEO_SAME_COS,
+    "PLANE_JOINS": PLANE_JOINS,
     "SUBS": SUBS, "DISK_SPREAD": DISK_SPREAD, "NEAR_RADII": NEAR_RADII,
     "SLIVER_REACH": SLIVER_REACH, "FLAT_CLUSTER": FLAT_CLUSTER,
     "BACK_FACING_SHARE": BACK_FACING_SHARE, "SPHERE_FACTOR": SPHERE_FACTOR,

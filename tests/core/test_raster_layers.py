@@ -59,3 +59,17 @@ def test_back_faces_add_up_until_a_facing_surface_joins(cube):
     cube.add(0, 0.2, LIT, 1.01, 0.05)                  # a facing piece joins the layer
     cube.add(0, 0.3, BLACK, 1.03, 0.05, facing=False)  # later back faces are hidden
     assert layers(cube) == pytest.approx((1.2, 0.2, 0.0, 0.0))
+
+
+def test_pieces_of_one_plane_join_the_front_layer_past_its_depth_range(cube):
+    """A floor seen at a grazing angle: its far piece lies well past the front layer's depth
+    range but on its plane, so it adds to the front (its light counts); a piece of another
+    surface at that depth goes behind, where the full front leaves it nothing."""
+    floor = np.array([0.0, 0.0, 1.0, 1.0])
+    wall = np.array([1.0, 0.0, 0.0, 3.0])
+    cube.add(0, 0.6, LIT, 2.0, 0.1, plane=floor)
+    cube.add(0, 0.5, 2 * LIT, 3.0, 0.1, plane=floor)
+    cube.add(0, 0.3, 4 * LIT, 4.0, 0.1, plane=wall)
+    assert layers(cube) == pytest.approx((1.1, 1.6, 0.3, 1.2))
+    assert cube.front_plane_cov[0] == pytest.approx(1.1)
+    assert cube.pixel_values(np.ones(cube.npix))[0, 0] == pytest.approx(1.6)
