@@ -9,8 +9,9 @@ Lambertian surface would reflect (Cycles' Diffuse bake convention):
    emissive triangles as lamps too (emitters.py) where there are few, else a gather of the
    emitted radiance, once per flat leaf of the tree as the bounces below.
 3. bounces: B_1 = albedo * D, B_{k+1} = albedo * gather(B_k) at the surfels (one gather per flat
-   leaf of the tree, shared by its surfels: bounced light is smooth); the tree's SH power sums
-   are recomputed each time, the topology is not.
+   leaf of the tree, shared by its surfels: bounced light is smooth; from B_3 on, per flat node
+   of up to SMOOTH_GROUP surfels); the tree's SH power sums are recomputed each time, the
+   topology is not.
 4. one final gather at the receivers of the summed radiance (emission if the direct pass is on,
    plus B_1 + ... + B_n if the indirect pass is on: the gather is linear in radiance), plus the
    lamps and world at the receivers for the direct pass; the COLOR pass multiplies by albedo.
@@ -100,6 +101,14 @@ SMOOTH_SOLID_ANGLE = 5.0
 """The gathers of the third and later bounces accept clusters of up to this many times
 `max_solid_angle`: measured on the accuracy suite at 8 bounces, the same error (interior 16.1%
 -> 15.9%, closed room 4.2% -> 3.7%) in about 60% of the time."""
+
+SMOOTH_GROUP = 16
+"""The gathers of the third and later bounces run once per flat node of up to this many surfels
+(`bounce_points`), the second bounce's once per flat leaf (8): measured on the accuracy suite
+at 8 bounces (2026-12-23), enclosed_indirect_b8 3.08% -> 2.53%, interior_indirect_b8 8.71% ->
+8.78%, interior_combined_b8 4.13% -> 4.17%, hard_combined_b8 3.67% -> 3.72%, the furnace the
+same, in 0.7-0.85x of the bake's time (interior b8 31 -> 26 s on 2 cores). At 32 surfels the
+hard-surface room loses (4.70%); the second bounce's gather at 16 too: 5.05%."""
 
 INSET_FRACTION = 0.1
 INSET_RADII = 2.0
@@ -279,10 +288,19 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
         # Light bounced twice or more is smooth: coarser clusters (SMOOTH_SOLID_ANGLE times
         # the setting) after the first bounce gather.
         smooth = min(1.0, SMOOTH_SOLID_ANGLE * settings.max_solid_angle)
+        # ... and varies more slowly still across a surface: the later bounce gathers run once
+        # per flat node of up to SMOOTH_GROUP surfels instead of once per leaf.
+        if bounce_gathers > 1:
+            smooth_pos, smooth_nrm, smooth_point = bounce_points(tree, straddling.open,
+                                                                 SMOOTH_GROUP)
         for k in range(bounce_gathers):
             stages.start("bounces")
-            at_points = run_gather(point_pos, point_nrm, bounce, accept=smooth if k else None)
-            bounce = surfels.albedo * at_points[surfel_point]
+            if k:
+                at_points = run_gather(smooth_pos, smooth_nrm, bounce, accept=smooth)
+                bounce = surfels.albedo * at_points[smooth_point]
+            else:
+                at_points = run_gather(point_pos, point_nrm, bounce)
+                bounce = surfels.albedo * at_points[surfel_point]
             radiance_sum += bounce
             stages.finish()
 

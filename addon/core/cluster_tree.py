@@ -154,8 +154,8 @@ MIXED_OPEN = 0.01
 """A leaf whose surfels' openness spans more than this gathers at each surfel (bounce_points)."""
 
 
-def bounce_points(tree: ClusterTree, surfel_open: np.ndarray | None = None
-                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def bounce_points(tree: ClusterTree, surfel_open: np.ndarray | None = None,
+                  group_size: int = LEAF_SIZE) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Where the bounce gathers run: one point per flat leaf (its area-weighted center and mean
     normal), every surfel of the other leaves. Indirect light varies slowly across a leaf of 8
     neighboring surfels that face the same way, so this gathers about 1/8 as often.
@@ -163,24 +163,36 @@ def bounce_points(tree: ClusterTree, surfel_open: np.ndarray | None = None
     differ in it straddles a shell's boundary (a wall half behind a light panel), across which
     light is not smooth, so it gathers at every surfel too.
 
+    `group_size` above the leaf size: the flat nodes of at most that many surfels (the
+    largest such nodes) gather once for all of them, and the leaves of the other nodes as
+    above (light bounced twice or more is smoother still).
+
     Returns position float32 (P, 3), normal float32 (P, 3) and `surfel_point` int64 (S,), the
     point whose value each surfel (surfel order) takes.
     """
     nodes, topo = tree.nodes, tree.topology
     leaves = np.flatnonzero(topo.is_leaf & (topo.node_count > 0))
-    area = nodes["sh_area"][leaves, 0] / (np.pi * 0.28209479177387814)
+    if group_size > LEAF_SIZE:
+        parent = np.full(topo.node_total, -1, np.int64)
+        inner = np.flatnonzero(~topo.is_leaf)
+        parent[topo.node_first_child[inner]] = inner
+        parent[topo.node_first_child[inner] + 1] = inner
+        parent_count = np.where(parent >= 0, topo.node_count[np.maximum(parent, 0)],
+                                np.iinfo(np.int64).max)
+        groups = np.flatnonzero((topo.node_count > 0) & (topo.node_count <= group_size)
+                                & (parent_count > group_size) & ~topo.is_leaf)
+        flat_group = _flat(nodes, groups) & _same_openness(tree, surfel_open, groups)
+        groups = groups[flat_group]
+        # Leaves inside a flat group are its; the others stay leaves.
+        in_group = np.zeros(tree.surfels.shape[0], bool)
+        in_group[np.repeat(topo.node_begin[groups], topo.node_count[groups])
+                 + _ranks(topo.node_count[groups])] = True
+        leaves = leaves[~in_group[topo.node_begin[leaves]]]
+        leaves = np.concatenate([groups, leaves])
     vec = nodes["area_vector"][leaves].astype(np.float64)
     vlen = np.linalg.norm(vec, axis=1)
-    flat = vlen >= COHERENT_LEAF * np.maximum(area, 1e-30)
+    flat = _flat(nodes, leaves) & _same_openness(tree, surfel_open, leaves)
     begin, count = topo.node_begin[leaves], topo.node_count[leaves]
-    if surfel_open is not None:
-        slot_open = np.asarray(surfel_open, np.float64)[tree.surfel_order]
-        leaf_of = np.repeat(np.arange(leaves.size), count)
-        values = slot_open[np.repeat(begin, count) + _ranks(count)]
-        lo, hi = np.full(leaves.size, np.inf), np.full(leaves.size, -np.inf)
-        np.minimum.at(lo, leaf_of, values)
-        np.maximum.at(hi, leaf_of, values)
-        flat &= hi - lo <= MIXED_OPEN
     # Flat leaves: one point each. Others: one point per surfel.
     flat_pos = nodes["center"][leaves[flat]].astype(np.float64)
     flat_nrm = vec[flat] / vlen[flat, None]
@@ -197,6 +209,29 @@ def bounce_points(tree: ClusterTree, surfel_open: np.ndarray | None = None
     surfel_point = np.empty_like(point_of_tree_slot)
     surfel_point[tree.surfel_order] = point_of_tree_slot
     return position, normal, surfel_point
+
+
+def _flat(nodes: np.ndarray, which: np.ndarray) -> np.ndarray:
+    """Whether each node of `which` faces one way (area vector >= COHERENT_LEAF x area)."""
+    area = nodes["sh_area"][which, 0] / (np.pi * 0.28209479177387814)
+    vlen = np.linalg.norm(nodes["area_vector"][which].astype(np.float64), axis=1)
+    return vlen >= COHERENT_LEAF * np.maximum(area, 1e-30)
+
+
+def _same_openness(tree: ClusterTree, surfel_open: np.ndarray | None,
+                   which: np.ndarray) -> np.ndarray:
+    """Whether the surfels of each node of `which` agree in openness (within MIXED_OPEN)."""
+    if surfel_open is None:
+        return np.ones(which.shape[0], bool)
+    topo = tree.topology
+    begin, count = topo.node_begin[which], topo.node_count[which]
+    slot_open = np.asarray(surfel_open, np.float64)[tree.surfel_order]
+    node_of = np.repeat(np.arange(which.size), count)
+    values = slot_open[np.repeat(begin, count) + _ranks(count)]
+    lo, hi = np.full(which.size, np.inf), np.full(which.size, -np.inf)
+    np.minimum.at(lo, node_of, values)
+    np.maximum.at(hi, node_of, values)
+    return hi - lo <= MIXED_OPEN
 
 
 def _ranks(counts: np.ndarray) -> np.ndarray:

@@ -32,14 +32,15 @@ GUARD = {
                                     # piece reaching out beside a box was tested near its
                                     # corners; 5.71% before a facing surface hid back faces)
     "hard_direct": 0.025,           # 1.91%
-    "hard_combined_b8": 0.044,      # 3.67% (3.82%; 4.33%; 5.15%)
+    "hard_combined_b8": 0.044,      # 3.72% (3.67% with the later bounces gathered per leaf;
+                                    # 3.82%; 4.33%; 5.15%)
     "interior_direct": 0.013,       # 0.90% (0.97% with the panel's light gathered, not traced)
     "interior_indirect_b1": 0.05,   # 4.23% (4.42%; 4.47% with the panel's light gathered; 5.40%
                                     # before the wall behind the light panel was silenced;
                                     # 6.03%; 6.62%; 9.23% before slivers)
-    "interior_indirect_b8": 0.095,  # 8.71% (9.25%; 10.29%; 12.05%; 12.70%; 15.91%)
-    "interior_combined_b8": 0.048,  # 4.13% (4.39%; 4.94%; 5.70%; 6.00%; 6.81%)
-    "enclosed_indirect_b8": 0.036,  # 3.08% (3.02%; 3.45%; 4.07%; 3.71%: pixels over-counted
+    "interior_indirect_b8": 0.095,  # 8.78% (8.71%; 9.25%; 10.29%; 12.05%; 12.70%; 15.91%)
+    "interior_combined_b8": 0.048,  # 4.17% (4.13%; 4.39%; 4.94%; 5.70%; 6.00%; 6.81%)
+    "enclosed_indirect_b8": 0.031,  # 2.53% (3.08%; 3.02%; 3.45%; 4.07%; 3.71%: pixels over-counted
                                     # through merged layers, now hidden, had offset a thin
                                     # slab's double coverage; docs/design.md section 9)
 }

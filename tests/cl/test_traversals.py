@@ -244,6 +244,27 @@ def test_bounce_points_cover_every_surfel(room):
     assert np.all(np.linalg.norm(pos[surfel_point] - surfel_pos, axis=1) < 4 * leaf_extent)
 
 
+def test_bounce_points_in_groups_of_flat_nodes(room):
+    """With a group size of 16, flat nodes of up to 16 surfels gather once for all of them:
+    fewer points than one per leaf, each serving surfels that face its way and share one
+    openness; a group of 8 is the leaves' own answer."""
+    from addon.core.cluster_tree import bounce_points
+
+    tree = room[0]
+    leaf_pos, _, leaf_point = bounce_points(tree)
+    np.testing.assert_array_equal(bounce_points(tree, None, 8)[2], leaf_point)
+    surfel_pos = tree.surfels["position"][np.argsort(tree.surfel_order)]
+    surfel_open = np.where(surfel_pos[:, 0] < np.median(surfel_pos[:, 0]), 0.0, 1.0)
+    pos, nrm, surfel_point = bounce_points(tree, surfel_open, 16)
+    assert pos.shape[0] < bounce_points(tree, surfel_open)[0].shape[0]
+    assert set(np.unique(surfel_point)) == set(range(pos.shape[0]))
+    assert np.bincount(surfel_point).max() <= 16
+    surfel_normal = tree.surfels["normal"][np.argsort(tree.surfel_order)]
+    assert np.all(np.sum(nrm[surfel_point] * surfel_normal, axis=1) > 0.8)
+    for point in np.unique(surfel_point):
+        assert np.ptp(surfel_open[surfel_point == point]) == 0
+
+
 def test_bounce_points_split_leaves_that_straddle_a_shell(room):
     """A leaf whose surfels differ in openness (half behind a light panel, half beside it)
     gathers at each of its surfels; leaves of one openness keep their one point."""
