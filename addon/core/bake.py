@@ -105,10 +105,11 @@ SMOOTH_SOLID_ANGLE = 5.0
 SMOOTH_GROUP = 16
 """The gathers of the third and later bounces run once per flat node of up to this many surfels
 (`bounce_points`), the second bounce's once per flat leaf (8): measured on the accuracy suite
-at 8 bounces (2026-12-23), enclosed_indirect_b8 3.08% -> 2.53%, interior_indirect_b8 8.71% ->
-8.78%, interior_combined_b8 4.13% -> 4.17%, hard_combined_b8 3.67% -> 3.72%, the furnace the
+at 8 bounces (2026-12-23), enclosed_indirect_b8 3.02% -> 2.49%, interior_indirect_b8 9.25% ->
+9.30%, interior_combined_b8 4.39% -> 4.42%, hard_combined_b8 3.82% -> 3.86%, the furnace the
 same, in 0.7-0.85x of the bake's time (interior b8 31 -> 26 s on 2 cores). At 32 surfels the
-hard-surface room loses (4.70%); the second bounce's gather at 16 too: 5.05%."""
+hard-surface room loses (4.70%); the second bounce's gather at 16 too: 5.05% (both measured
+with PLANE_JOINS on: docs/design.md section 4)."""
 
 INSET_FRACTION = 0.1
 INSET_RADII = 2.0

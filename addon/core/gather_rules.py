@@ -14,7 +14,7 @@ PLANE_SAME_COS = 0.99   # two flat fragments this parallel ...
 PLANE_TOL = 0.02        # ... and this close (relative distance) lie on one plane
 PLANE_FILLS = 0.5       # a front plane covering this much of a full pixel hides what is behind
 GEO_SAME_COS = 0.99999  # a geometric normal this close to the shading one: no mask
-PLANE_JOINS = 1         # a fragment on the front layer's plane joins it whatever its depth
+PLANE_JOINS = 0         # 1: a fragment on the front layer's plane joins it whatever its depth
 
 # Drawing (raster.h splat_exact, gather.cl draw_surfel / node_test / node_splat).
 SUBS = 2                # subsamples per pixel edge of exactly drawn primitives

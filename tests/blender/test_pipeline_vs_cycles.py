@@ -189,7 +189,8 @@ def test_furnace_direct():
 
 # Measured at default settings: b1..b4 -1.7%, -1.9%, -2.05%, -2.15% at commit 539b059 (114k
 # surfels); -2.03%, -2.25%, -2.41%, -2.51% at 9aa8d09 (52k surfels); -1.01%, -1.19%, -1.55%,
-# -1.84% at 6958440, -0.84%, -0.99%, -1.32%, -1.58% with PLANE_JOINS. Each gather loses about 1%
+# -1.84% at 6958440, -0.84%, -0.99%, -1.32%, -1.58% with PLANE_JOINS (off by default, see
+# docs/design.md section 4). Each gather loses about 1%
 # of a uniform field (more along the box's edges) and the losses add up over the bounces.
 @pytest.mark.parametrize("bounces", [1, 2, 3, 4], ids=["b1", "b2", "b3", "b4"])
 def test_furnace_indirect(bounces):

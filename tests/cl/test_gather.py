@@ -92,6 +92,36 @@ def test_kernel_matches_numpy_twin(runtime, seed):
     assert np.all(np.isfinite(got)) and np.all(got >= 0)
 
 
+def test_kernel_matches_numpy_twin_with_plane_joins(runtime, monkeypatch):
+    """The PLANE_JOINS rule (gather_rules.py; off by default) in the kernel and the twin: a
+    long floor seen at grazing angles from near it, a wall and a box on it. With the rule on,
+    kernel == twin, and the result differs from the rule off (the rule is exercised)."""
+    import addon.core.gather as gather_module
+    import addon.core.gather_reference as twin
+
+    floor = quad((0, 0, 0), (3, 0, 0), (0, 1, 0), 12)
+    wall = quad((0, 1, 0.5), (3, 0, 0), (0, 0, 0.5), 6)
+    scene = make_scene([(floor, (0.5, 0.5, 0.5), (0, 0, 0)),
+                        (np.concatenate([wall, inward_box(0.2, 2)[:, ::-1] + (1, 0, 0.2)]),
+                         (0.5, 0.5, 0.5), (0, 0, 0))])
+    surfels, tree = _tree(scene, 800)
+    rng = np.random.default_rng(3)
+    radiance = rng.uniform(0, 2, (surfels.count, 3)).astype(np.float32)
+    pos = np.column_stack([rng.uniform(-2.5, 2.5, 8), rng.uniform(-0.8, 0.8, 8),
+                           rng.uniform(0.02, 0.2, 8)])
+    nrm = np.column_stack([rng.uniform(-0.6, 0.6, (8, 2)), np.ones(8)])
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    off = Gatherer(runtime, tree).gather(pos, nrm, radiance)
+    defines = gather_module.kernel_defines
+    monkeypatch.setattr(gather_module, "kernel_defines",
+                        lambda: {**defines(), "PLANE_JOINS": "1"})
+    monkeypatch.setattr(twin, "PLANE_JOINS", 1)
+    got = Gatherer(runtime, tree).gather(pos, nrm, radiance)
+    want = gather_reference(tree, pos, nrm, radiance)
+    np.testing.assert_allclose(got, want, rtol=2e-3, atol=2e-4 * max(1.0, want.max()))
+    assert np.abs(got - off).max() > 1e-3 * off.max()
+
+
 def _soup(seed: int, receivers: int):
     """A soup of 40 crossing triangles (2000-surfel budget) with random surfel radiances, and
     `receivers` random points with random unit normals: (tree, radiance, position, normal)."""

@@ -61,15 +61,24 @@ def test_back_faces_add_up_until_a_facing_surface_joins(cube):
     assert layers(cube) == pytest.approx((1.2, 0.2, 0.0, 0.0))
 
 
-def test_pieces_of_one_plane_join_the_front_layer_past_its_depth_range(cube):
+@pytest.mark.parametrize("joins", [0, 1])
+def test_pieces_of_one_plane_past_the_front_range(cube, monkeypatch, joins):
     """A floor seen at a grazing angle: its far piece lies well past the front layer's depth
-    range but on its plane, so it adds to the front (its light counts); a piece of another
-    surface at that depth goes behind, where the full front leaves it nothing."""
+    range but on its plane. With PLANE_JOINS (gather_rules.py; off by default) it adds to the
+    front and its light counts; without, it goes behind, where the full front leaves it
+    nothing. A piece of another surface at that depth goes behind either way."""
+    import addon.core.gather_reference as twin
+
+    monkeypatch.setattr(twin, "PLANE_JOINS", joins)
     floor = np.array([0.0, 0.0, 1.0, 1.0])
     wall = np.array([1.0, 0.0, 0.0, 3.0])
     cube.add(0, 0.6, LIT, 2.0, 0.1, plane=floor)
     cube.add(0, 0.5, 2 * LIT, 3.0, 0.1, plane=floor)
     cube.add(0, 0.3, 4 * LIT, 4.0, 0.1, plane=wall)
-    assert layers(cube) == pytest.approx((1.1, 1.6, 0.3, 1.2))
-    assert cube.front_plane_cov[0] == pytest.approx(1.1)
-    assert cube.pixel_values(np.ones(cube.npix))[0, 0] == pytest.approx(1.6)
+    if joins:
+        assert layers(cube) == pytest.approx((1.1, 1.6, 0.3, 1.2))
+        assert cube.front_plane_cov[0] == pytest.approx(1.1)
+        assert cube.pixel_values(np.ones(cube.npix))[0, 0] == pytest.approx(1.6)
+    else:
+        assert layers(cube) == pytest.approx((0.6, 0.6, 0.8, 2.2))
+        assert cube.pixel_values(np.ones(cube.npix))[0, 0] == pytest.approx(0.6 + 0.4 * 2.2 / 0.8)
