@@ -14,10 +14,9 @@
  * view direction) overlapping the front range, give or take DEPTH_TOL (relative), or lying on
  * the front layer's plane (PLANE_JOINS), adds to the front layer (pieces of one surface add
  * up), a farther one adds to the back layer, a nearer one pushes the front layer back and
- * becomes the new front. A pixel
- * shows the front layer plus as much of the back layer as fits in the coverage the front leaves
- * free (coverages add; they are not multiplied, so pieces of one surface that land in both
- * layers still fill the pixel). A front layer that fills the pixel, half of it or more by one
+ * becomes the new front. A pixel shows the front layer plus as much of the back layer as fits
+ * in the coverage the front leaves free (coverages add; they are not multiplied, so pieces of
+ * one surface that land in both layers still fill the pixel). A front layer that fills the pixel, half of it or more by one
  * plane, hides every fragment whose box lies wholly behind that plane, whatever its depth range:
  * depth ranges alone let a lit room beyond a wall join the wall's layer. A fragment that faces
  * away from the receiver (black: the far side of a slab, a box's back) and does not lie in

@@ -296,12 +296,10 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
                                                                  SMOOTH_GROUP)
         for k in range(bounce_gathers):
             stages.start("bounces")
-            if k:
-                at_points = run_gather(smooth_pos, smooth_nrm, bounce, accept=smooth)
-                bounce = surfels.albedo * at_points[smooth_point]
-            else:
-                at_points = run_gather(point_pos, point_nrm, bounce)
-                bounce = surfels.albedo * at_points[surfel_point]
+            pos, nrm, point_of = ((smooth_pos, smooth_nrm, smooth_point) if k
+                                  else (point_pos, point_nrm, surfel_point))
+            at_points = run_gather(pos, nrm, bounce, accept=smooth if k else None)
+            bounce = surfels.albedo * at_points[point_of]
             radiance_sum += bounce
             stages.finish()
 

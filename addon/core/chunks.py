@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .kdtree import node_parents
 from .records import NODE_DTYPE
 
 
@@ -63,10 +64,8 @@ def chunk_layout(nodes: np.ndarray, node_level: np.ndarray, chunk_size: int = 12
     depth = treelet_depth(chunk_size)
     level = np.asarray(node_level, np.int64)
     first_child = nodes["first_child"].astype(np.int64)
-    parent = np.full(k, -1, np.int64)
     inner = np.flatnonzero(first_child >= 0)
-    parent[first_child[inner]] = inner
-    parent[first_child[inner] + 1] = inner
+    parent = node_parents(first_child)
     # Band of each node: 0 for levels 0..depth, then bands of `depth` levels.
     band = np.where(level <= depth, 0, (level - 1) // depth)
     # Treelet key: the ancestor at level band * depth (the root for band 0; for deeper bands

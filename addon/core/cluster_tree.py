@@ -29,7 +29,7 @@ from functools import cached_property
 
 import numpy as np
 
-from .kdtree import KdTopology, build_kd_topology, node_bounds, reduce_to_nodes
+from .kdtree import KdTopology, build_kd_topology, node_bounds, node_parents, reduce_to_nodes
 from .records import NODE_DTYPE, SURFEL_DTYPE, SURFEL_TRIANGLE, SURFEL_TWO_SIDED
 from .scene import robust_size
 from .sh import clamped_cosine_sh
@@ -173,10 +173,7 @@ def bounce_points(tree: ClusterTree, surfel_open: np.ndarray | None = None,
     nodes, topo = tree.nodes, tree.topology
     leaves = np.flatnonzero(topo.is_leaf & (topo.node_count > 0))
     if group_size > LEAF_SIZE:
-        parent = np.full(topo.node_total, -1, np.int64)
-        inner = np.flatnonzero(~topo.is_leaf)
-        parent[topo.node_first_child[inner]] = inner
-        parent[topo.node_first_child[inner] + 1] = inner
+        parent = node_parents(topo.node_first_child)
         parent_count = np.where(parent >= 0, topo.node_count[np.maximum(parent, 0)],
                                 np.iinfo(np.int64).max)
         groups = np.flatnonzero((topo.node_count > 0) & (topo.node_count <= group_size)

@@ -152,6 +152,17 @@ def _reduce_up(topology: KdTopology, items: np.ndarray, ufunc, dtype=None) -> np
     return out
 
 
+def node_parents(first_child: np.ndarray) -> np.ndarray:
+    """Parent of each node of a binary tree given by its nodes' first children (the right one
+    follows it; -1 for leaves), int64 (K,); -1 for the root."""
+    first_child = np.asarray(first_child, np.int64)
+    parent = np.full(first_child.shape[0], -1, np.int64)
+    inner = np.flatnonzero(first_child >= 0)
+    parent[first_child[inner]] = inner
+    parent[first_child[inner] + 1] = inner
+    return parent
+
+
 def spread_bits(v: np.ndarray) -> np.ndarray:
     """Insert two zero bits between the low 21 bits of each value (3-D Morton)."""
     v = v.astype(np.uint64) & np.uint64(0x1FFFFF)
