@@ -46,9 +46,9 @@ GUARD = {
                                     # through merged layers, now hidden, had offset a thin
                                     # slab's double coverage; docs/design.md section 9)
 }
-DARK_ROOM_GUARD = 0.015  # 0.99% measured (1.02% with PLANE_JOINS; 0.74% while the far faces
-#                          of a wall hid what lies
-#                          beyond it; 3.0% before the front layer's plane); goal 1%
+DARK_ROOM_GUARD = 0.015  # 1.00% measured (0.99%; 1.02% with PLANE_JOINS; 0.74% while the
+#                          far faces of a wall hid what lies beyond it; 3.0% before the front
+#                          layer's plane); goal 1%
 ROWS: list[str] = []
 
 
