@@ -36,8 +36,8 @@
  * twin uses the same): every build passes them as -D options. */
 #if !defined(NEAR_RADII) || !defined(SLIVER_REACH) || !defined(FLAT_CLUSTER) || \
     !defined(BACK_FACING_SHARE) || !defined(SPHERE_FACTOR) || !defined(CONTACT_COS) || \
-    !defined(CONTACT_REACH)
-#error "gather.cl: NEAR_RADII, SLIVER_REACH, FLAT_CLUSTER, BACK_FACING_SHARE, SPHERE_FACTOR, CONTACT_*: gather_rules.py"
+    !defined(CONTACT_REACH) || !defined(OPEN_BEHIND)
+#error "gather.cl: NEAR_RADII, SLIVER_REACH, FLAT_CLUSTER, BACK_FACING_SHARE, SPHERE_FACTOR, CONTACT_*, OPEN_BEHIND: gather_rules.py"
 #endif
 #ifndef STACK_SIZE
 #define STACK_SIZE 64
@@ -192,6 +192,29 @@ inline int node_test(const pbgi_node *nd, float3 x, float3 N, float max_solid_an
         return NODE_SPLAT;
     }
     return NODE_OPEN;
+}
+
+/* OPEN_BEHIND (gather_rules.py): a node accepted as one splat is checked against the plane of
+ * the front layer in the pixel it lands in, where that layer fills the pixel. Centered behind
+ * the plane but not wholly behind it, it is opened instead: most of it is hidden (a ceiling
+ * cluster reaching past the wall that hides its far part, from the dark room into the lit
+ * one), and splatted whole its light would count in full. Wholly behind it, it is splatted:
+ * raster_add hides it pixel by pixel (skipped here, it also went missing from the pixels
+ * around where nothing hides it: hard_combined_b8 3.86% -> 3.95%). */
+inline int open_if_behind(const RASTER_SPACE raster_cube *rc, int what, const pbgi_node *nd,
+                          float3 w, float3 he, float3 x, float3 T, float3 B, float3 N)
+{
+#if OPEN_BEHIND && !PBGI_COMPLETENESS
+    if (what == NODE_SPLAT) {
+        const float3 u = (float3)(-dot(w, T), -dot(w, B), -dot(w, N));
+        if (u.z > 0.0f) {
+            const float3 box_c = 0.5f * (vload3(0, nd->lo) + vload3(0, nd->hi)) - x;
+            const int behind = raster_behind_front(rc, u, box_c, he);
+            return behind == 1 ? NODE_OPEN : NODE_SPLAT;
+        }
+    }
+#endif
+    return what;
 }
 
 inline void node_splat(RASTER_SPACE raster_cube *rc,
@@ -384,6 +407,7 @@ __kernel void gather(GATHER_ARGS)
         float y[PBGI_SH_COEFFS], area, omega, dist;
         int what = node_test(&nd, x, N, max_solid_angle, limits, &w, y, &area, &omega,
                              &dist, &he);
+        what = open_if_behind(&rc, what, &nd, w, he, x, T, B, N);
         if (what == NODE_SKIP)
             continue;
         if (what == NODE_SPLAT) {
@@ -505,6 +529,7 @@ __kernel void gather_chunked_local(GATHER_ARGS,
             float y[PBGI_SH_COEFFS], area, omega, dist;
             int what = node_test(&nd, x, N, max_solid_angle, limits, &w, y, &area, &omega,
                              &dist, &he);
+            what = open_if_behind(&rc, what, &nd, w, he, x, T, B, N);
             if (what == NODE_SKIP)
                 continue;
             if (what == NODE_SPLAT) {
@@ -639,6 +664,7 @@ __kernel void gather_chunked_constant(
             float y[PBGI_SH_COEFFS], area, omega, dist;
             int what = node_test(&nd, x, N, max_solid_angle, limits, &w, y, &area, &omega,
                              &dist, &he);
+            what = open_if_behind(rc, what, &nd, w, he, x, T, B, N);
             if (what == NODE_SKIP)
                 continue;
             if (what == NODE_OPEN && nd.first_child >= 0) {

@@ -16,8 +16,10 @@
  * up), a farther one adds to the back layer, a nearer one pushes the front layer back and
  * becomes the new front. A pixel shows the front layer plus as much of the back layer as fits
  * in the coverage the front leaves free (coverages add; they are not multiplied, so pieces of
- * one surface that land in both layers still fill the pixel). A front layer that fills the pixel, half of it or more by one
- * plane, hides every fragment whose box lies wholly behind that plane, whatever its depth range:
+ * one surface that land in both layers still fill the pixel). A front layer that fills the
+ * pixel (FRONT_FILLS of it), half of it or more by one plane, hides every fragment whose box
+ * lies wholly behind that plane, whatever its depth range (and the traversal opens a cluster
+ * centered behind it, gather.cl open_if_behind):
  * depth ranges alone let a lit room beyond a wall join the wall's layer. A fragment that faces
  * away from the receiver (black: the far side of a slab, a box's back) and does not lie in
  * front of a front layer holding a fragment that faces the receiver is hidden: a closed
@@ -47,8 +49,8 @@
  * twin uses the same): every build passes them as -D options. */
 #if !defined(DEPTH_TOL) || !defined(BACK_TOL) || !defined(PLANE_SAME_COS) || \
     !defined(PLANE_TOL) || !defined(PLANE_FILLS) || !defined(GEO_SAME_COS) || \
-    !defined(SUBS) || !defined(DISK_SPREAD) || !defined(PLANE_JOINS)
-#error "raster.h: DEPTH_TOL, BACK_TOL, PLANE_*, GEO_SAME_COS, SUBS, DISK_SPREAD: gather_rules.py"
+    !defined(SUBS) || !defined(DISK_SPREAD) || !defined(PLANE_JOINS) || !defined(FRONT_FILLS)
+#error "raster.h: DEPTH_TOL, BACK_TOL, PLANE_*, FRONT_FILLS, GEO_SAME_COS, SUBS, DISK_SPREAD: gather_rules.py"
 #endif
 #ifndef CLAMP_FRONT
 #define CLAMP_FRONT 0
@@ -222,7 +224,7 @@ inline void raster_add(RASTER_SPACE raster_cube *rc,
      * wall's depth range and was added to the wall's layer: light leaked through walls). The
      * whole fragment's box must lie behind the plane, so surfaces that meet the front's
      * (a corner, a curved surface's pieces) still add up. */
-    if (CUBE_GET(rc->front_cov, p) >= 1.0f && rc->front_plane_cov[p] >= PLANE_FILLS
+    if (CUBE_GET(rc->front_cov, p) >= FRONT_FILLS && rc->front_plane_cov[p] >= PLANE_FILLS
             && box_he.x >= 0.0f) {
         float4 fp = vload4(p, rc->front_plane);
         float3 n = (float3)(fp.x, fp.y, fp.z);
@@ -381,6 +383,40 @@ inline float3 face_direction(int face, float a, float b)
     if (face == 2) return (float3)(-1.0f, a, b);
     if (face == 3) return (float3)(a, 1.0f, b);
     return (float3)(a, -1.0f, b);
+}
+
+/* The pixel (of the whole cube) holding local direction u (u.z >= 0). */
+inline int pixel_of_direction(float3 u)
+{
+    const float ax = fabs(u.x), ay = fabs(u.y);
+    const int face = u.z >= ax && u.z >= ay ? 0 : ax >= ay ? (u.x > 0.0f ? 1 : 2)
+                                                           : (u.y > 0.0f ? 3 : 4);
+    float a, b;
+    face_coords(face, u, &a, &b);
+    const float bmin = face == 0 ? -1.0f : 0.0f;
+    const int i = clamp((int)floor((a + 1.0f) / PIX_D), 0, RES - 1);
+    const int j = clamp((int)floor((b - bmin) / PIX_D), 0, (face == 0 ? RES : HALF_RES) - 1);
+    return face_pixel(face, i, j);
+}
+
+/* A cluster seen in local direction u, its box centered box_c (world, relative to the receiver)
+ * with half extents box_he, against the plane of a front layer that fills the pixel there:
+ * 0 no such plane or the center in front of it, 1 the center behind it, 2 the whole box behind
+ * it (the traversal's OPEN_BEHIND, gather.cl open_if_behind). */
+inline int raster_behind_front(const RASTER_SPACE raster_cube *rc, float3 u, float3 box_c,
+                               float3 box_he)
+{
+    int p = pixel_of_direction(u) - PART_FIRST(rc);
+    if ((uint)p >= (uint)PART_PIX)
+        return 0;
+    if (!(CUBE_GET(rc->front_cov, p) >= FRONT_FILLS && rc->front_plane_cov[p] >= PLANE_FILLS))
+        return 0;
+    float4 fp = vload4(p, rc->front_plane);
+    float3 n = (float3)(fp.x, fp.y, fp.z);
+    float behind = dot(n, box_c) - fp.w * (1.0f + PLANE_TOL);
+    if (behind <= 0.0f)
+        return 0;
+    return behind > dot(fabs(n), box_he) ? 2 : 1;
 }
 
 inline float overlap1(float lo0, float hi0, float lo1, float hi1)

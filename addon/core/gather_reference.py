@@ -25,8 +25,10 @@ from .gather_rules import (
     DEPTH_TOL,
     DISK_SPREAD,
     FLAT_CLUSTER,
+    FRONT_FILLS,
     GEO_SAME_COS,
     NEAR_RADII,
+    OPEN_BEHIND,
     PLANE_FILLS,
     PLANE_JOINS,
     PLANE_SAME_COS,
@@ -35,7 +37,7 @@ from .gather_rules import (
     SPHERE_FACTOR,
     SUBS,
 )
-from .raster_cube import pixel_directions, pixel_solid_angles, pixel_weights
+from .raster_cube import pixel_directions, pixel_of, pixel_solid_angles, pixel_weights
 from .records import SURFEL_TRIANGLE, SURFEL_TWO_SIDED
 from .scene import SceneArrays
 from .sh import eval_lobe_corrected, eval_two_sided
@@ -86,6 +88,24 @@ class RasterCube:
         return bool(fp[:3] @ plane[:3] > PLANE_SAME_COS
                     and abs(fp[3] - plane[3]) <= PLANE_TOL * fp[3])
 
+    def front_fills(self, p: int) -> bool:
+        """Whether pixel p's front layer fills it, half of it by its plane: what lies wholly
+        behind that plane is hidden (raster.h raster_add)."""
+        return bool(self.front_cov[p] >= FRONT_FILLS and self.front_plane_cov[p] >= PLANE_FILLS)
+
+    def behind_front(self, u: np.ndarray, box_center: np.ndarray, box_he: np.ndarray) -> int:
+        """raster.h raster_behind_front: a cluster in local direction u, its box (center
+        relative to the receiver, half extents; world) against the plane of a front layer that
+        fills the pixel there: 0 none or in front, 1 its center behind, 2 all of it behind."""
+        p = int(pixel_of(self.res, u[None])[0])
+        if p < 0 or not self.front_fills(p):
+            return 0
+        fp = self.front_plane[p]
+        behind = float(fp[:3] @ box_center - fp[3] * (1 + PLANE_TOL))
+        if behind <= 0:
+            return 0
+        return 2 if behind > float(np.abs(fp[:3]) @ box_he) else 1
+
     def keep_plane(self, p: int, cov: float, plane, replace: bool) -> None:
         """raster.h raster_keep_plane: the front layer's largest flat fragment's plane, with
         the coverage of its coplanar pieces."""
@@ -107,8 +127,7 @@ class RasterCube:
         if not cov > 0:
             return
         zlo, zhi = z - extent, z + extent
-        if (box is not None and self.front_cov[p] >= 1.0
-                and self.front_plane_cov[p] >= PLANE_FILLS):
+        if box is not None and self.front_fills(p):
             n, d = self.front_plane[p, :3], self.front_plane[p, 3]
             if n @ box[0] - np.abs(n) @ box[1] > d * (1 + PLANE_TOL):
                 return  # wholly behind the plane of a front layer that fills the pixel
@@ -357,19 +376,22 @@ def render_cube(tree: ClusterTree, power: np.ndarray, radiance: np.ndarray, x0: 
                     omega *= min(max((max_distance - near) / span, 0.0), 1.0) \
                         if span > 0 else 1.0
                 u = frame @ (-w)
-                if u[2] > 0:
-                    col = np.maximum(eval_lobe_corrected(power[ni, :, :9], power[ni, :, 9:], w),
-                                     0) / area
-                    v = nd["area_vector"].astype(np.float64)
-                    total = float(nd["sh_area"][0]) / (np.pi * 0.28209479177387814)
-                    vl = float(np.linalg.norm(v))
-                    pn = frame @ v / vl if vl >= FLAT_CLUSTER * total else None
-                    plane = _oriented_plane(v / vl, -w * dist) if pn is not None else None
-                    facing = float(eval_lobe_corrected(nd["sh_area"], nd["area_vector"], w)) \
-                        > BACK_FACING_SHARE * area
-                    rc.splat_square(u, omega, col, dist, float(np.abs(w) @ he), pn,
-                                    float(np.linalg.norm(he)), plane, (bc - x, he), facing)
-                continue
+                # Centered behind a full pixel's front plane, not wholly: opened (OPEN_BEHIND,
+                # gather.cl open_if_behind).
+                if not (OPEN_BEHIND and u[2] > 0 and rc.behind_front(u, bc - x, he) == 1):
+                    if u[2] > 0:
+                        col = np.maximum(eval_lobe_corrected(power[ni, :, :9], power[ni, :, 9:], w),
+                                         0) / area
+                        v = nd["area_vector"].astype(np.float64)
+                        total = float(nd["sh_area"][0]) / (np.pi * 0.28209479177387814)
+                        vl = float(np.linalg.norm(v))
+                        pn = frame @ v / vl if vl >= FLAT_CLUSTER * total else None
+                        plane = _oriented_plane(v / vl, -w * dist) if pn is not None else None
+                        facing = float(eval_lobe_corrected(nd["sh_area"], nd["area_vector"], w)) \
+                            > BACK_FACING_SHARE * area
+                        rc.splat_square(u, omega, col, dist, float(np.abs(w) @ he), pn,
+                                        float(np.linalg.norm(he)), plane, (bc - x, he), facing)
+                    continue
         if nd["first_child"] >= 0:
             stack.append(int(nd["first_child"]) + 1)
             stack.append(int(nd["first_child"]))

@@ -13,6 +13,7 @@ BACK_TOL = 0.05         # relative depth past a full back layer's nearest that i
 PLANE_SAME_COS = 0.99   # two flat fragments this parallel ...
 PLANE_TOL = 0.02        # ... and this close (relative distance) lie on one plane
 PLANE_FILLS = 0.5       # a front plane covering this much of a full pixel hides what is behind
+FRONT_FILLS = 0.85      # a front layer covering this much of its pixel fills it (plane hiding)
 GEO_SAME_COS = 0.99999  # a geometric normal this close to the shading one: no mask
 PLANE_JOINS = 0         # 1: a fragment on the front layer's plane joins it whatever its depth
 
@@ -24,13 +25,15 @@ SLIVER_REACH = 64.0     # slivers longer than this many radii are squares past t
 FLAT_CLUSTER = 0.99     # |area vector| / area from which a cluster is drawn on its plane
 BACK_FACING_SHARE = 0.02  # a cluster faces away below this share of its two-sided area
 SPHERE_FACTOR = 4.0     # a splatted node's bounding sphere: at most this many max_solid_angle
+OPEN_BEHIND = 1         # 1: a splat-sized cluster centered behind a full pixel's front plane,
+                        # not wholly, is opened (gather.cl open_if_behind)
 CONTACT_COS = 0.5       # AO contact: the other surface faces the receiver this squarely ...
 CONTACT_REACH = 1.5     # ... and the receiver is within this many of its radii
 
 RULES: dict[str, float | int] = {
     "DEPTH_TOL": DEPTH_TOL, "BACK_TOL": BACK_TOL, "PLANE_SAME_COS": PLANE_SAME_COS,
-    "PLANE_TOL": PLANE_TOL, "PLANE_FILLS": PLANE_FILLS, "GEO_SAME_COS": GEO_SAME_COS,
-    "PLANE_JOINS": PLANE_JOINS,
+    "PLANE_TOL": PLANE_TOL, "PLANE_FILLS": PLANE_FILLS, "FRONT_FILLS": FRONT_FILLS,
+    "GEO_SAME_COS": GEO_SAME_COS, "PLANE_JOINS": PLANE_JOINS, "OPEN_BEHIND": OPEN_BEHIND,
     "SUBS": SUBS, "DISK_SPREAD": DISK_SPREAD, "NEAR_RADII": NEAR_RADII,
     "SLIVER_REACH": SLIVER_REACH, "FLAT_CLUSTER": FLAT_CLUSTER,
     "BACK_FACING_SHARE": BACK_FACING_SHARE, "SPHERE_FACTOR": SPHERE_FACTOR,

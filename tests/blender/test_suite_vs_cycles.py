@@ -27,26 +27,32 @@ refdata = suite_eval.refdata  # tests/reference, put on sys.path by suite_eval
 GOAL = 0.05  # relative RMSE every suite scene should reach at default settings (issue 10)
 # Guards: measured relative RMSE (corner domain) at the commit that set them, plus a margin.
 GUARD = {
-    "hard_indirect_b1": 0.048,      # 4.07% at the commit that set these (3.98% with
+    "hard_indirect_b1": 0.048,      # 4.06% at the commit that set these (4.07% before
+                                    # OPEN_BEHIND and FRONT_FILLS; 3.98% with
                                     # PLANE_JOINS, off for its GPU cost: docs/design.md
                                     # section 4; 5.24% before a floor
                                     # piece reaching out beside a box was tested near its
                                     # corners; 5.71% before a facing surface hid back faces)
     "hard_direct": 0.025,           # 1.91%
-    "hard_combined_b8": 0.044,      # 3.86% (3.82% with the later bounces gathered per leaf;
+    "hard_combined_b8": 0.044,      # 3.92% (3.86% before OPEN_BEHIND and FRONT_FILLS;
+                                    # 3.82% with the later bounces gathered per leaf;
                                     # 4.33%; 5.15%)
     "interior_direct": 0.013,       # 0.90% (0.97% with the panel's light gathered, not traced)
-    "interior_indirect_b1": 0.05,   # 4.42% (4.47% with the panel's light gathered; 5.40%
+    "interior_indirect_b1": 0.047,  # 4.24% (4.42% before OPEN_BEHIND and FRONT_FILLS;
+                                    # 4.47% with the panel's light gathered; 5.40%
                                     # before the wall behind the light panel was silenced;
                                     # 6.03%; 6.62%; 9.23% before slivers)
-    "interior_indirect_b8": 0.097,  # 9.30% (9.25% with the later bounces gathered per leaf;
+    "interior_indirect_b8": 0.09,   # 8.56% (9.30% before OPEN_BEHIND and FRONT_FILLS;
+                                    # 9.25% with the later bounces gathered per leaf;
                                     # 10.29%; 12.05%; 12.70%; 15.91%)
-    "interior_combined_b8": 0.05,   # 4.42% (4.39%; 4.94%; 5.70%; 6.00%; 6.81%)
-    "enclosed_indirect_b8": 0.031,  # 2.49% (3.02%; 3.45%; 4.07%; 3.71%: pixels over-counted
+    "interior_combined_b8": 0.045,  # 4.05% (4.42% before OPEN_BEHIND and FRONT_FILLS;
+                                    # 4.39%; 4.94%; 5.70%; 6.00%; 6.81%)
+    "enclosed_indirect_b8": 0.031,  # 2.48% (2.49%; 3.02%; 3.45%; 4.07%; 3.71%: pixels over-counted
                                     # through merged layers, now hidden, had offset a thin
                                     # slab's double coverage; docs/design.md section 9)
 }
-DARK_ROOM_GUARD = 0.015  # 1.00% measured (0.99%; 1.02% with PLANE_JOINS; 0.74% while the
+DARK_ROOM_GUARD = 0.01  # 0.55% measured (1.00% before OPEN_BEHIND and FRONT_FILLS; 0.99%;
+#                          1.02% with PLANE_JOINS; 0.74% while the
 #                          far faces of a wall hid what lies beyond it; 3.0% before the front
 #                          layer's plane); goal 1%
 ROWS: list[str] = []

@@ -150,11 +150,21 @@ def test_half_cube_matches_numpy_twin(runtime, traversal):
                                    rtol=1e-2, atol=2e-3 * max(1.0, want.max()))
 
 
+def _without_open_behind(monkeypatch):
+    import addon.core.gather as gather_module
+
+    defines = gather_module.kernel_defines
+    monkeypatch.setattr(gather_module, "kernel_defines",
+                        lambda: {**defines(), "OPEN_BEHIND": "0"})
+
+
 @pytest.mark.parametrize("parts,occlusion", [(2, False), (6, False), (24, False), (6, True)])
-def test_cube_parts_give_the_whole_cube(runtime, parts, occlusion):
+def test_cube_parts_give_the_whole_cube(runtime, monkeypatch, parts, occlusion):
     """The cube split over `parts` work-items per receiver (raster.h CUBE_PARTS): the parts'
     light (or AO) adds up to the one-cube stack traversal's, every part counts the same nodes
-    and splats, and a batch boundary inside the receivers changes nothing."""
+    and splats, and a batch boundary inside the receivers changes nothing. Exactly so without
+    OPEN_BEHIND, whose node decisions read one pixel that only one part holds (next test)."""
+    _without_open_behind(monkeypatch)
     tree, radiance, pos, nrm = _soup(11, 77)
     whole = Gatherer(runtime, tree, cube_parts=1, counters=True, occlusion=occlusion)
     want = whole.gather(pos, nrm, radiance)
@@ -164,6 +174,19 @@ def test_cube_parts_give_the_whole_cube(runtime, parts, occlusion):
     np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-6 * max(1.0, want.max()))
     np.testing.assert_array_equal(split.last_counters[:, :5], whole.last_counters[:, :5])
     assert want.max() > 0
+
+
+@pytest.mark.parametrize("occlusion", [False, True])
+def test_cube_parts_with_open_behind_stay_close_to_the_whole_cube(runtime, occlusion):
+    """With OPEN_BEHIND (gather_rules.py) a part decides whether to open a node by the front
+    layer of the node's pixel only when it holds that pixel, so parts differ a little from the
+    whole cube (on the accuracy suite not at all: interior_indirect_b1 4.24% in 6 parts and
+    whole); on crossing triangles within 5% per receiver and 1% in all."""
+    tree, radiance, pos, nrm = _soup(11, 77)
+    want = Gatherer(runtime, tree, cube_parts=1, occlusion=occlusion).gather(pos, nrm, radiance)
+    got = Gatherer(runtime, tree, cube_parts=6, occlusion=occlusion).gather(pos, nrm, radiance)
+    np.testing.assert_allclose(got, want, rtol=0.05, atol=1e-3 * max(1.0, want.max()))
+    np.testing.assert_allclose(got.sum(), want.sum(), rtol=0.01)
 
 
 def test_auto_cube_parts_by_device_and_size():

@@ -87,3 +87,36 @@ def test_lit_ceiling_past_the_edge_of_a_thick_slab(runtime):
         want, _ = raytraced_gather(scene, surfels, radiance, points[k], normals[k],
                                    count=20000, seed=10 + k)
         np.testing.assert_allclose(got[k], want, rtol=0.035, err_msg=f"point {points[k]}")
+
+
+def test_lit_room_past_a_wall_under_one_ceiling(runtime, monkeypatch):
+    """A dark room beside a lit one, a 12 cm wall between them up to a ceiling that spans both
+    (one surface, as a slab over two rooms is): clusters of the ceiling reach across the wall's
+    top, and splatted whole their lit half shone into the dark room. OPEN_BEHIND opens a cluster
+    whose box center lies behind the wall's plane where the wall fills the pixel, and
+    FRONT_FILLS lets a wall that its splats cover to 0.85 hide: kernel == twin with the rules,
+    and they cut the leak at the floor points by a third (ray traced 0.062 and 0.034; with the
+    rules 0.155 and 0.103, without 0.223 and 0.149). What is left comes from the corner where
+    the wall meets the ceiling: the front layer keeps one plane, the ceiling's, and the lit
+    ceiling beyond the wall lies on it (docs/design.md section 4)."""
+    import addon.core.gather as gather_module
+    from addon.core.gather_reference import gather_reference
+
+    ceiling = quad((0.0, 0.0, 2.5), (0.0, 1.5, 0.0), (3.0, 0.0, 0.0), 16)  # normal -z
+    floor = quad((0.0, 0.0, 0.0), (3.0, 0.0, 0.0), (0.0, 1.5, 0.0), 16)
+    wall = outward_box((-0.06, -1.5, 0.0), (0.06, 1.5, 2.5), 8)
+    scene = make_scene([(p, (0.5,) * 3, (0, 0, 0)) for p in (ceiling, floor, wall)])
+    surfels = make_surfels(scene, BakeSettings(surfel_budget=6000))
+    lit = (surfels.position[:, 0] > 0.06) & (surfels.position[:, 2] > 2.49)
+    radiance = np.where(lit[:, None], 10.0, 0.1).astype(np.float32) * np.ones(3, np.float32)
+    tree = build_cluster_tree(surfels)
+    points = np.array([[-0.6, 0.3, 0.0], [-2.5, -0.5, 0.0]])
+    normals = np.tile([0.0, 0.0, 1.0], (len(points), 1))
+    got = Gatherer(runtime, tree, offset=1e-4).gather(points, normals, radiance)
+    want = gather_reference(tree, points, normals, radiance, offset=1e-4)
+    np.testing.assert_allclose(got, want, rtol=2e-3, atol=2e-4 * want.max())
+    defines = gather_module.kernel_defines
+    monkeypatch.setattr(gather_module, "kernel_defines",
+                        lambda: {**defines(), "OPEN_BEHIND": "0", "FRONT_FILLS": "1.0f"})
+    without = Gatherer(runtime, tree, offset=1e-4).gather(points, normals, radiance)
+    assert np.all(got.mean(axis=1) < 0.75 * without.mean(axis=1)), (got, without)
