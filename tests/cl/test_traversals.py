@@ -91,12 +91,18 @@ CHUNKED = [("chunked_local", dict(chunk_order="depth_first")),
 @pytest.mark.parametrize("traversal,options", CHUNKED, ids=[
     "local-depth_first", "local-sweep", "constant"])
 @pytest.mark.parametrize("chunk_size", [32, 128])
-def test_chunked_traversal_visits_what_the_stack_visits(runtime, room, chunk_size, traversal,
-                                                        options):
+def test_chunked_traversal_visits_what_the_stack_visits(runtime, monkeypatch, room, chunk_size,
+                                                        traversal, options):
     """The chunked traversals reach exactly the stack's nodes and draw exactly its splats
     (counters equal, completeness equal); only the order of the fragments differs, which moves
     the depth-layer compositing of a pixel a little (raster.h), so radiance agrees closely but
-    not bit for bit."""
+    not bit for bit. Without OPEN_BEHIND (gather_rules.py), whose decision to open a node reads
+    the cube as drawn so far, so that another order opens other nodes."""
+    import addon.core.gather as gather_module
+
+    defines = gather_module.kernel_defines
+    monkeypatch.setattr(gather_module, "kernel_defines",
+                        lambda: {**defines(), "OPEN_BEHIND": "0"})
     tree, radiance, pos, nrm = room
     kw = dict(chunk_size=chunk_size, pending_size=512, local_size=16, **options)
     stack = Gatherer(runtime, tree, traversal="stack", reorder="none", counters=True)
