@@ -350,12 +350,13 @@ class Gatherer(ConstantChunks):
 
 
 MAX_AUTO_PARTS = 12
-AUTO_PARTS_ITEMS = 150_000
+AUTO_PARTS_ITEMS = 40_000
 """On GPUs a gather at n points takes the most cube parts (of 12, 6, 3, 2) that keep n x parts
-work-items within AUTO_PARTS_ITEMS. Measured on an H200 (BENCHMARKS.md, issue 11): the
-Cornell box's 1,695 receivers 4.2x faster in 12 parts, 20k points of the interior 1.17x in 6;
-100k points 0.95x in 2 and 0.8x in 6, 591k 0.87x in 2: every part repeats the node tests, which
-pays only where the card would otherwise idle."""
+work-items within AUTO_PARTS_ITEMS. Measured on an H100 (BENCHMARKS.md, issue 11; the rules of
+2026-12-23, `OPEN_BEHIND` included): the Cornell box's 1,695 receivers 3.7x faster in 12 parts;
+the interior's bounce gathers (20k points, then fewer) 0.97x the time in 2 parts, 1.21x in 6;
+its 101k receivers 1.18x in 2. Every part repeats the node tests, which pays only where the
+card would otherwise idle (an H200 before those rules: 20k points 1.17x faster in 6)."""
 
 
 def auto_cube_parts(is_gpu: bool, res: int, n: int) -> int:

@@ -195,7 +195,8 @@ def test_auto_cube_parts_by_device_and_size():
 
     assert auto_cube_parts(False, 8, 100) == 1
     assert auto_cube_parts(True, 8, 1695) == 12
-    assert auto_cube_parts(True, 8, 20_000) == 6
+    assert auto_cube_parts(True, 8, 20_000) == 2
+    assert auto_cube_parts(True, 8, 5_000) == 6
     assert auto_cube_parts(True, 8, AUTO_PARTS_ITEMS) == 1
     assert auto_cube_parts(True, 6, 1695) == 6  # 3 * 6 = 18 rows' worth: 12 does not divide
     for res in (4, 6, 8, 16):
