@@ -1,8 +1,11 @@
 """The gather against brute-force ray tracing, at a few points, with the same surfel radiance.
 
     .venv/bin/python tests/bench/gather_vs_raytrace.py tests/bench/data/interior.scene.npz \
-        --origin=0.017,-2.451,-1.493 --point=-3.5,3.436,1.2,1,0,0 --point=2,1.5,0,0,0,1 \
+        --origin=-0.06,2.651515,1.306667 --point=-3.5,3.727,0.6,1,0,0 --point=2,1.5,0.01,0,0,1 \
         [--rays 20000] [--pixels 6] [--json out/gather_vs_raytrace.json]
+
+(the origin is that of the committed interior.scene.npz, the suite's interior: the points are
+the Shelf's face toward the lit room and the lit room's floor).
 
 What a suite comparison cannot tell apart: is pbgi off because the surfels' light is wrong, or
 because the gather (clusters, raster cube, compositing) sees it wrongly? This takes the bake's
