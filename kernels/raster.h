@@ -49,8 +49,9 @@
  * twin uses the same): every build passes them as -D options. */
 #if !defined(DEPTH_TOL) || !defined(BACK_TOL) || !defined(PLANE_SAME_COS) || \
     !defined(PLANE_TOL) || !defined(PLANE_FILLS) || !defined(GEO_SAME_COS) || \
-    !defined(SUBS) || !defined(DISK_SPREAD) || !defined(PLANE_JOINS) || !defined(FRONT_FILLS)
-#error "raster.h: DEPTH_TOL, BACK_TOL, PLANE_*, FRONT_FILLS, GEO_SAME_COS, SUBS, DISK_SPREAD: gather_rules.py"
+    !defined(SUBS) || !defined(DISK_SPREAD) || !defined(PLANE_JOINS) || !defined(FRONT_FILLS) || \
+    !defined(RECT_SPLATS) || !defined(RECT_MIN) || !defined(RECT_MAX)
+#error "raster.h: DEPTH_TOL, BACK_TOL, PLANE_*, FRONT_FILLS, GEO_SAME_COS, SUBS, DISK_SPREAD, RECT_*: gather_rules.py"
 #endif
 #ifndef CLAMP_FRONT
 #define CLAMP_FRONT 0
@@ -447,7 +448,14 @@ inline void splat_square(RASTER_SPACE raster_cube *rc, float3 u, float omega, fl
                          float3 box_he, bool facing, __constant const float *pixel_solid_angle)
 {
     const bool planar = pn.x != 0.0f || pn.y != 0.0f || pn.z != 0.0f;
-    float fa[5], fb[5], fh[5], share = 0.0f;
+    float fa[5], fb[5], fh[5], fs[5], share = 0.0f;
+#if RECT_SPLATS
+    float3 pperp = pn - dot(pn, u) * u;
+    const float pl = length(pperp);
+    const float cc = fmax(fabs(dot(u, pn)), RECT_MIN);
+    const bool rect = planar && pl > 1e-4f;
+    pperp = rect ? pperp / pl : pperp;
+#endif
     for (int face = 0; face < 5; ++face) {
         float a, b;
         float m = face_coords(face, u, &a, &b);
@@ -457,10 +465,29 @@ inline void splat_square(RASTER_SPACE raster_cube *rc, float3 u, float omega, fl
             continue;
         float j = 1.0f + a * a + b * b;
         float h = 0.5f * sqrt(omega * j * sqrt(j));
+        float sa = 1.0f;
+#if RECT_SPLATS
+        if (rect) {
+            float dm, d1, d2;
+            if (face == 0) { dm = pperp.z; d1 = pperp.x; d2 = pperp.y; }
+            else if (face == 1) { dm = pperp.x; d1 = pperp.y; d2 = pperp.z; }
+            else if (face == 2) { dm = -pperp.x; d1 = pperp.y; d2 = pperp.z; }
+            else if (face == 3) { dm = pperp.y; d1 = pperp.x; d2 = pperp.z; }
+            else { dm = -pperp.y; d1 = pperp.x; d2 = pperp.z; }
+            float da = d1 - a * dm, db = d2 - b * dm;
+            float dl = da * da + db * db;
+            if (dl > 1e-12f) {
+                float va = cc * cc * da * da + db * db, vb = cc * cc * db * db + da * da;
+                sa = clamp(sqrt(sqrt(va / vb)), 1.0f / RECT_MAX, RECT_MAX);
+            }
+        }
+#endif
         fa[face] = a;
         fb[face] = b;
         fh[face] = h;
-        share += overlap1(a - h, a + h, -1.0f, 1.0f) * overlap1(b - h, b + h, -1.0f, 1.0f) /
+        fs[face] = sa;
+        float ha = h * sa, hb = h / sa;
+        share += overlap1(a - ha, a + ha, -1.0f, 1.0f) * overlap1(b - hb, b + hb, -1.0f, 1.0f) /
                  (4.0f * h * h);
     }
     if (!(share > 0.0f))
@@ -470,19 +497,20 @@ inline void splat_square(RASTER_SPACE raster_cube *rc, float3 u, float omega, fl
         if (h <= 0.0f)
             continue;
         float a = fa[face], b = fb[face];
+        const float ha = h * fs[face], hb = h / fs[face];
         int pj0, pj1;
         if (!part_rows(rc, face, &pj0, &pj1))
             continue;
         float scale = omega / (4.0f * h * h * share);
         float bmin = face == 0 ? -1.0f : 0.0f;
-        int i0 = max(0, (int)floor((a - h + 1.0f) / PIX_D));
-        int i1 = min(RES - 1, (int)floor((a + h + 1.0f) / PIX_D));
-        int j0 = max(pj0, (int)floor((b - h - bmin) / PIX_D));
-        int j1 = min(pj1, (int)floor((b + h - bmin) / PIX_D));
+        int i0 = max(0, (int)floor((a - ha + 1.0f) / PIX_D));
+        int i1 = min(RES - 1, (int)floor((a + ha + 1.0f) / PIX_D));
+        int j0 = max(pj0, (int)floor((b - hb - bmin) / PIX_D));
+        int j1 = min(pj1, (int)floor((b + hb - bmin) / PIX_D));
         for (int jj = j0; jj <= j1; ++jj) {
-            float ob = overlap1(b - h, b + h, bmin + jj * PIX_D, bmin + (jj + 1) * PIX_D);
+            float ob = overlap1(b - hb, b + hb, bmin + jj * PIX_D, bmin + (jj + 1) * PIX_D);
             for (int ii = i0; ii <= i1; ++ii) {
-                float oa = overlap1(a - h, a + h, -1.0f + ii * PIX_D, -1.0f + (ii + 1) * PIX_D);
+                float oa = overlap1(a - ha, a + ha, -1.0f + ii * PIX_D, -1.0f + (ii + 1) * PIX_D);
                 int p = face_pixel(face, ii, jj);
                 float zp = z;
                 if (planar)

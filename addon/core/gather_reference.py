@@ -33,6 +33,9 @@ from .gather_rules import (
     PLANE_JOINS,
     PLANE_SAME_COS,
     PLANE_TOL,
+    RECT_MAX,
+    RECT_MIN,
+    RECT_SPLATS,
     SLIVER_REACH,
     SPHERE_FACTOR,
     SUBS,
@@ -55,6 +58,33 @@ def _splat_depth(w: np.ndarray, u: np.ndarray, z: float, pn: np.ndarray, reach: 
     if abs(dn) < 1e-6:
         return z + reach
     return float(np.clip(z * float(u @ pn) / dn, z - reach, z + reach))
+
+
+_FACE_AXES = ((2, 1.0, 0, 1), (0, 1.0, 1, 2), (0, -1.0, 1, 2), (1, 1.0, 0, 2), (1, -1.0, 0, 2))
+"""Per face: the local axis along it, its sign, and the axes of the face coordinates a, b."""
+
+
+def _rect_stretch(face: int, a: float, b: float, u: np.ndarray, pn) -> float:
+    """raster.h splat_square with RECT_SPLATS: a flat splat (local plane normal `pn`) seen along
+    u is foreshortened by |u . pn| across the direction pn leans away from u; the splat's
+    rectangle keeps the square's area on the face, its sides in the ratio s^2 (returned:
+    half-widths h s along a, h / s along b) of that foreshortened footprint's spreads along a
+    and b, s within [1 / RECT_MAX, RECT_MAX]."""
+    if pn is None:
+        return 1.0
+    perp = pn - (pn @ u) * u
+    length = float(np.linalg.norm(perp))
+    if length <= 1e-4:
+        return 1.0
+    perp = perp / length
+    c = max(abs(float(u @ pn)), RECT_MIN)
+    axis, sign, ia, ib = _FACE_AXES[face]
+    dm = sign * perp[axis]
+    da, db = perp[ia] - a * dm, perp[ib] - b * dm
+    if da * da + db * db <= 1e-12:
+        return 1.0
+    va, vb = c * c * da * da + db * db, c * c * db * db + da * da
+    return float(np.clip((va / vb) ** 0.25, 1.0 / RECT_MAX, RECT_MAX))
 
 
 class RasterCube:
@@ -219,22 +249,24 @@ class RasterCube:
                 continue
             j = 1 + a * a + b * b
             h = 0.5 * np.sqrt(omega * j * np.sqrt(j))
-            pieces.append((face, a, b, h))
-            share += _overlap(a - h, a + h, -1, 1) * _overlap(b - h, b + h, -1, 1) / (4 * h * h)
+            s = _rect_stretch(face, a, b, u, pn) if RECT_SPLATS else 1.0
+            ha, hb = h * s, h / s
+            pieces.append((face, a, b, h, ha, hb))
+            share += _overlap(a - ha, a + ha, -1, 1) * _overlap(b - hb, b + hb, -1, 1) / (4 * h * h)
         if not share > 0:
             return
-        for face, a, b, h in pieces:
+        for face, a, b, h, ha, hb in pieces:
             scale = omega / (4 * h * h * share)
             bmin = -1.0 if face == 0 else 0.0
             rows = self.res if face == 0 else self.res // 2
-            i0 = max(0, int(np.floor((a - h + 1) / d)))
-            i1 = min(self.res - 1, int(np.floor((a + h + 1) / d)))
-            j0 = max(0, int(np.floor((b - h - bmin) / d)))
-            j1 = min(rows - 1, int(np.floor((b + h - bmin) / d)))
+            i0 = max(0, int(np.floor((a - ha + 1) / d)))
+            i1 = min(self.res - 1, int(np.floor((a + ha + 1) / d)))
+            j0 = max(0, int(np.floor((b - hb - bmin) / d)))
+            j1 = min(rows - 1, int(np.floor((b + hb - bmin) / d)))
             for jj in range(j0, j1 + 1):
-                ob = _overlap(b - h, b + h, bmin + jj * d, bmin + (jj + 1) * d)
+                ob = _overlap(b - hb, b + hb, bmin + jj * d, bmin + (jj + 1) * d)
                 for ii in range(i0, i1 + 1):
-                    oa = _overlap(a - h, a + h, -1 + ii * d, -1 + (ii + 1) * d)
+                    oa = _overlap(a - ha, a + ha, -1 + ii * d, -1 + (ii + 1) * d)
                     p = self.pixel(face, ii, jj)
                     zp = z
                     if pn is not None:

@@ -18,6 +18,9 @@ GEO_SAME_COS = 0.99999  # a geometric normal this close to the shading one: no m
 PLANE_JOINS = 0         # 1: a fragment on the front layer's plane joins it whatever its depth
 
 # Drawing (raster.h splat_exact, gather.cl draw_surfel / node_test / node_splat).
+RECT_SPLATS = 1         # 1: a flat splat is a rectangle shaped by its foreshortening, not a square
+RECT_MIN = 0.2          # ... foreshortened to no less than this (grazing views) ...
+RECT_MAX = 3.0          # ... its sides at most this many times (squared) apart
 SUBS = 2                # subsamples per pixel edge of exactly drawn primitives
 DISK_SPREAD = 1.25      # exactly drawn disks are this much wider, at 1 / DISK_SPREAD^2 coverage
 NEAR_RADII = 4.0        # surfels closer than this many radii are drawn exactly
@@ -34,6 +37,7 @@ RULES: dict[str, float | int] = {
     "DEPTH_TOL": DEPTH_TOL, "BACK_TOL": BACK_TOL, "PLANE_SAME_COS": PLANE_SAME_COS,
     "PLANE_TOL": PLANE_TOL, "PLANE_FILLS": PLANE_FILLS, "FRONT_FILLS": FRONT_FILLS,
     "GEO_SAME_COS": GEO_SAME_COS, "PLANE_JOINS": PLANE_JOINS, "OPEN_BEHIND": OPEN_BEHIND,
+    "RECT_SPLATS": RECT_SPLATS, "RECT_MIN": RECT_MIN, "RECT_MAX": RECT_MAX,
     "SUBS": SUBS, "DISK_SPREAD": DISK_SPREAD, "NEAR_RADII": NEAR_RADII,
     "SLIVER_REACH": SLIVER_REACH, "FLAT_CLUSTER": FLAT_CLUSTER,
     "BACK_FACING_SHARE": BACK_FACING_SHARE, "SPHERE_FACTOR": SPHERE_FACTOR,

@@ -34,18 +34,22 @@ GUARD = {
                                     # piece reaching out beside a box was tested near its
                                     # corners; 5.71% before a facing surface hid back faces)
     "hard_direct": 0.025,           # 1.91%
-    "hard_combined_b8": 0.044,      # 3.92% (3.86% before OPEN_BEHIND and FRONT_FILLS;
+    "hard_combined_b8": 0.044,      # 3.90% (3.92% with square splats; 3.86% before
+                                    # OPEN_BEHIND and FRONT_FILLS;
                                     # 3.82% with the later bounces gathered per leaf;
                                     # 4.33%; 5.15%)
     "interior_direct": 0.013,       # 0.90% (0.97% with the panel's light gathered, not traced)
-    "interior_indirect_b1": 0.047,  # 4.24% (4.42% before OPEN_BEHIND and FRONT_FILLS;
+    "interior_indirect_b1": 0.046,  # 4.09% (4.24% with square splats; 4.42% before
+                                    # OPEN_BEHIND and FRONT_FILLS;
                                     # 4.47% with the panel's light gathered; 5.40%
                                     # before the wall behind the light panel was silenced;
                                     # 6.03%; 6.62%; 9.23% before slivers)
-    "interior_indirect_b8": 0.09,   # 8.56% (9.30% before OPEN_BEHIND and FRONT_FILLS;
+    "interior_indirect_b8": 0.087,  # 8.14% (8.56% with square splats; 9.30% before
+                                    # OPEN_BEHIND and FRONT_FILLS;
                                     # 9.25% with the later bounces gathered per leaf;
                                     # 10.29%; 12.05%; 12.70%; 15.91%)
-    "interior_combined_b8": 0.045,  # 4.05% (4.42% before OPEN_BEHIND and FRONT_FILLS;
+    "interior_combined_b8": 0.043,  # 3.85% (4.05% with square splats; 4.42% before
+                                    # OPEN_BEHIND and FRONT_FILLS;
                                     # 4.39%; 4.94%; 5.70%; 6.00%; 6.81%)
     "enclosed_indirect_b8": 0.031,  # 2.48% (2.49%; 3.02%; 3.45%; 4.07%; 3.71%: pixels over-counted
                                     # through merged layers, now hidden, had offset a thin

@@ -360,3 +360,37 @@ def test_point_near_a_fan_of_slivers(runtime):
     nrm = np.tile([0.0, 0.0, 1.0], (4, 1))
     got = Gatherer(runtime, tree).gather(pos, nrm, surfels.emission)[:, 0]
     np.testing.assert_allclose(got, 1 - h**2 / (400 + h**2), rtol=0.03)
+
+
+
+def test_flat_splats_are_foreshortened_rectangles(monkeypatch):
+    """RECT_SPLATS (gather_rules.py): a flat splat seen at an angle covers a rectangle of its
+    solid angle shaped like its foreshortened footprint, not a square. In a closed box of
+    radiance 1 every pixel should show 1; the pixels' cosine-weighted deviations from 1 at three
+    receivers (the floor's center, near a floor corner, a point tilted toward a wall; twin, 6000
+    surfels) shrink by a quarter in all (0.762 -> 0.569)."""
+    import addon.core.gather_reference as twin
+    from addon.core.gather_reference import render_cube
+    from addon.core.raster_cube import pixel_weights
+
+    surfels, tree = _tree(make_scene([(inward_box(1.0, 8), (0.5,) * 3, (0, 0, 0))]), 6000)
+    radiance = np.ones((surfels.count, 3))
+    power = tree.node_power(radiance.astype(np.float32)).astype(np.float64)
+    receivers = [((0.0, 0.0, -0.999), (0.0, 0.0, 1.0)), ((0.9, 0.9, -0.999), (0.0, 0.0, 1.0)),
+                 ((0.3, 0.2, 0.1), (0.6, 0.0, 0.8))]
+    weights = pixel_weights(8)
+
+    def deviation() -> float:
+        total = 0.0
+        for point, normal in receivers:
+            rc, _ = render_cube(tree, power, radiance, np.array(point), np.array(normal),
+                                offset=1e-4)
+            shown = rc.pixel_values(weights).mean(axis=1) / weights
+            total += float(np.abs(shown - 1.0) @ weights)
+        return total
+
+    rect = deviation()
+    monkeypatch.setattr(twin, "RECT_SPLATS", 0)
+    square = deviation()
+    print(f"pixel deviations: rectangles {rect:.3f}, squares {square:.3f}")
+    assert rect < 0.85 * square, (rect, square)
