@@ -12,7 +12,7 @@ because the gather (clusters, raster cube, compositing) sees it wrongly? This ta
 first-bounce surfel radiance (albedo x direct light of lamps and world, with the closed-shell
 openness, plus emission), gathers it at each point with the kernel and with its numpy twin,
 and estimates the same integral by tracing cosine-distributed rays against the triangles
-(brute force, `gather_reference.raytraced_gather`): a ray that meets a triangle's front takes the
+(brute force, `raytraced_gather.raytraced_gather`): a ray that meets a triangle's front takes the
 radiance of the nearest surfel of that triangle, a back face gives 0 (an emitter's backward
 twin: its emission). The ratio gather / ray traced is the gather's own error there.
 
@@ -43,8 +43,9 @@ from addon.core.cl_runtime import get_runtime  # noqa: E402
 from addon.core.cluster_tree import build_cluster_tree  # noqa: E402
 from addon.core.enclosure import StraddlingSurfels  # noqa: E402
 from addon.core.gather import Gatherer  # noqa: E402
-from addon.core.gather_reference import raytraced_gather, render_cube  # noqa: E402
+from addon.core.gather_reference import render_cube  # noqa: E402
 from addon.core.raster_cube import pixel_directions, pixel_of, pixel_weights  # noqa: E402
+from addon.core.raytraced_gather import raytraced_gather  # noqa: E402
 from addon.core.scene import SceneArrays  # noqa: E402
 from addon.core.settings import BakeSettings  # noqa: E402
 from addon.core.surfels import make_surfels, target_surfel_area, with_back_emission  # noqa: E402

@@ -1,4 +1,4 @@
-"""The brute-force ray-traced gather (`gather_reference.raytraced_gather`, what
+"""The brute-force ray-traced gather (`raytraced_gather.raytraced_gather`, what
 `tests/bench/gather_vs_raytrace.py` compares the gather with) against a closed form, and the
 kernel's gather against it: in a closed box lit only on its ceiling, and under a lit ceiling
 seen past the edge of a thick slab."""
@@ -10,7 +10,7 @@ import pytest
 
 from addon.core.cluster_tree import build_cluster_tree
 from addon.core.gather import Gatherer
-from addon.core.gather_reference import raytraced_gather
+from addon.core.raytraced_gather import raytraced_gather
 from addon.core.settings import BakeSettings
 from addon.core.surfels import make_surfels
 from geometry import inward_box, make_scene, outward_box, quad
