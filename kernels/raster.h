@@ -203,6 +203,13 @@ inline void raster_keep_plane(RASTER_SPACE raster_cube *rc, int p, float cov, fl
     }
 }
 
+/* Whether pixel p's (part-local) front layer fills it, half of it by its plane: what lies
+ * wholly behind that plane is hidden (raster_add, raster_behind_front). */
+inline bool raster_front_fills(const RASTER_SPACE raster_cube *rc, int p)
+{
+    return CUBE_GET(rc->front_cov, p) >= FRONT_FILLS && rc->front_plane_cov[p] >= PLANE_FILLS;
+}
+
 /* One fragment: coverage cov of pixel p, radiance col, depth z +- extent; its plane
  * (plane.xyz: unit normal in world space, plane.w = d > 0: the plane n . (q - x) = d with the
  * receiver x on its near side; w <= 0: not flat) and its box (center box_c relative to x, half
@@ -225,8 +232,7 @@ inline void raster_add(RASTER_SPACE raster_cube *rc,
      * wall's depth range and was added to the wall's layer: light leaked through walls). The
      * whole fragment's box must lie behind the plane, so surfaces that meet the front's
      * (a corner, a curved surface's pieces) still add up. */
-    if (CUBE_GET(rc->front_cov, p) >= FRONT_FILLS && rc->front_plane_cov[p] >= PLANE_FILLS
-            && box_he.x >= 0.0f) {
+    if (box_he.x >= 0.0f && raster_front_fills(rc, p)) {
         float4 fp = vload4(p, rc->front_plane);
         float3 n = (float3)(fp.x, fp.y, fp.z);
         if (dot(n, box_c) - dot(fabs(n), box_he) > fp.w * (1.0f + PLANE_TOL))
@@ -410,7 +416,7 @@ inline int raster_behind_front(const RASTER_SPACE raster_cube *rc, float3 u, flo
     int p = pixel_of_direction(u) - PART_FIRST(rc);
     if ((uint)p >= (uint)PART_PIX)
         return 0;
-    if (!(CUBE_GET(rc->front_cov, p) >= FRONT_FILLS && rc->front_plane_cov[p] >= PLANE_FILLS))
+    if (!raster_front_fills(rc, p))
         return 0;
     float4 fp = vload4(p, rc->front_plane);
     float3 n = (float3)(fp.x, fp.y, fp.z);

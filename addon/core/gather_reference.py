@@ -402,21 +402,22 @@ def render_cube(tree: ClusterTree, power: np.ndarray, radiance: np.ndarray, x0: 
                     omega *= min(max((max_distance - near) / span, 0.0), 1.0) \
                         if span > 0 else 1.0
                 u = frame @ (-w)
+                if u[2] <= 0:
+                    continue
                 # Centered behind a full pixel's front plane, not wholly: opened (OPEN_BEHIND,
                 # gather.cl open_if_behind).
-                if not (OPEN_BEHIND and u[2] > 0 and rc.behind_front(u, bc - x, he) == 1):
-                    if u[2] > 0:
-                        col = np.maximum(eval_lobe_corrected(power[ni, :, :9], power[ni, :, 9:], w),
-                                         0) / area
-                        v = nd["area_vector"].astype(np.float64)
-                        total = float(nd["sh_area"][0]) / (np.pi * 0.28209479177387814)
-                        vl = float(np.linalg.norm(v))
-                        pn = frame @ v / vl if vl >= FLAT_CLUSTER * total else None
-                        plane = _oriented_plane(v / vl, -w * dist) if pn is not None else None
-                        facing = float(eval_lobe_corrected(nd["sh_area"], nd["area_vector"], w)) \
-                            > BACK_FACING_SHARE * area
-                        rc.splat_square(u, omega, col, dist, float(np.abs(w) @ he), pn,
-                                        float(np.linalg.norm(he)), plane, (bc - x, he), facing)
+                if not (OPEN_BEHIND and rc.behind_front(u, bc - x, he) == 1):
+                    col = np.maximum(eval_lobe_corrected(power[ni, :, :9], power[ni, :, 9:], w),
+                                     0) / area
+                    v = nd["area_vector"].astype(np.float64)
+                    total = float(nd["sh_area"][0]) / (np.pi * 0.28209479177387814)
+                    vl = float(np.linalg.norm(v))
+                    pn = frame @ v / vl if vl >= FLAT_CLUSTER * total else None
+                    plane = _oriented_plane(v / vl, -w * dist) if pn is not None else None
+                    facing = float(eval_lobe_corrected(nd["sh_area"], nd["area_vector"], w)) \
+                        > BACK_FACING_SHARE * area
+                    rc.splat_square(u, omega, col, dist, float(np.abs(w) @ he), pn,
+                                    float(np.linalg.norm(he)), plane, (bc - x, he), facing)
                     continue
         if nd["first_child"] >= 0:
             stack.append(int(nd["first_child"]) + 1)
