@@ -522,13 +522,16 @@ __kernel void direct_light(const int point_begin, const int point_end,
  * back of a surface: 1 for a point enclosed by a closed object (under a box standing on it),
  * 0 in the open. The gather uses it to silence receivers that cannot see any light. Once
  * `max_open` rays have met no back face the point is known to be open enough; it stops and
- * writes 0 (most points stop after a few rays). */
+ * writes 0 (most points stop after a few rays). `near` > 0: a ray that meets any surface
+ * closer than `near` counts as blocked too; back faces count only closer than `far`, and
+ * not at all when `far` <= `near` (the near test has found them; contact.py). */
 __kernel void back_face_fraction(const int point_begin, const int point_end,
                                  __global const float *position, __global const float *normal,
                                  __global const BvhNode *nodes, const int node_count,
                                  __global const float4 *tris, const float ray_eps,
                                  const int samples, const int max_open,
-                                 const int emitters_two_sided, __global float *out,
+                                 const int emitters_two_sided, const float near,
+                                 const float far, __global float *out,
                                  __global int *error)
 {
     const int i = point_begin + (int)get_global_id(0);
@@ -545,8 +548,9 @@ __kernel void back_face_fraction(const int point_begin, const int point_end,
         const float2 d = concentric_disk(sample2(k, samples, rot));
         const float z = sqrt(fmax(1.0f - d.x * d.x - d.y * d.y, 0.0f));
         const float3 w = normalize(t * d.x + b * d.y + n * z);
-        if (bvh_first_facing(org, w, PBGI_RAY_FAR, emitters_two_sided, nodes, node_count,
-                             tris, error) < 0)
+        if ((near > 0.0f && bvh_occluded(org, w, near, nodes, node_count, tris, error))
+            || (far > near && bvh_first_facing(org, w, far, emitters_two_sided, nodes,
+                                               node_count, tris, error) < 0))
             ++back;
         else
             ++open;

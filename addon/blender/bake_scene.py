@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from ..core.errors import DeviceError, PbgiError, raise_if_cancelled
-from ..core.receivers import vertex_receivers
+from ..core.receivers import ReceiverCorners, vertex_receivers
 from ..core.scene import Receivers
 from ..core.settings import BakeSettings, OutputSettings
 from ..core.surfels import target_surfel_area
@@ -107,6 +107,7 @@ class BakeJob:
     started: float
     pending: list = field(default_factory=list)
     receivers: Receivers | None = None
+    corners: ReceiverCorners | None = None  # vertex targets: every slice's corners, in order
     slices: list[_TargetSlice] = field(default_factory=list)
     result: Any = None  # addon.core.bake.BakeResult once run_bake() is done
     image_folder: str | None = None  # image target: save here instead of //pbgi/<blend>/
@@ -230,7 +231,7 @@ def build_receivers(job: BakeJob, progress: ProgressFn | None = None,
         job.slices, parts = _texel_slices(job, progress, cancel)
         job.receivers = Receivers.concatenate(parts)
         return
-    slices, parts, start = [], [], 0
+    slices, parts, corner_parts, start = [], [], [], 0
     for target in job.pending:
         raise_if_cancelled(cancel)
         if progress is not None:
@@ -243,8 +244,13 @@ def build_receivers(job: BakeJob, progress: ProgressFn | None = None,
         count = vr.receivers.count
         slices.append(_TargetSlice(target, start, start + count, vr.corner_receiver))
         parts.append(vr.receivers)
+        corner_parts.append(vr.corners)
         start += count
     job.slices, job.receivers = slices, Receivers.concatenate(parts)
+    # Corners for the split at contact (core/contact.py); a mesh without corners has none.
+    if all(c is not None or p.count == 0 for c, p in zip(corner_parts, parts)):
+        kept = [(c, p.count) for c, p in zip(corner_parts, parts) if c is not None]
+        job.corners = ReceiverCorners.concatenate([c for c, _ in kept], [n for _, n in kept])
 
 
 def _other_scenes_using(mesh, scene) -> list[str]:
@@ -355,7 +361,8 @@ def run_bake(job: BakeJob, progress: ProgressFn | None = None,
 
     build_receivers(job, progress, cancel)
     result = core_bake.bake(job.extraction.scene, job.receivers, job.settings,
-                            device=job.device, progress=progress, cancel=cancel)
+                            device=job.device, progress=progress, cancel=cancel,
+                            corners=job.corners)
     rgb = np.asarray(result.rgb)
     if rgb.shape != (job.receivers.count, 3):
         raise PbgiError(f"The engine returned {rgb.shape} values for {job.receivers.count} "
@@ -378,9 +385,18 @@ def finish_bake(job: BakeJob) -> BakeReport:
             raise PbgiError(f"Object '{sl.target.object_name}' changed during the bake; "
                             f"bake again")
     rgb = np.asarray(job.result.rgb, np.float32)
+    corner_values = getattr(job.result, "corner_rgb", None)
     baked = []
+    corner_start = 0
     for sl in job.slices:
-        corner_rgb = rgb[sl.start:sl.stop][sl.corner_receiver]
+        corners = sl.corner_receiver.shape[0]
+        if corner_values is not None and job.corners is not None:
+            # Values per corner: receivers split at contact differ within a vertex.
+            corner_rgb = np.asarray(corner_values[corner_start:corner_start + corners],
+                                    np.float32)
+        else:
+            corner_rgb = rgb[sl.start:sl.stop][sl.corner_receiver]
+        corner_start += corners
         writeback.write_color_attribute(sl.target.mesh, name, domain, corner_rgb,
                                         sl.target.corner_vertex)
         baked.append(sl.target.object_name)

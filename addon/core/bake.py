@@ -37,11 +37,13 @@ import numpy as np
 from .bvh import TriangleBVH
 from .cl_runtime import Runtime, get_runtime, list_devices
 from .cluster_tree import bounce_points, build_cluster_tree
+from .contact import split_at_contact
 from .direct import direct_light
 from .emitters import emitter_lights, emitter_samples, emitters_only, traced_at_receivers
 from .enclosure import StraddlingSurfels, open_scale
 from .errors import DeviceError, PbgiError, raise_if_cancelled
 from .gather import Gatherer
+from .receivers import INSET_RADII, ReceiverCorners, inset_receivers
 from .scene import Receivers, SceneArrays
 from .settings import BakeSettings
 from .surfels import Surfels, make_surfels, target_surfel_area, with_back_emission
@@ -55,6 +57,8 @@ class BakeResult:
     """Bake output.
 
     - `rgb`: float32 (R, 3), one row per receiver in the receivers' order.
+    - `corner_rgb`: float32 (C, 3) when the bake was given `corners`: the value of each mesh
+      corner, where receivers split at contact (contact.py) differ from `rgb[corner_receiver]`.
     - `stats`: 'surfels', 'receivers', 'nodes', 'device', 'seconds' (stage -> seconds) and,
       for light bakes, 'gather_seconds': of the gathers' time, what sorting the receivers
       ('receiver order') and the batches of uploads, kernels and reads ('gather batches') took.
@@ -62,6 +66,7 @@ class BakeResult:
 
     rgb: np.ndarray
     stats: dict = field(default_factory=dict)
+    corner_rgb: np.ndarray | None = None
 
 
 class _Stages:
@@ -111,26 +116,15 @@ same, in 0.7-0.85x of the bake's time (interior b8 31 -> 26 s on 2 cores). At 32
 hard-surface room loses (4.70%); the second bounce's gather at 16 too: 5.05% (both measured
 with PLANE_JOINS on: docs/design.md section 4)."""
 
-INSET_FRACTION = 0.1
-INSET_RADII = 2.0
-"""A receiver moves INSET_FRACTION of the way toward its faces' center, but at most INSET_RADII
-surfel radii: enough that a vertex on an edge sees the neighboring wall as the face just beside
-it does (Cycles' value at the vertex is that limit), little enough to stay at the vertex."""
-
-
-def inset_receivers(receivers: Receivers, max_distance: float) -> np.ndarray:
-    """Receiver positions moved along `receivers.inset` (see INSET_FRACTION). float32 (R, 3)."""
-    inset = receivers.inset.astype(np.float64)
-    length = np.linalg.norm(inset, axis=1, keepdims=True)
-    step = np.minimum(INSET_FRACTION * length, max_distance)
-    moved = receivers.position + inset * (step / np.maximum(length, 1e-30))
-    return moved.astype(np.float32)
-
-
 def bake(scene: SceneArrays, receivers: Receivers, settings: BakeSettings | None = None, *,
          device: str | None = None, runtime: Runtime | None = None,
-         progress: ProgressFn | None = None, cancel: CancelFn | None = None) -> BakeResult:
+         progress: ProgressFn | None = None, cancel: CancelFn | None = None,
+         corners: ReceiverCorners | None = None) -> BakeResult:
     """Bake the passes `settings` asks for at `receivers` (see the module docstring).
+
+    `corners`: the mesh corners of vertex receivers; receivers whose corners are partly in
+    contact with another object are then split (contact.py) and `corner_rgb` holds the value
+    of every corner.
 
     `runtime` or `device` (an id or name part from `list_devices`) picks the device; `None` or
     "AUTO" tries every device, best first, until one succeeds (`stats["failed_devices"]` lists
@@ -146,13 +140,15 @@ def bake(scene: SceneArrays, receivers: Receivers, settings: BakeSettings | None
         raise ValueError(f"settings: expected BakeSettings, got {type(settings).__name__}")
     light_passes = settings.use_direct or settings.use_indirect
     if receivers.count == 0:
-        return BakeResult(np.zeros((0, 3), np.float32), {"receivers": 0, "surfels": 0})
+        return BakeResult(np.zeros((0, 3), np.float32), {"receivers": 0, "surfels": 0},
+                          None if corners is None else np.zeros((corners.count, 3), np.float32))
     bounce_gathers = settings.bounces - 1 if settings.use_indirect else 0
     if settings.bake_type == "ao":
         run = _bake_ao_on
         weights = {"surfels": 1, "tree": 1, "occlusion": 8}
     elif not light_passes:  # COLOR alone is the albedo
-        return BakeResult(receivers.albedo.copy(), {"receivers": receivers.count, "surfels": 0})
+        return BakeResult(receivers.albedo.copy(), {"receivers": receivers.count, "surfels": 0},
+                          None if corners is None else receivers.albedo[corners.corner_receiver])
     else:
         run = _bake_on
         weights = {"surfels": 1, "tree": 1,
@@ -160,18 +156,21 @@ def bake(scene: SceneArrays, receivers: Receivers, settings: BakeSettings | None
                    "emission at surfels": 2, "bounces": 4 * bounce_gathers,
                    "gather at receivers": 4, "enclosure": 1, "enclosed surfels": 1,
                    "direct at receivers": 2 if settings.use_direct else 0}
+    weights["contact"] = 0 if corners is None else 1
     if runtime is not None or device not in (None, "", "AUTO"):
         rt = runtime or get_runtime(device)
-        return run(rt, scene, receivers, settings, _Stages(progress, cancel, weights),
-                   progress, cancel, bounce_gathers)
+        return _split_and_run(run, rt, scene, receivers, corners, settings,
+                              _Stages(progress, cancel, weights), progress, cancel,
+                              bounce_gathers)
     # AUTO: the best device first (GPUs, then CPUs: PoCL last); if it fails (build error, out
     # of resources, gone), the next one, and the result says so.
     failures: list[str] = []
     for info in list_devices():
         try:
             rt = get_runtime(info.id)
-            result = run(rt, scene, receivers, settings, _Stages(progress, cancel, weights),
-                         progress, cancel, bounce_gathers)
+            result = _split_and_run(run, rt, scene, receivers, corners, settings,
+                                    _Stages(progress, cancel, weights), progress, cancel,
+                                    bounce_gathers)
         except DeviceError as exc:
             failures.append(f"{info.label}: {exc}")
             continue
@@ -180,6 +179,39 @@ def bake(scene: SceneArrays, receivers: Receivers, settings: BakeSettings | None
     if not failures:
         get_runtime(None)  # raises the clear "no OpenCL device" error
     raise DeviceError("Every OpenCL device failed; tried:\n" + "\n".join(failures))
+
+
+CONTACT_STEP_RADII = 0.05
+"""A corner's contact test point lies this many surfel radii from its vertex toward its face's
+center (at most INSET_FRACTION of the way): Cycles evaluates a corner at its vertex, so only an
+object whose boundary passes through the vertex itself (a table leg with its corner on a floor
+vertex) gives the corners around it different values; one a little beside the vertex covers
+all of them or none (contact.py)."""
+CONTACT_REACH_STEPS = 2.0
+"""A test ray meeting any surface within this many test steps counts as blocked."""
+
+
+def _split_and_run(run, rt: Runtime, scene: SceneArrays, receivers: Receivers,
+                   corners: ReceiverCorners | None, settings: BakeSettings, stages: _Stages,
+                   progress: ProgressFn | None, cancel: CancelFn | None,
+                   bounce_gathers: int) -> BakeResult:
+    """`run` (the light or the AO bake) on `rt`, at the receivers split at contact first when
+    `corners` are given (contact.py); the result's `rgb` keeps the given receivers' rows."""
+    if corners is None:
+        return run(rt, scene, receivers, settings, stages, progress, cancel, bounce_gathers)
+    stages.start("contact")
+    radius0 = float(np.sqrt(target_surfel_area(scene, settings) / np.pi))
+    bvh = TriangleBVH.build(scene)
+    step = CONTACT_STEP_RADII * radius0
+    split = split_at_contact(rt, scene, receivers, corners, max_step=step,
+                             reach=CONTACT_REACH_STEPS * step, bvh=bvh, cancel=cancel)
+    stages.finish()
+    result = run(rt, scene, split.receivers, settings, stages, progress, cancel,
+                 bounce_gathers, bvh=bvh)
+    result.stats["contact_splits"] = int(split.split.size)
+    result.stats["receivers"] = receivers.count
+    return BakeResult(result.rgb[:receivers.count], result.stats,
+                      result.rgb[split.corner_receiver])
 
 
 def _surfels_and_gatherer(rt: Runtime, scene: SceneArrays, settings: BakeSettings,
@@ -229,12 +261,13 @@ def direct_at_surfels(rt: Runtime, scene: SceneArrays, surfels: Surfels,
 
 def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: BakeSettings,
              stages: _Stages, progress: ProgressFn | None, cancel: CancelFn | None,
-             bounce_gathers: int) -> BakeResult:
-    """The bake on one device (see the module docstring)."""
+             bounce_gathers: int, bvh: TriangleBVH | None = None) -> BakeResult:
+    """The bake on one device (see the module docstring); `bvh`: the scene's, if built."""
     surfels, tree, gatherer, radius0 = _surfels_and_gatherer(rt, scene, settings, stages,
                                                              occlusion=False)
 
-    bvh = TriangleBVH.build(scene) if (settings.use_indirect or settings.use_direct) else None
+    if bvh is None and (settings.use_indirect or settings.use_direct):
+        bvh = TriangleBVH.build(scene)
     # Surfels inside closed shells (the floor under a box, the inside of a box with a lamp in
     # it) send no light out of them: their radiance is scaled like that of enclosed receivers,
     # so a cluster that mixes them with the outside does not leak their light.
@@ -341,9 +374,11 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
 
 def _bake_ao_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: BakeSettings,
                 stages: _Stages, progress: ProgressFn | None, cancel: CancelFn | None,
-                _bounce_gathers: int = 0) -> BakeResult:
+                _bounce_gathers: int = 0, bvh: TriangleBVH | None = None) -> BakeResult:
     """The AO bake on one device (see the module docstring): grey, 1 where nothing is within
-    `ao_distance`. Emission, lamps and albedo play no part; back faces occlude too."""
+    `ao_distance`. Emission, lamps and albedo play no part; back faces occlude too. It traces
+    no rays: `bvh` is not needed."""
+    del bvh
     surfels, tree, gatherer, radius0 = _surfels_and_gatherer(rt, scene, settings, stages,
                                                              occlusion=True)
     stages.start("occlusion")

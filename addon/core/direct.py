@@ -279,6 +279,7 @@ BACK_FACE_SAMPLES = 32
 def back_face_fraction(rt, scene: SceneArrays, position, normal, *,
                        bvh: TriangleBVH | None = None, samples: int = BACK_FACE_SAMPLES,
                        max_open: int | None = None, emitters_two_sided: bool = True,
+                       near: float = 0.0, far: float = RAY_FAR,
                        cancel: Callable[[], bool] | None = None) -> np.ndarray:
     """Fraction of `samples` cosine-distributed rays from each point whose first hit is the
     back of a surface (kernel `back_face_fraction`). float32 (N,): 1 for a point enclosed by
@@ -287,14 +288,16 @@ def back_face_fraction(rt, scene: SceneArrays, position, normal, *,
     only fractions above 1 - max_open / samples matter to the caller); None = all rays.
     `emitters_two_sided`: the back of an emissive triangle counts as a front (it shines: a
     point behind a light panel is lit, not enclosed); False counts it as a back (for the light
-    leaving a point: the panel hides the wall behind it)."""
+    leaving a point: the panel hides the wall behind it). `near` > 0: a ray meeting any
+    surface (either side) closer than `near` counts as a back-face ray too; back faces count
+    only closer than `far` (contact.py)."""
     p, n = check_points(position, normal)
     if p.shape[0] == 0:
         return np.zeros(0, np.float32)
 
     def middle(_extra, eps):
         return (eps, np.int32(samples), np.int32(samples + 1 if max_open is None else max_open),
-                np.int32(emitters_two_sided))
+                np.int32(emitters_two_sided), np.float32(near), np.float32(far))
 
     out = _run_point_kernel(rt, "back_face_fraction", scene, p, n, bvh, {}, 1,
                             max(256, rays_per_launch(rt) // max(samples, 1)), middle, cancel,

@@ -162,9 +162,9 @@ def _occluded(org: np.ndarray, direction: np.ndarray, tmax: np.ndarray,
     return hit
 
 
-def nearest_hits(org: np.ndarray, direction: np.ndarray,
-                 tris: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The nearest triangle (T, 3, 3: v0, e1, e2) along each ray org + t dir, 0 < t < RAY_FAR
+def nearest_hits(org: np.ndarray, direction: np.ndarray, tris: np.ndarray,
+                 far: float = RAY_FAR) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The nearest triangle (T, 3, 3: v0, e1, e2) along each ray org + t dir, 0 < t < `far`
     (brute force): (index int64 (R,), -1 for no hit; t float (R,), inf for no hit; front bool
     (R,): met on its front side)."""
     n = org.shape[0]
@@ -172,7 +172,7 @@ def nearest_hits(org: np.ndarray, direction: np.ndarray,
     if tris.shape[0] == 0:
         return index, dist, front
     for s, t, det in _ray_hits(org, direction, tris):
-        t = np.where(t < RAY_FAR, t, np.inf)
+        t = np.where(t < np.float32(far), t, np.inf)
         nearest = np.argmin(t, axis=1)
         rows = np.arange(t.shape[0])
         hit = np.isfinite(t[rows, nearest])
@@ -183,11 +183,11 @@ def nearest_hits(org: np.ndarray, direction: np.ndarray,
 
 
 def _first_facing(org: np.ndarray, direction: np.ndarray, tris: np.ndarray,
-                  two_sided: np.ndarray) -> np.ndarray:
-    """int (R,): 1 / -1 when the nearest triangle along org + t dir, 0 < t < RAY_FAR, is met on
+                  two_sided: np.ndarray, far: float = RAY_FAR) -> np.ndarray:
+    """int (R,): 1 / -1 when the nearest triangle along org + t dir, 0 < t < `far`, is met on
     its front / back (a `two_sided` triangle, bool (T,), always on its front), 0 for no hit
     (the twin of bvh_first_facing)."""
-    index, _, front = nearest_hits(org, direction, tris)
+    index, _, front = nearest_hits(org, direction, tris, far)
     front = front | (two_sided[np.maximum(index, 0)] & (index >= 0))
     return np.where(index >= 0, np.where(front, 1, -1), 0)
 
@@ -195,7 +195,8 @@ def _first_facing(org: np.ndarray, direction: np.ndarray, tris: np.ndarray,
 def back_face_fraction_reference(scene: SceneArrays, position, normal,
                                  samples: int = BACK_FACE_SAMPLES,
                                  max_open: int | None = None,
-                                 emitters_two_sided: bool = True) -> np.ndarray:
+                                 emitters_two_sided: bool = True,
+                                 near: float = 0.0, far: float = RAY_FAR) -> np.ndarray:
     """The numpy twin of `back_face_fraction` (brute force over all triangles)."""
     p, n = check_points(position, normal)
     p, n = p.astype(np.float64), _unit(n.astype(np.float64))
@@ -205,8 +206,13 @@ def back_face_fraction_reference(scene: SceneArrays, position, normal,
     rot = _sample_rotation(_point_seed(p.astype(np.float32)), -1)
     w = cosine_hemisphere(n, _samples2(samples, rot))
     facing = _first_facing(np.repeat(org, samples, axis=0), w.reshape(-1, 3), tris,
-                           two_sided_triangles(scene) & emitters_two_sided)
+                           two_sided_triangles(scene) & emitters_two_sided, far)
     back = facing.reshape(count, samples) < 0
+    if near > 0:
+        origins = np.repeat(org, samples, axis=0)
+        close = _occluded(origins, w.reshape(-1, 3), np.full(origins.shape[0], np.float32(near)),
+                          tris)
+        back |= close.reshape(count, samples)
     fraction = back.mean(axis=1).astype(np.float32)
     if max_open is not None:  # the kernel stops at the max_open-th open ray: 0
         fraction[(~back).sum(axis=1) >= max_open] = 0.0

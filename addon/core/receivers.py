@@ -20,10 +20,55 @@ class VertexReceivers:
 
     - `receivers`: `Receivers`, (R,) in receiver order.
     - `corner_receiver`: int32 (C,), receiver that gives the value of each mesh corner (loop).
+    - `corners`: `ReceiverCorners` of the mesh (corner_receiver with each corner's own inset
+      and face normal), for the split at contact (contact.py).
     """
 
     receivers: Receivers
     corner_receiver: np.ndarray
+    corners: ReceiverCorners | None = None
+
+
+@dataclass(frozen=True)
+class ReceiverCorners:
+    """The mesh corners (loops) that vertex receivers stand for, each with its own face.
+
+    - `corner_receiver`: int32 (C,), the receiver of each corner.
+    - `corner_inset`: float32 (C, 3), vector from the corner's vertex to its face's center.
+    - `corner_face_normal`: float32 (C, 3), unit geometric normal of the corner's face (zero
+      for a degenerate face).
+    """
+
+    corner_receiver: np.ndarray
+    corner_inset: np.ndarray
+    corner_face_normal: np.ndarray
+
+    def __post_init__(self) -> None:
+        cr = _as("ReceiverCorners.corner_receiver", self.corner_receiver, np.int32, (-1,))
+        count = cr.shape[0]
+        object.__setattr__(self, "corner_receiver", cr)
+        object.__setattr__(self, "corner_inset", _as(
+            "ReceiverCorners.corner_inset", self.corner_inset, np.float32, (count, 3)))
+        object.__setattr__(self, "corner_face_normal", _as(
+            "ReceiverCorners.corner_face_normal", self.corner_face_normal, np.float32,
+            (count, 3)))
+
+    @property
+    def count(self) -> int:
+        return int(self.corner_receiver.shape[0])
+
+    @classmethod
+    def concatenate(cls, parts: list[ReceiverCorners], receiver_counts: list[int]
+                    ) -> ReceiverCorners:
+        """The corners of several meshes whose receivers are concatenated in this order
+        (`receiver_counts`: each part's receivers), receiver indices offset to match."""
+        offsets = np.concatenate([[0], np.cumsum(receiver_counts)[:-1]]).astype(np.int64)
+        return cls(np.concatenate([np.zeros(0, np.int32)] + [
+                       p.corner_receiver + o for p, o in zip(parts, offsets)]).astype(np.int32),
+                   np.concatenate([np.zeros((0, 3), np.float32)]
+                                  + [p.corner_inset for p in parts]),
+                   np.concatenate([np.zeros((0, 3), np.float32)]
+                                  + [p.corner_face_normal for p in parts]))
 
 
 def vertex_receivers(vertex_position, corner_vertex, corner_normal, corner_albedo,
@@ -77,7 +122,32 @@ def vertex_receivers(vertex_position, corner_vertex, corner_normal, corner_albed
             inset = lift_above_faces(inset, normal, fn, inverse)
     rec = Receivers(position=vp[cv[first]], normal=normal, albedo=ca[first], inset=inset,
                     geometric_normal=None if geo is None else geo[first])
-    return VertexReceivers(rec, inverse.astype(np.int32))
+    corners = None
+    if corner_face_center is not None and corner_face_normal is not None:
+        corners = ReceiverCorners(inverse.astype(np.int32), fc - vp[cv].astype(np.float64), fn)
+    return VertexReceivers(rec, inverse.astype(np.int32), corners)
+
+
+INSET_FRACTION = 0.1
+INSET_RADII = 2.0
+"""A receiver moves INSET_FRACTION of the way toward its faces' center, but at most INSET_RADII
+surfel radii: enough that a vertex on an edge sees the neighboring wall as the face just beside
+it does (Cycles' value at the vertex is that limit), little enough to stay at the vertex."""
+
+
+def inset_points(position: np.ndarray, inset: np.ndarray, max_distance: float) -> np.ndarray:
+    """`position` (N, 3) moved along `inset` (N, 3) by min(INSET_FRACTION |inset|,
+    `max_distance`). float32 (N, 3)."""
+    inset = np.asarray(inset, np.float64)
+    length = np.linalg.norm(inset, axis=1, keepdims=True)
+    step = np.minimum(INSET_FRACTION * length, max_distance)
+    moved = np.asarray(position, np.float64) + inset * (step / np.maximum(length, 1e-30))
+    return moved.astype(np.float32)
+
+
+def inset_receivers(receivers: Receivers, max_distance: float) -> np.ndarray:
+    """Receiver positions moved along `receivers.inset` (`inset_points`). float32 (R, 3)."""
+    return inset_points(receivers.position, receivers.inset, max_distance)
 
 
 GEO_SPLIT_COS = float(np.cos(np.radians(20.0)))

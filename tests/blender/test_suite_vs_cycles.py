@@ -38,17 +38,21 @@ GUARD = {
                                     # OPEN_BEHIND and FRONT_FILLS;
                                     # 3.82% with the later bounces gathered per leaf;
                                     # 4.33%; 5.15%)
-    "interior_direct": 0.013,       # 0.90% (0.97% with the panel's light gathered, not traced)
-    "interior_indirect_b1": 0.046,  # 4.09% (4.24% with square splats; 4.42% before
+    "interior_direct": 0.011,       # 0.77% (0.90% before receivers split at contact; 0.97%
+                                    # with the panel's light gathered, not traced)
+    "interior_indirect_b1": 0.040,  # 3.49% (4.09% before receivers split at contact;
+                                    # 4.24% with square splats; 4.42% before
                                     # OPEN_BEHIND and FRONT_FILLS;
                                     # 4.47% with the panel's light gathered; 5.40%
                                     # before the wall behind the light panel was silenced;
                                     # 6.03%; 6.62%; 9.23% before slivers)
-    "interior_indirect_b8": 0.087,  # 8.14% (8.56% with square splats; 9.30% before
+    "interior_indirect_b8": 0.084,  # 7.89% (8.14% before receivers split at contact;
+                                    # 8.56% with square splats; 9.30% before
                                     # OPEN_BEHIND and FRONT_FILLS;
                                     # 9.25% with the later bounces gathered per leaf;
                                     # 10.29%; 12.05%; 12.70%; 15.91%)
-    "interior_combined_b8": 0.043,  # 3.85% (4.05% with square splats; 4.42% before
+    "interior_combined_b8": 0.042,  # 3.79% (3.85% before receivers split at contact;
+                                    # 4.05% with square splats; 4.42% before
                                     # OPEN_BEHIND and FRONT_FILLS;
                                     # 4.39%; 4.94%; 5.70%; 6.00%; 6.81%)
     "enclosed_indirect_b8": 0.031,  # 2.48% (2.49%; 3.02%; 3.45%; 4.07%; 3.71%: pixels over-counted
@@ -245,7 +249,8 @@ def test_ao_into_textures_matches_cycles(tmp_path, name):
     assert rel <= AO_TEXTURE_GUARD[name]
 
 
-AO_GUARD = {"interior_ao": 0.025, "cornell_ao": 0.022}  # 1.90%, 1.69% (1.87%, 2.27% with
+AO_GUARD = {"interior_ao": 0.016, "cornell_ao": 0.021}  # 1.25%, 1.66% (1.86% for the interior
+# before receivers split at contact: four floor vertices under table legs; 1.87%, 2.27% with
 # every pixel's coverage capped; 1.70%, 2.83% before a facing surface hid back faces)
 AO_GOAL = 0.03
 

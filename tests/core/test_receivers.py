@@ -1,5 +1,5 @@
 """Vertex receivers and the corner map (`addon.core.receivers`, docs/design.md section 8), and
-how the bake insets them (`addon.core.bake.inset_receivers`).
+how the bake insets them (`addon.core.receivers.inset_receivers`).
 
 One receiver per distinct (vertex, corner normal, albedo): a flat-shaded cube has 3 per vertex,
 a smooth one 1; every corner maps to a receiver at its vertex with its normal; the inset points
@@ -11,8 +11,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from addon.core.bake import INSET_FRACTION, inset_receivers
-from addon.core.receivers import point_domain_mean, vertex_receivers
+from addon.core.receivers import (
+    INSET_FRACTION,
+    inset_receivers,
+    point_domain_mean,
+    vertex_receivers,
+)
 from addon.core.scene import Receivers
 
 CUBE_VERTICES = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)],

@@ -1,0 +1,150 @@
+"""Vertex receivers split where some of their faces touch another object (contact).
+
+How it works
+------------
+A vertex receiver stands for every corner around its vertex that shares its normal: a vertex of
+a flat floor grid stands for the four quads around it (receivers.py). Where an object stands
+on the floor with a corner on that vertex (a table leg on a grid snapped floor, a wall standing
+on a slab), one of those quads lies under the object and the others in the open. Cycles bakes
+each corner a little inside its own face, so the corner under the leg is dark and the other
+three are lit; one shared receiver gives all four one value, dark or lit by where the vertex
+rounds to (on the suite's interior, four such vertices under table legs gave the AO bake 1.86%
+relative RMSE instead of 1.24%).
+
+So each corner of a receiver with corners on more than one face gets a test point: the receiver
+moved toward its own face's center as the bake moves receivers (`inset_receivers`). Cosine rays
+from it (`back_face_fraction` with `near`) count as blocked when they meet the back of a surface
+or any surface closer than `reach`; a point blocked on CONTACT_FRACTION of them or more is in
+contact. Where a receiver has corners in contact and corners in the open, the corners in
+contact get a receiver of their own (same point and normal, inset toward their own faces) and
+the open ones keep the first, inset toward theirs; the bake then treats both as any receiver
+(the one under the leg is enclosed, the other one sees the room). Receivers whose corners agree
+are left as they are, so the split costs rays and nothing else where nothing touches.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from .bvh import TriangleBVH
+from .cl_runtime import Runtime
+from .direct import back_face_fraction
+from .receivers import ReceiverCorners, inset_points, lift_above_faces
+from .scene import Receivers, SceneArrays
+
+NEAR_SAMPLES = 4
+NEAR_REACH = 5.0
+"""First pass, at every corner that may disagree: NEAR_SAMPLES rays of NEAR_REACH times the
+second pass's reach. A receiver none of whose corners' rays meets anything has nothing
+touching its vertex and is left alone; the second pass tests only the others (on the suite's
+interior about 3% of them), so the split costs short rays where nothing touches."""
+CONTACT_SAMPLES = 8
+"""Second pass: rays per test point. The two classes differ by far more than their sampling
+noise (under a leg every ray is blocked, beside it a few of the low ones)."""
+CONTACT_FRACTION = 0.5
+"""Share of blocked rays from which a corner's point counts as in contact."""
+CONTACT_MAX_OPEN = int(np.floor(CONTACT_SAMPLES * (1.0 - CONTACT_FRACTION))) + 1
+"""Open rays after which a point is certainly below CONTACT_FRACTION (it stops tracing)."""
+
+
+@dataclass(frozen=True)
+class ContactSplit:
+    """Receivers after the split at contact.
+
+    - `receivers`: `Receivers` (R + K,): the R given ones (insets of split ones changed), then
+      one more per split receiver, for its corners in contact.
+    - `corner_receiver`: int32 (C,), the receiver of each corner among those R + K.
+    - `split`: int (K,), the given receiver each added one was split from.
+    """
+
+    receivers: Receivers
+    corner_receiver: np.ndarray
+    split: np.ndarray
+
+
+def corner_points(receivers: Receivers, corners: ReceiverCorners, max_step: float
+                  ) -> np.ndarray:
+    """Each corner's receiver moved toward the corner's own face center, as far as
+    `inset_receivers` would move a receiver with that inset. float32 (C, 3)."""
+    return inset_points(receivers.position[corners.corner_receiver], corners.corner_inset,
+                        max_step)
+
+
+def candidate_corners(corners: ReceiverCorners, receiver_count: int) -> np.ndarray:
+    """bool (C,): corners of receivers that stand for more than one face (corners whose insets
+    differ); only those can disagree."""
+    cr = corners.corner_receiver.astype(np.int64)
+    direction = corners.corner_inset.astype(np.float64)
+    direction /= np.maximum(np.linalg.norm(direction, axis=1, keepdims=True), 1e-30)
+    first = np.full(receiver_count, -1, np.int64)
+    first[cr[::-1]] = np.arange(cr.shape[0])[::-1]  # the first corner of each receiver
+    apart = np.einsum("ij,ij->i", direction, direction[first[cr]]) < 1.0 - 1e-6
+    several = np.zeros(receiver_count, bool)
+    several[cr[apart]] = True
+    return several[cr]
+
+
+def split_at_contact(rt: Runtime, scene: SceneArrays, receivers: Receivers,
+                     corners: ReceiverCorners, *, max_step: float, reach: float,
+                     bvh: TriangleBVH | None = None,
+                     cancel: Callable[[], bool] | None = None) -> ContactSplit:
+    """Split the receivers whose corners are partly in contact (see the module docstring).
+    `max_step`: how far at most a corner's test point lies from its vertex; `reach`: distance
+    within which any surface blocks a test ray."""
+    if corners.count and (corners.corner_receiver.min() < 0
+                          or corners.corner_receiver.max() >= receivers.count):
+        raise ValueError("corners: corner_receiver outside the receivers")
+    unchanged = ContactSplit(receivers, corners.corner_receiver, np.zeros(0, np.int64))
+    test = np.flatnonzero(candidate_corners(corners, receivers.count))
+    if test.size == 0:
+        return unchanged
+    cr = corners.corner_receiver.astype(np.int64)
+    points = corner_points(receivers, corners, max_step)
+    normals = receivers.normal[cr]
+    # First pass: does anything lie near any corner of the receiver?
+    near = back_face_fraction(rt, scene, points[test], normals[test], bvh=bvh,
+                              samples=NEAR_SAMPLES, max_open=NEAR_SAMPLES + 1,
+                              near=NEAR_REACH * reach, far=NEAR_REACH * reach, cancel=cancel)
+    touched = np.zeros(receivers.count, bool)
+    touched[cr[test[near > 0]]] = True
+    test = test[touched[cr[test]]]
+    if test.size == 0:
+        return unchanged
+    # Second pass, every corner of those receivers: in contact, or open?
+    blocked_share = back_face_fraction(rt, scene, points[test], normals[test], bvh=bvh,
+                                       samples=CONTACT_SAMPLES, max_open=CONTACT_MAX_OPEN,
+                                       near=reach, cancel=cancel)
+    in_contact = np.zeros(corners.count, bool)
+    in_contact[test] = blocked_share >= CONTACT_FRACTION
+    touching = np.bincount(cr, weights=in_contact, minlength=receivers.count)
+    total = np.bincount(cr, minlength=receivers.count)
+    split = np.flatnonzero((touching > 0) & (touching < total))
+    if split.size == 0:
+        return unchanged
+    # The contact corners of receiver split[k] move to receiver R + k.
+    new_index = np.full(receivers.count, -1, np.int64)
+    new_index[split] = receivers.count + np.arange(split.size)
+    moved = in_contact & (new_index[cr] >= 0)
+    corner_receiver = np.where(moved, new_index[cr], cr)
+    count = receivers.count + split.size
+    sources = np.concatenate([np.arange(receivers.count), split])
+    # Each group's inset: toward the mean of its own faces' centers, lifted above its faces.
+    regroup = np.isin(corner_receiver, np.concatenate([split, new_index[split]]))
+    toward = np.zeros((count, 3), np.float64)
+    np.add.at(toward, corner_receiver[regroup], corners.corner_inset[regroup].astype(np.float64))
+    members = np.maximum(np.bincount(corner_receiver[regroup], minlength=count), 1)
+    toward /= members[:, None]
+    normal = receivers.normal[sources].astype(np.float64)
+    face_normal = np.zeros((corners.count, 3))
+    face_normal[regroup] = corners.corner_face_normal[regroup]
+    lifted = lift_above_faces(toward, normal, face_normal, corner_receiver)
+    inset = receivers.inset[sources].astype(np.float64)
+    changed = np.concatenate([split, new_index[split]])
+    inset[changed] = lifted[changed]
+    out = Receivers(position=receivers.position[sources], normal=receivers.normal[sources],
+                    albedo=receivers.albedo[sources], inset=inset,
+                    geometric_normal=receivers.geometric_normal[sources])
+    return ContactSplit(out, corner_receiver.astype(np.int32), split)
