@@ -88,15 +88,16 @@ static inline int bvh_triangle_hit(float3 org, float3 dir, float tmax,
     return t > 0.0f && t < tmax;
 }
 
-/* The traversal both queries share, along org + t * dir, 0 < t < tmax (dir need not be unit;
- * t is in its units). any_hit: stop at the first triangle found and return 1. Otherwise the
+/* The traversal the queries share, along org + t * dir, 0 < t < tmax (dir need not be unit;
+ * t is in its units). front_only: only triangles the ray meets on their front count. any_hit:
+ * stop at the first triangle found and return 1. Otherwise the
  * closest hit: 1 when the ray meets its front, -1 its back, 0 for no hit; boxes beyond the
  * best hit so far are pruned. Children are visited near first, so the far one waits on the
  * stack: at most one entry per level. On overflow the traversal stops (as a miss, or with the
  * best hit so far) and `error` gets PBGI_ERROR_BVH_STACK, which the host turns into an
  * exception. */
 static inline int bvh_trace(float3 org, float3 dir, float tmax, int any_hit, int two_sided,
-                            const __global BvhNode *nodes, int node_count,
+                            int front_only, const __global BvhNode *nodes, int node_count,
                             const __global float4 *tris, __global int *error)
 {
     if (node_count <= 0)
@@ -119,7 +120,7 @@ static inline int bvh_trace(float3 org, float3 dir, float tmax, int any_hit, int
             for (int k = 0; k < count; ++k) {
                 float det;
                 const float t = bvh_triangle_t(org, dir, tris + 3 * (first + k), &det);
-                if (t > 0.0f && t < best) {
+                if (t > 0.0f && t < best && (!front_only || det > 0.0f)) {
                     if (any_hit)
                         return 1;
                     best = t;
@@ -160,7 +161,16 @@ static inline int bvh_occluded(float3 org, float3 dir, float tmax,
                                const __global BvhNode *nodes, int node_count,
                                const __global float4 *tris, __global int *error)
 {
-    return bvh_trace(org, dir, tmax, 1, 1, nodes, node_count, tris, error);
+    return bvh_trace(org, dir, tmax, 1, 1, 0, nodes, node_count, tris, error);
+}
+
+/* Any-hit on fronts only: 1 if the segment org + t * dir, 0 < t < tmax, meets some triangle on
+ * its front side (direct.cl: a surface facing against a point, at the point). */
+static inline int bvh_front_hit(float3 org, float3 dir, float tmax,
+                                const __global BvhNode *nodes, int node_count,
+                                const __global float4 *tris, __global int *error)
+{
+    return bvh_trace(org, dir, tmax, 1, 0, 1, nodes, node_count, tris, error);
 }
 
 /* Closest hit: which side of the nearest triangle the ray meets (1 front, -1 back, 0 none).
@@ -169,7 +179,7 @@ static inline int bvh_first_facing(float3 org, float3 dir, float tmax, int two_s
                                    const __global BvhNode *nodes, int node_count,
                                    const __global float4 *tris, __global int *error)
 {
-    return bvh_trace(org, dir, tmax, 0, two_sided, nodes, node_count, tris, error);
+    return bvh_trace(org, dir, tmax, 0, two_sided, 0, nodes, node_count, tris, error);
 }
 
 #endif /* PBGI_BVH_H */

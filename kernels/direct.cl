@@ -504,6 +504,15 @@ __kernel void direct_light(const int point_begin, const int point_end,
     const float3 p = vload3(i, position);
     const float3 n = normalize(vload3(i, normal));
     const float3 org = ray_origin(p, n, ray_eps);
+    /* A surface facing against the point within the rays' offset of it (a box's bottom face
+     * resting on a one-sided ground plane, or that plane under it) covers the point: Cycles'
+     * rays from it meet that surface at once, while rays from the offset origin would start
+     * beyond it (and see the sky under the ground). The point's own face is met from behind. */
+    const float3 gap = org - p;
+    if (bvh_front_hit(p - gap, gap, 2.0f, nodes, node_count, tris, error)) {
+        vstore3((float3)(0.0f), i, out);
+        return;
+    }
     const uint seed = point_seed(p);
     float3 sum = (float3)(0.0f);
     for (int li = 0; li < light_count; ++li) {

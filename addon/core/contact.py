@@ -119,30 +119,43 @@ def split_at_contact(rt: Runtime, scene: SceneArrays, receivers: Receivers,
                                        near=reach, cancel=cancel)
     in_contact = np.zeros(corners.count, bool)
     in_contact[test] = blocked_share >= CONTACT_FRACTION
-    touching = np.bincount(cr, weights=in_contact, minlength=receivers.count)
-    total = np.bincount(cr, minlength=receivers.count)
-    split = np.flatnonzero((touching > 0) & (touching < total))
-    if split.size == 0:
-        return unchanged
-    # The contact corners of receiver split[k] move to receiver R + k.
-    new_index = np.full(receivers.count, -1, np.int64)
-    new_index[split] = receivers.count + np.arange(split.size)
-    moved = in_contact & (new_index[cr] >= 0)
-    corner_receiver = np.where(moved, new_index[cr], cr)
+    return regroup(receivers, corners, in_contact.astype(np.int64))
+
+
+def regroup(receivers: Receivers, corners: ReceiverCorners, label: np.ndarray) -> ContactSplit:
+    """Receivers split by `label` (int (C,)): the corners of a receiver with equal labels
+    share one receiver, inset toward the mean of their own faces' centers (lifted above those
+    faces); the group of a receiver's lowest label keeps the receiver's index, the others are
+    appended."""
+    cr = corners.corner_receiver.astype(np.int64)
+    label = np.asarray(label, np.int64)
+    keys, group = np.unique(np.column_stack([cr, label]), axis=0, return_inverse=True)
+    group = group.reshape(-1)
+    keeps = np.ones(keys.shape[0], bool)
+    keeps[1:] = keys[1:, 0] != keys[:-1, 0]
+    if keeps.all():
+        return ContactSplit(receivers, corners.corner_receiver, np.zeros(0, np.int64))
+    group_receiver = keys[:, 0].copy()
+    group_receiver[~keeps] = receivers.count + np.arange(int((~keeps).sum()))
+    corner_receiver = group_receiver[group]
+    split = keys[~keeps, 0]
     count = receivers.count + split.size
     sources = np.concatenate([np.arange(receivers.count), split])
-    # Each group's inset: toward the mean of its own faces' centers, lifted above its faces.
-    regroup = np.isin(corner_receiver, np.concatenate([split, new_index[split]]))
+    # Every receiver that was split, in all its groups, gets the inset of its own corners.
+    was_split = np.zeros(receivers.count, bool)
+    was_split[split] = True
+    changed = np.flatnonzero(was_split[sources])
+    regrouped = was_split[cr]
     toward = np.zeros((count, 3), np.float64)
-    np.add.at(toward, corner_receiver[regroup], corners.corner_inset[regroup].astype(np.float64))
-    members = np.maximum(np.bincount(corner_receiver[regroup], minlength=count), 1)
+    np.add.at(toward, corner_receiver[regrouped],
+              corners.corner_inset[regrouped].astype(np.float64))
+    members = np.maximum(np.bincount(corner_receiver[regrouped], minlength=count), 1)
     toward /= members[:, None]
     normal = receivers.normal[sources].astype(np.float64)
     face_normal = np.zeros((corners.count, 3))
-    face_normal[regroup] = corners.corner_face_normal[regroup]
+    face_normal[regrouped] = corners.corner_face_normal[regrouped]
     lifted = lift_above_faces(toward, normal, face_normal, corner_receiver)
     inset = receivers.inset[sources].astype(np.float64)
-    changed = np.concatenate([split, new_index[split]])
     inset[changed] = lifted[changed]
     out = Receivers(position=receivers.position[sources], normal=receivers.normal[sources],
                     albedo=receivers.albedo[sources], inset=inset,

@@ -162,6 +162,18 @@ def _occluded(org: np.ndarray, direction: np.ndarray, tmax: np.ndarray,
     return hit
 
 
+def _front_hit(org: np.ndarray, direction: np.ndarray, tmax: float,
+               tris: np.ndarray) -> np.ndarray:
+    """bool (R,): does org + t dir, 0 < t < tmax, meet some triangle on its front? (the twin of
+    bvh_front_hit)"""
+    hit = np.zeros(org.shape[0], bool)
+    if tris.shape[0] == 0:
+        return hit
+    for s, t, det in _ray_hits(org, direction, tris):
+        hit[s:s + t.shape[0]] = ((t < tmax) & (det > 0)).any(axis=1)
+    return hit
+
+
 def nearest_hits(org: np.ndarray, direction: np.ndarray, tris: np.ndarray,
                  far: float = RAY_FAR) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The nearest triangle (T, 3, 3: v0, e1, e2) along each ray org + t dir, 0 < t < `far`
@@ -357,6 +369,8 @@ def direct_light_reference(scene: SceneArrays, position, normal, settings: BakeS
     p = p32.astype(np.float64)
     n = _unit(n32.astype(np.float64))
     org = ray_origins(p, n, float(np.float32(shadow_epsilon(scene, p32))))
+    # A surface facing against the point within the offset covers it (direct_light's test).
+    covered = _front_hit(2.0 * p - org, org - p, 2.0, tris)
     seed = _point_seed(p32)
     ks = settings.light_samples
     far = np.full((count, 1), RAY_FAR)
@@ -464,4 +478,5 @@ def direct_light_reference(scene: SceneArrays, position, normal, settings: BakeS
         w = _unit(t[:, None] * d[..., :1] + b[:, None] * d[..., 1:] + n[:, None] * z[..., None])
         num = _visible_weight(org, w, np.full((count, kw), RAY_FAR), np.ones((count, kw)), tris)
         out += (num / kw)[:, None] * world
+    out[covered] = 0.0
     return out.astype(np.float32)

@@ -6,7 +6,8 @@
 For each suite reference (tests/blender/suite.py; default: all, and the AO references of
 `suite_eval.AO_REFERENCES`, which both bake with Cycles' AO bake instead), pbgi bakes the scene with
 `bpy.ops.pbgi.bake()` at the default settings and the reference's passes and bounces (the time
-is the operator call: extraction, engine, write-back), and Cycles bakes the same Diffuse pass at
+is the operator call: extraction, engine, write-back; the fastest of `--repeat` bakes, as the
+first builds or loads the kernels), and Cycles bakes the same Diffuse pass at
 each of `--samples` (`render_cycles.bake_diffuse`, the reference settings of
 `scenes.set_cycles`, a seed the references do not use; the time is the bake operator). Errors
 are relative RMSE over all corners against the committed reference. The table gives, per scene,
@@ -43,11 +44,14 @@ import suite_eval  # noqa: E402
 CYCLES_SEED = 11  # the references use seeds 1 to 4
 
 
-def run_scene(name: str, samples_list: tuple[int, ...]) -> dict:
+def run_scene(name: str, samples_list: tuple[int, ...], repeat: int = 2) -> dict:
     ref = refdata.load(name)
     reference = {o: ref.mean(o) for o in ref.objects}
-    objects = suite_eval.build(ref)
-    values, pbgi_seconds = suite_eval.pbgi_bake(objects, **suite_eval.reference_settings(ref))
+    pbgi_seconds = np.inf
+    for _ in range(max(repeat, 1)):  # the fastest of `repeat` bakes (the first builds kernels)
+        objects = suite_eval.build(ref)
+        values, seconds = suite_eval.pbgi_bake(objects, **suite_eval.reference_settings(ref))
+        pbgi_seconds = min(pbgi_seconds, seconds)
     pbgi = {"method": "pbgi", "samples": None, "seconds": pbgi_seconds,
             "rmse": refdata.relative_rmse(values, ref), "noise_floor": refdata.noise_floor(ref)}
     rows = [pbgi]
@@ -115,6 +119,9 @@ def main(argv=None) -> int:
     parser.add_argument("--samples", default="4,16,64,256",
                         help="Cycles sample counts, comma-separated")
     parser.add_argument("--json", default=str(REPO / "out" / "bench_suite.json"))
+    parser.add_argument("--repeat", type=int, default=2,
+                        help="pbgi bakes per scene; the fastest is reported (the first "
+                             "builds or loads the kernels)")
     parser.add_argument("--exported", type=Path, metavar="DIR",
                         help="instead: score bake_exported.py's output in DIR (corner maps from "
                              "--export-dir, Cycles' times from --cpu-json)")
@@ -129,7 +136,7 @@ def main(argv=None) -> int:
     suite_eval.ensure_registered()
     started = time.perf_counter()
     names = args.names or [*suite.SUITE, *suite_eval.AO_REFERENCES]
-    results = [run_scene(name, samples) for name in names]
+    results = [run_scene(name, samples, args.repeat) for name in names]
     table = format_table(results)
     print(table)
     out = Path(args.json)

@@ -22,6 +22,12 @@ object name and corner order) and returns the mesh objects to bake, sorted by na
 - `enclosed_room()`: a closed 3 x 3 x 2.5 m room of albedo 0.8 (multi-bounce light dominates)
   lit by a small area light, with a smooth box and a thin shelf slab: the 8-bounce case.
 
+- `outdoor()`: a yard under a blue sky (world color) and a sun: a one-sided ground plane of
+  0.5 m quads, a house of 10 cm walls standing on the ground's grid lines with a door and a
+  roof slab (its inside is lit only through the door), a bench of 6 cm legs with a corner on a
+  ground vertex, a rotated crate, a low wall and a smooth ball. The open-sky case: the world
+  lights most of it, and light must not leak into the house.
+
 `SUITE` lists the references rendered from these scenes (render_cycles.py renders them).
 """
 
@@ -40,6 +46,7 @@ RED = (0.63, 0.065, 0.05)
 GREEN = (0.14, 0.45, 0.091)
 WOOD = (0.45, 0.25, 0.12)
 HIGH = (0.8, 0.8, 0.8)
+SKY = (0.30, 0.42, 0.62)
 
 
 def _link(name, mesh, material, location=(0.0, 0.0, 0.0), rotation_z_deg=0.0):
@@ -324,7 +331,47 @@ def two_rooms():
     return scenes.mesh_objects()
 
 
-BUILDERS = {"hard_surface": hard_surface, "interior": interior, "enclosed_room": enclosed_room}
+def outdoor():
+    """See the module docstring. Returns the mesh objects, sorted by name.
+
+    Plan (metres): the ground z = 0, x and y in [-7, 7], 0.5 m quads; the house's walls stand
+    on grid lines (outer faces at x = 1, x = 4, y = 1, y = 5), its door in the south wall at
+    x in [2.2, 3.1], z < 2.0; the bench's corner on the grid vertex (-3, -1)."""
+    scene = scenes.reset_session()
+    scenes.black_world(scene, color=SKY, strength=1.0)
+    ground = scenes.diffuse_material("Ground", (0.35, 0.33, 0.26))
+    white = scenes.diffuse_material("Plaster", WHITE)
+    wood = scenes.diffuse_material("Wood", WOOD)
+    red = scenes.diffuse_material("Red", RED)
+    scenes.mesh_object("Ground", *scenes.grid_verts_faces((-7.0, -7.0, 0.0), (14.0, 0, 0),
+                                                          (0, 14.0, 0), 28, 28), ground)
+    t, h = 0.1, 2.5
+    x0, x1, y0, y1 = 1.0, 4.0, 1.0, 5.0
+    walls = [
+        ((x0, y1 - t, 0.0), (x1, y1, h)),              # north
+        ((x0, y0, 0.0), (x0 + t, y1 - t, h)),          # west
+        ((x1 - t, y0, 0.0), (x1, y1 - t, h)),          # east
+        ((x0 + t, y0, 0.0), (2.2, y0 + t, h)),         # south, west of the door
+        ((3.1, y0, 0.0), (x1 - t, y0 + t, h)),         # south, east of the door
+        ((2.2, y0, 2.0), (3.1, y0 + t, h)),            # over the door
+    ]
+    boxes_object("HouseWalls", walls, white, 0.25)
+    boxes_object("Roof", [((x0 - 0.3, y0 - 0.3, h), (x1 + 0.3, y1 + 0.3, h + 0.15))], white,
+                 0.3)
+    boxes_object("Bench", table_boxes(-3.0, -1.0, 1.5, 0.5, 0.45, top=0.05, leg=0.06), wood,
+                 0.1)
+    boxes_object("Crate", [((-0.4, -0.4, 0.0), (0.4, 0.4, 0.8))], wood, 0.1,
+                 location=(-2.0, -3.5, 0.0), rotation_z_deg=30.0)
+    boxes_object("LowWall", [((-5.0, -5.2, 0.0), (0.0, -5.0, 1.0))], white, 0.25)
+    uv_sphere("Ball", 0.4, (-1.5, 2.5, 0.4), red)
+    scenes.add_light("SUN", name="Sun", location=(0.0, 0.0, 10.0),
+                     rotation=(math.radians(50.0), 0.0, math.radians(30.0)),
+                     energy=3.0, angle=math.radians(2.0))
+    return scenes.mesh_objects()
+
+
+BUILDERS = {"hard_surface": hard_surface, "interior": interior, "enclosed_room": enclosed_room,
+            "outdoor": outdoor}
 
 # Suite references: name -> (builder, pass filter, bounces, samples per half).
 COMBINED = ("DIRECT", "INDIRECT", "COLOR")
@@ -337,4 +384,7 @@ SUITE = {
     "interior_indirect_b8": ("interior", ("INDIRECT",), 8, 4096),
     "interior_combined_b8": ("interior", COMBINED, 8, 4096),
     "enclosed_indirect_b8": ("enclosed_room", ("INDIRECT",), 8, 2048),
+    "outdoor_direct": ("outdoor", ("DIRECT",), 1, 1024),
+    "outdoor_indirect_b1": ("outdoor", ("INDIRECT",), 1, 2048),
+    "outdoor_combined_b8": ("outdoor", COMBINED, 8, 2048),
 }

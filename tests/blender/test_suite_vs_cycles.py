@@ -58,6 +58,11 @@ GUARD = {
     "enclosed_indirect_b8": 0.031,  # 2.48% (2.49%; 3.02%; 3.45%; 4.07%; 3.71%: pixels over-counted
                                     # through merged layers, now hidden, had offset a thin
                                     # slab's double coverage; docs/design.md section 9)
+    "outdoor_direct": 0.025,        # 1.93% (14.78% before a face resting on the one-sided
+                                    # ground stopped seeing the sky under it)
+    "outdoor_indirect_b1": 0.062,   # 5.65%: the ground at the sunlit walls' feet reads
+                                    # 0.81-0.88x (the walls seen edge-on: issue 10)
+    "outdoor_combined_b8": 0.03,    # 2.49% (14.66% before the resting faces' fix)
 }
 DARK_ROOM_GUARD = 0.01  # 0.55% measured (1.00% before OPEN_BEHIND and FRONT_FILLS; 0.99%;
 #                          1.02% with PLANE_JOINS; 0.74% while the

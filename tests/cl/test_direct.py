@@ -456,6 +456,35 @@ def test_world_color_open_plane_and_closed_box(runtime):
     assert np.all(run(runtime, box, p, n, world_samples=256) == 0)
 
 
+def test_a_face_resting_on_a_one_sided_ground_sees_no_sky(runtime):
+    """A box's bottom face lying on a one-sided ground plane is covered by it, as in Cycles,
+    whose rays from the face meet the ground at once: rays from the offset origin would start
+    under the ground and see the sky there (the suite's outdoor scene: 14.8% -> 1.9%). The
+    ground under the face is covered by it the same way; a face 1 cm above the ground, or
+    without the ground, is not."""
+    world = (0.3, 0.4, 0.6)
+    bottom = quad((0, 0, 0), (0.5, 0, 0), (0, -0.5, 0))  # faces -z
+    assert np.cross(bottom[0, 1] - bottom[0, 0], bottom[0, 2] - bottom[0, 0])[2] < 0
+    points = np.float32([[0.1, 0.2, 0.0], [-0.3, 0.05, 0.0], [0.45, -0.4, 0.0]])
+    down = np.tile(np.float32([0, 0, -1]), (3, 1))
+    up = -down
+    resting = scene_of(floor(), bottom, world=world)
+    np.testing.assert_array_equal(run(runtime, resting, points, down), 0)
+    np.testing.assert_array_equal(run(runtime, resting, points, up), 0)
+    settings = BakeSettings(use_direct=True)
+    np.testing.assert_array_equal(direct_light_reference(resting, points, down, settings), 0)
+    alone = scene_of(bottom, world=world)
+    np.testing.assert_allclose(run(runtime, alone, points, down), np.tile(world, (3, 1)),
+                               rtol=1e-6)
+    lifted = scene_of(floor(), bottom + np.float32([0, 0, 0.01]), world=world)
+    raised, over = points + np.float32([0, 0, 0.01]), points + np.float32([2.0, 0, 0])
+    assert np.all(run(runtime, lifted, raised, down) == 0)  # the ground's front hides the sky
+    got = run(runtime, lifted, over, up)
+    np.testing.assert_allclose(got, direct_light_reference(lifted, over, up, settings),
+                               rtol=1e-5)
+    assert np.all(got > 0.5 * np.asarray(world))
+
+
 def test_world_under_a_wide_roof_sees_the_cosine_weighted_opening(runtime):
     """A point under a disk-like square roof of half size a at height h sees the sky outside the
     roof: for a coaxial disk, the unoccluded cosine-weighted fraction is h^2 / (h^2 + a^2)."""
