@@ -11,15 +11,19 @@ three are lit; one shared receiver gives all four one value, dark or lit by wher
 rounds to (on the suite's interior, four such vertices under table legs gave the AO bake 1.86%
 relative RMSE instead of 1.24%).
 
-So each corner of a receiver with corners on more than one face gets a test point: the receiver
-moved toward its own face's center as the bake moves receivers (`inset_receivers`). Cosine rays
-from it (`back_face_fraction` with `near`) count as blocked when they meet the back of a surface
-or any surface closer than `reach`; a point blocked on CONTACT_FRACTION of them or more is in
+So each corner of a receiver with corners on more than one face gets a test point a little
+toward its own face's center (the bake's `CONTACT_STEP_RADII`: Cycles evaluates a corner at its
+vertex, so only an object whose boundary passes through the vertex matters). A first pass of
+NEAR_SAMPLES short rays finds the receivers with anything near a corner; for those only, cosine
+rays (`back_face_fraction` with `near`) count as blocked when they meet the back of a surface or
+any surface closer than `reach`, and a point blocked on CONTACT_FRACTION of them or more is in
 contact. Where a receiver has corners in contact and corners in the open, the corners in
-contact get a receiver of their own (same point and normal, inset toward their own faces) and
-the open ones keep the first, inset toward theirs; the bake then treats both as any receiver
-(the one under the leg is enclosed, the other one sees the room). Receivers whose corners agree
-are left as they are, so the split costs rays and nothing else where nothing touches.
+contact share a receiver of their own and each open corner gets one too (`regroup`: same point
+and normal, inset toward its own faces): at a house's corner one ground quad runs along the
+sunlit wall and the next along the shaded one, and Cycles gives them 0.21 and 0.04. The bake
+then treats them as any receiver (the one under the leg is enclosed, the others see the
+room). Receivers whose corners agree are left as they are, so the split costs rays and
+nothing else where nothing touches.
 """
 
 from __future__ import annotations
@@ -55,7 +59,7 @@ class ContactSplit:
     """Receivers after the split at contact.
 
     - `receivers`: `Receivers` (R + K,): the R given ones (insets of split ones changed), then
-      one more per split receiver, for its corners in contact.
+      the K added by the split.
     - `corner_receiver`: int32 (C,), the receiver of each corner among those R + K.
     - `split`: int (K,), the given receiver each added one was split from.
     """
@@ -119,7 +123,15 @@ def split_at_contact(rt: Runtime, scene: SceneArrays, receivers: Receivers,
                                        near=reach, cancel=cancel)
     in_contact = np.zeros(corners.count, bool)
     in_contact[test] = blocked_share >= CONTACT_FRACTION
-    return regroup(receivers, corners, in_contact.astype(np.int64))
+    # Where some corners of a receiver touch and some do not, the touching ones share one
+    # receiver and each open one gets its own: they border different surfaces (at a house's
+    # corner one ground quad runs along the sunlit wall, the next along the shaded one).
+    touching = np.bincount(cr, weights=in_contact, minlength=receivers.count)
+    total = np.bincount(cr, minlength=receivers.count)
+    mixed = (touching > 0) & (touching < total)
+    label = np.where(mixed[cr], np.where(in_contact, corners.count, np.arange(corners.count)),
+                     0)
+    return regroup(receivers, corners, label)
 
 
 def regroup(receivers: Receivers, corners: ReceiverCorners, label: np.ndarray) -> ContactSplit:

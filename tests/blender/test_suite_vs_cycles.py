@@ -38,9 +38,9 @@ GUARD = {
                                     # OPEN_BEHIND and FRONT_FILLS;
                                     # 3.82% with the later bounces gathered per leaf;
                                     # 4.33%; 5.15%)
-    "interior_direct": 0.011,       # 0.77% (0.90% before receivers split at contact; 0.97%
+    "interior_direct": 0.011,       # 0.75% (0.90% before receivers split at contact; 0.97%
                                     # with the panel's light gathered, not traced)
-    "interior_indirect_b1": 0.040,  # 3.49% (4.09% before receivers split at contact;
+    "interior_indirect_b1": 0.040,  # 3.43% (4.09% before receivers split at contact;
                                     # 4.24% with square splats; 4.42% before
                                     # OPEN_BEHIND and FRONT_FILLS;
                                     # 4.47% with the panel's light gathered; 5.40%
@@ -58,11 +58,13 @@ GUARD = {
     "enclosed_indirect_b8": 0.031,  # 2.48% (2.49%; 3.02%; 3.45%; 4.07%; 3.71%: pixels over-counted
                                     # through merged layers, now hidden, had offset a thin
                                     # slab's double coverage; docs/design.md section 9)
-    "outdoor_direct": 0.025,        # 1.93% (14.78% before a face resting on the one-sided
-                                    # ground stopped seeing the sky under it)
-    "outdoor_indirect_b1": 0.062,   # 5.65%: the ground at the sunlit walls' feet reads
-                                    # 0.81-0.88x (the walls seen edge-on: issue 10)
-    "outdoor_combined_b8": 0.03,    # 2.49% (14.66% before the resting faces' fix)
+    "outdoor_direct": 0.018,        # 1.29% (1.93% before each open corner at a contact got
+                                    # its own receiver; 14.78% before a face resting on the
+                                    # one-sided ground stopped seeing the sky under it)
+    "outdoor_indirect_b1": 0.057,   # 5.17% (5.65% with one receiver for a contact's open
+                                    # corners): the ground at the sunlit walls' feet reads
+                                    # 0.85-0.88x (the walls seen edge-on: issue 10)
+    "outdoor_combined_b8": 0.028,   # 2.33% (2.49%; 14.66% before the resting faces' fix)
 }
 DARK_ROOM_GUARD = 0.01  # 0.55% measured (1.00% before OPEN_BEHIND and FRONT_FILLS; 0.99%;
 #                          1.02% with PLANE_JOINS; 0.74% while the

@@ -77,26 +77,28 @@ def test_a_leg_on_a_vertex_splits_it_and_bakes_each_corner(runtime):
     at_leg = _vertex_at(vertices, (0, 0))
     receiver = vr.corner_receiver[corner_vertex == at_leg]
     assert np.all(receiver == receiver[0])
-    np.testing.assert_array_equal(split.split, [receiver[0]])
-    assert split.receivers.count == vr.receivers.count + 1
+    # Four corners, four receivers: the one under the leg, and one per open quad (each
+    # borders other surroundings).
+    np.testing.assert_array_equal(split.split, [receiver[0]] * 3)
+    assert split.receivers.count == vr.receivers.count + 3
     corners = np.flatnonzero(corner_vertex == at_leg)
+    assert np.unique(split.corner_receiver[corners]).size == 4
     under = corners[np.all(face_center[corners, :2] > 0, axis=1)]  # the quad under the leg
     assert under.size == 1
-    assert split.corner_receiver[under[0]] == vr.receivers.count
     others = np.setdiff1d(corners, under)
-    np.testing.assert_array_equal(split.corner_receiver[others], receiver[0])
     elsewhere = corner_vertex != at_leg
     np.testing.assert_array_equal(split.corner_receiver[elsewhere],
                                   vr.corner_receiver[elsewhere])
-    # The new receivers lean toward their own faces: under the leg, and away from it.
-    assert np.all(split.receivers.inset[-1, :2] > 0)
-    assert np.all(split.receivers.inset[receiver[0], :2] < 0)
+    # Each new receiver leans toward its own face: under the leg, or away from it.
+    for corner in corners:
+        lean = split.receivers.inset[split.corner_receiver[corner], :2]
+        np.testing.assert_array_equal(np.sign(lean), np.sign(face_center[corner, :2]))
 
     settings = BakeSettings(bake_type="ao", ao_distance=0.3, surfel_budget=20000)
     result = bake(scene, vr.receivers, settings, runtime=runtime, corners=vr.corners)
     assert result.rgb.shape == (vr.receivers.count, 3)
     assert result.corner_rgb.shape == (corner_vertex.size, 3)
-    assert result.stats["contact_splits"] == 1
+    assert result.stats["contact_splits"] == 3
     value = result.corner_rgb[:, 0]
     assert value[under[0]] < 0.05, value[corners]
     assert np.all(value[others] > 0.5), value[corners]
