@@ -256,7 +256,9 @@ class Gatherer(ConstantChunks):
             self._order_key = (position, normal)
         order = self._order
         self.last_order_seconds = time.perf_counter() - t0
-        power = self.tree.node_power(surfel_radiance)
+        # The AO bake draws coverage only: its nodes' power terms stay zero, not summed.
+        power = (np.zeros((self.tree.node_count, POWER_FLOATS), np.float32) if self.occlusion
+                 else self.tree.node_power(surfel_radiance))
         if self.layout is not None:
             power = power[self.layout.node_order]
         radiance_tree = np.ascontiguousarray(
