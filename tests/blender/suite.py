@@ -28,6 +28,11 @@ object name and corner order) and returns the mesh objects to bake, sorted by na
   ground vertex, a rotated crate, a low wall and a smooth ball. The open-sky case: the world
   lights most of it, and light must not leak into the house.
 
+- `clutter()`: a closed 3 x 3 x 2.4 m room of thin walls with 72 small boxes (6-20 cm, some
+  stacked, some overlapping; half of them smooth-shaded) and a ball on its floor, lit by a
+  spot light whose cone reaches the floor only: the walls and the ceiling get bounced light
+  alone, seen past many small objects at grazing angles.
+
 `SUITE` lists the references rendered from these scenes (render_cycles.py renders them).
 """
 
@@ -370,8 +375,36 @@ def outdoor():
     return scenes.mesh_objects()
 
 
+def clutter():
+    """See the module docstring. Returns the mesh objects, sorted by name."""
+    import random
+
+    scenes.reset_session()
+    white = scenes.diffuse_material("White", (0.75, 0.75, 0.75))
+    red = scenes.diffuse_material("Red", (0.7, 0.1, 0.08))
+    blue = scenes.diffuse_material("Blue", (0.1, 0.2, 0.6))
+    thin_walls_room((3.0, 3.0, 2.4), {name: white for name in (
+        "Floor", "Ceiling", "BackWall", "FrontWall", "LeftWall", "RightWall")}, quads=12)
+    rng = random.Random(3)
+    boxes = []
+    for k in range(60):
+        size = rng.uniform(0.06, 0.2)
+        x, y = rng.uniform(0.3, 2.7), rng.uniform(0.3, 2.7)
+        boxes.append(((x - size / 2, y - size / 2, 0.0), (x + size / 2, y + size / 2, size)))
+        if k % 5 == 0:  # a smaller box on top
+            top = size / 2
+            boxes.append(((x - top / 2, y - top / 2, size),
+                          (x + top / 2, y + top / 2, size + top)))
+    boxes_object("Clutter", boxes[:len(boxes) // 2], red, 0.05)
+    boxes_object("SmoothClutter", boxes[len(boxes) // 2:], blue, 0.05, smooth=True)
+    uv_sphere("Ball", 0.25, (1.5, 1.5, 0.25), white)
+    scenes.add_light("SPOT", name="Spot", location=(1.5, 1.5, 2.3), energy=300.0,
+                     spot_size=math.radians(60.0), shadow_soft_size=0.05)
+    return scenes.mesh_objects()
+
+
 BUILDERS = {"hard_surface": hard_surface, "interior": interior, "enclosed_room": enclosed_room,
-            "outdoor": outdoor}
+            "outdoor": outdoor, "clutter": clutter}
 
 # Suite references: name -> (builder, pass filter, bounces, samples per half).
 COMBINED = ("DIRECT", "INDIRECT", "COLOR")
@@ -387,4 +420,6 @@ SUITE = {
     "outdoor_direct": ("outdoor", ("DIRECT",), 1, 1024),
     "outdoor_indirect_b1": ("outdoor", ("INDIRECT",), 1, 2048),
     "outdoor_combined_b8": ("outdoor", COMBINED, 8, 2048),
+    "clutter_direct": ("clutter", ("DIRECT",), 1, 1024),
+    "clutter_indirect_b1": ("clutter", ("INDIRECT",), 1, 2048),
 }

@@ -65,6 +65,11 @@ GUARD = {
                                     # corners): the ground at the sunlit walls' feet reads
                                     # 0.85-0.88x (the walls seen edge-on: issue 10)
     "outdoor_combined_b8": 0.028,   # 2.33% (2.49%; 14.66% before the resting faces' fix)
+    "clutter_direct": 0.125,        # 11.52% (13.75% at 44d0a4b): the smooth-shaded small
+                                    # boxes' edge corners (a side corner at a lit top edge
+                                    # reads 0 where Cycles gives the top's light)
+    "clutter_indirect_b1": 0.225,   # 21.21%: walls 1.25-1.33x, the front layer adds the floor
+                                    # and the boxes seen past each other at grazing angles
 }
 DARK_ROOM_GUARD = 0.01  # 0.55% measured (1.00% before OPEN_BEHIND and FRONT_FILLS; 0.99%;
 #                          1.02% with PLANE_JOINS; 0.74% while the
