@@ -30,7 +30,7 @@ from ..core.errors import DeviceError, PbgiError, raise_if_cancelled
 from ..core.receivers import ReceiverCorners, vertex_receivers
 from ..core.scene import Receivers
 from ..core.settings import BakeSettings, OutputSettings
-from ..core.surfels import target_surfel_area
+from ..core.surfels import target_surfel_radius
 from ..core.texels import (
     EDGE_CLEARANCE_RADII,
     TexelCoverage,
@@ -306,8 +306,7 @@ def _texel_slices(job: BakeJob, progress: ProgressFn | None, cancel: CancelFn | 
     messages = job.messages
     scene = job.extraction.scene
     # Texels keep half a surfel radius from their triangle's edges (texel_receivers).
-    clearance = EDGE_CLEARANCE_RADII * float(np.sqrt(target_surfel_area(scene, job.settings)
-                                                     / np.pi))
+    clearance = EDGE_CLEARANCE_RADII * target_surfel_radius(scene, job.settings)
     slices, parts, start = [], [], 0
     for item in job.pending:
         raise_if_cancelled(cancel)
@@ -390,8 +389,9 @@ def finish_bake(job: BakeJob) -> BakeReport:
     corner_start = 0
     for sl in job.slices:
         corners = sl.corner_receiver.shape[0]
-        if corner_values is not None and job.corners is not None:
-            # Values per corner: receivers split at contact differ within a vertex.
+        if corner_values is not None:
+            # Values per corner (the bake had job.corners): receivers split at contact differ
+            # within a vertex.
             corner_rgb = np.asarray(corner_values[corner_start:corner_start + corners],
                                     np.float32)
         else:

@@ -46,7 +46,7 @@ from .gather import Gatherer
 from .receivers import INSET_RADII, ReceiverCorners, inset_receivers
 from .scene import Receivers, SceneArrays
 from .settings import BakeSettings
-from .surfels import Surfels, make_surfels, target_surfel_area, with_back_emission
+from .surfels import Surfels, make_surfels, target_surfel_radius, with_back_emission
 
 ProgressFn = Callable[[str, float], None]
 CancelFn = Callable[[], bool]
@@ -200,7 +200,7 @@ def _split_and_run(run, rt: Runtime, scene: SceneArrays, receivers: Receivers,
     if corners is None:
         return run(rt, scene, receivers, settings, stages, progress, cancel, bounce_gathers)
     stages.start("contact")
-    radius0 = float(np.sqrt(target_surfel_area(scene, settings) / np.pi))
+    radius0 = target_surfel_radius(scene, settings)
     bvh = TriangleBVH.build(scene)
     step = CONTACT_STEP_RADII * radius0
     split = split_at_contact(rt, scene, receivers, corners, max_step=step,
@@ -229,7 +229,7 @@ def _surfels_and_gatherer(rt: Runtime, scene: SceneArrays, settings: BakeSetting
                         "with faces (objects hidden from render do not count).")
     stages.start("tree")
     tree = build_cluster_tree(surfels)
-    radius0 = float(np.sqrt(target_surfel_area(scene, settings) / np.pi))
+    radius0 = target_surfel_radius(scene, settings)
     gatherer = Gatherer(rt, tree, res=settings.raster_resolution,
                         max_solid_angle=settings.max_solid_angle, offset=0.01 * radius0,
                         traversal=settings.traversal, reorder=settings.reorder,

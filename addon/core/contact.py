@@ -163,13 +163,13 @@ def regroup(receivers: Receivers, corners: ReceiverCorners, label: np.ndarray) -
               corners.corner_inset[regrouped].astype(np.float64))
     members = np.maximum(np.bincount(corner_receiver[regrouped], minlength=count), 1)
     toward /= members[:, None]
-    normal = receivers.normal[sources].astype(np.float64)
+    normal = receivers.normal[sources]
     face_normal = np.zeros((corners.count, 3))
     face_normal[regrouped] = corners.corner_face_normal[regrouped]
     lifted = lift_above_faces(toward, normal, face_normal, corner_receiver)
     inset = receivers.inset[sources].astype(np.float64)
     inset[changed] = lifted[changed]
-    out = Receivers(position=receivers.position[sources], normal=receivers.normal[sources],
+    out = Receivers(position=receivers.position[sources], normal=normal,
                     albedo=receivers.albedo[sources], inset=inset,
                     geometric_normal=receivers.geometric_normal[sources])
     return ContactSplit(out, corner_receiver.astype(np.int32), split)

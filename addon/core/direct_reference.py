@@ -217,11 +217,11 @@ def back_face_fraction_reference(scene: SceneArrays, position, normal,
     org = ray_origins(p, n, float(np.float32(shadow_epsilon(scene, p.astype(np.float32)))))
     rot = _sample_rotation(_point_seed(p.astype(np.float32)), -1)
     w = cosine_hemisphere(n, _samples2(samples, rot))
-    facing = _first_facing(np.repeat(org, samples, axis=0), w.reshape(-1, 3), tris,
+    origins = np.repeat(org, samples, axis=0)
+    facing = _first_facing(origins, w.reshape(-1, 3), tris,
                            two_sided_triangles(scene) & emitters_two_sided, far)
     back = facing.reshape(count, samples) < 0
     if near > 0:
-        origins = np.repeat(org, samples, axis=0)
         close = _occluded(origins, w.reshape(-1, 3), np.full(origins.shape[0], np.float32(near)),
                           tris)
         back |= close.reshape(count, samples)

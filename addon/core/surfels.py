@@ -100,6 +100,12 @@ def target_surfel_area(scene: SceneArrays, settings: BakeSettings) -> float:
     return total / settings.surfel_budget if total > 0 else 1.0
 
 
+def target_surfel_radius(scene: SceneArrays, settings: BakeSettings) -> float:
+    """Radius of the disk of area `target_surfel_area`: the scale the bake's offsets and
+    insets are given in."""
+    return float(np.sqrt(target_surfel_area(scene, settings) / np.pi))
+
+
 def _subdivision(k: int) -> np.ndarray:
     """Barycentric (u, v) of the corners of the k*k sub-triangles. float64 (k*k, 3, 2)."""
     i, j = np.meshgrid(np.arange(k), np.arange(k), indexing="ij")

@@ -60,7 +60,7 @@ from addon.core.scene import (  # noqa: E402
     make_light,
 )
 from addon.core.settings import BakeSettings  # noqa: E402
-from addon.core.surfels import target_surfel_area  # noqa: E402
+from addon.core.surfels import target_surfel_radius  # noqa: E402
 from addon.core.texels import (  # noqa: E402
     EDGE_CLEARANCE_RADII,
     extend_margin,
@@ -162,7 +162,7 @@ class Job:
             return self.receivers, None
         uv, t, size = self.texels
         coverage = rasterize_uv(uv, size)
-        radius0 = float(np.sqrt(target_surfel_area(self.scene, self.settings) / np.pi))
+        radius0 = target_surfel_radius(self.scene, self.settings)
         rec = texel_receivers(coverage, self.scene.triangle_vertices[:t],
                               self.scene.triangle_normals[:t],
                               albedo=np.broadcast_to(self.scene.material_albedo[0],

@@ -43,7 +43,7 @@ from addon.core.gather import Gatherer  # noqa: E402
 from addon.core.records import COUNTER_NAMES, group_union  # noqa: E402
 from addon.core.scene import SceneArrays  # noqa: E402
 from addon.core.settings import BakeSettings  # noqa: E402
-from addon.core.surfels import make_surfels, target_surfel_area  # noqa: E402
+from addon.core.surfels import make_surfels, target_surfel_radius  # noqa: E402
 
 
 def variants(quick: bool, is_gpu: bool, big: bool = False) -> list[dict]:
@@ -132,7 +132,7 @@ def run(args) -> dict:
         pick = np.random.default_rng(0).permutation(surfels.count)[:receivers] \
             if receivers < surfels.count else np.arange(surfels.count)
         pos, nrm = surfels.position[pick], surfels.normal[pick]
-        offset = 0.01 * float(np.sqrt(target_surfel_area(scene, settings) / np.pi))
+        offset = 0.01 * target_surfel_radius(scene, settings)
         print(f"\nsurfels {surfels.count}, nodes {tree.node_count}, receivers {receivers}; "
               f"surfels+tree {t_build:.2f}s, direct {t_direct:.2f}s", flush=True)
         base_time = None

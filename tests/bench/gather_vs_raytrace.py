@@ -48,7 +48,7 @@ from addon.core.raster_cube import pixel_directions, pixel_of, pixel_weights  # 
 from addon.core.raytraced_gather import raytraced_gather  # noqa: E402
 from addon.core.scene import SceneArrays  # noqa: E402
 from addon.core.settings import BakeSettings  # noqa: E402
-from addon.core.surfels import make_surfels, target_surfel_area, with_back_emission  # noqa: E402
+from addon.core.surfels import make_surfels, target_surfel_radius, with_back_emission  # noqa: E402
 
 
 def first_bounce_radiance(rt, scene: SceneArrays, surfels, settings: BakeSettings):
@@ -105,7 +105,7 @@ def main(argv=None) -> int:
     rt = get_runtime(args.device)
     surfels = with_back_emission(make_surfels(scene, settings))
     tree = build_cluster_tree(surfels)
-    offset = 0.01 * float(np.sqrt(target_surfel_area(scene, settings) / np.pi))
+    offset = 0.01 * target_surfel_radius(scene, settings)
     gatherer = Gatherer(rt, tree, res=settings.raster_resolution,
                         max_solid_angle=settings.max_solid_angle, offset=offset)
     radiance = first_bounce_radiance(rt, scene, surfels, settings)
