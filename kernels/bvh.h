@@ -95,10 +95,12 @@ static inline int bvh_triangle_hit(float3 org, float3 dir, float tmax,
  * best hit so far are pruned. Children are visited near first, so the far one waits on the
  * stack: at most one entry per level. On overflow the traversal stops (as a miss, or with the
  * best hit so far) and `error` gets PBGI_ERROR_BVH_STACK, which the host turns into an
- * exception. */
+ * exception. A closest-hit query leaves the hit's distance in *hit_t and its triangle (tree
+ * order) in *hit_tri, untouched for no hit. */
 static inline int bvh_trace(float3 org, float3 dir, float tmax, int any_hit, int two_sided,
                             int front_only, const __global BvhNode *nodes, int node_count,
-                            const __global float4 *tris, __global int *error)
+                            const __global float4 *tris, __global int *error, float *hit_t,
+                            int *hit_tri)
 {
     if (node_count <= 0)
         return 0;
@@ -124,6 +126,8 @@ static inline int bvh_trace(float3 org, float3 dir, float tmax, int any_hit, int
                     if (any_hit)
                         return 1;
                     best = t;
+                    *hit_t = t;
+                    *hit_tri = first + k;
                     /* v0.w: TWO_SIDED (bvh.py), a back that counts as a front when
                      * two_sided is set */
                     facing = (det > 0.0f || (two_sided && tris[3 * (first + k)].w > 0.0f))
@@ -161,7 +165,9 @@ static inline int bvh_occluded(float3 org, float3 dir, float tmax,
                                const __global BvhNode *nodes, int node_count,
                                const __global float4 *tris, __global int *error)
 {
-    return bvh_trace(org, dir, tmax, 1, 1, 0, nodes, node_count, tris, error);
+    float t;
+    int tri;
+    return bvh_trace(org, dir, tmax, 1, 1, 0, nodes, node_count, tris, error, &t, &tri);
 }
 
 /* Any-hit on fronts only: 1 if the segment org + t * dir, 0 < t < tmax, meets some triangle on
@@ -170,7 +176,9 @@ static inline int bvh_front_hit(float3 org, float3 dir, float tmax,
                                 const __global BvhNode *nodes, int node_count,
                                 const __global float4 *tris, __global int *error)
 {
-    return bvh_trace(org, dir, tmax, 1, 0, 1, nodes, node_count, tris, error);
+    float t;
+    int tri;
+    return bvh_trace(org, dir, tmax, 1, 0, 1, nodes, node_count, tris, error, &t, &tri);
 }
 
 /* Closest hit: which side of the nearest triangle the ray meets (1 front, -1 back, 0 none).
@@ -179,7 +187,23 @@ static inline int bvh_first_facing(float3 org, float3 dir, float tmax, int two_s
                                    const __global BvhNode *nodes, int node_count,
                                    const __global float4 *tris, __global int *error)
 {
-    return bvh_trace(org, dir, tmax, 0, two_sided, 0, nodes, node_count, tris, error);
+    float t;
+    int tri;
+    return bvh_trace(org, dir, tmax, 0, two_sided, 0, nodes, node_count, tris, error, &t,
+                     &tri);
+}
+
+/* Closest hit on a front: the nearest triangle (tree order) the ray meets on its front within
+ * tmax, or -1; *hit_t its distance. */
+static inline int bvh_closest_front(float3 org, float3 dir, float tmax,
+                                    const __global BvhNode *nodes, int node_count,
+                                    const __global float4 *tris, __global int *error,
+                                    float *hit_t)
+{
+    int tri = -1;
+    *hit_t = tmax;
+    bvh_trace(org, dir, tmax, 0, 0, 1, nodes, node_count, tris, error, hit_t, &tri);
+    return tri;
 }
 
 #endif /* PBGI_BVH_H */

@@ -567,6 +567,42 @@ __kernel void back_face_fraction(const int point_begin, const int point_end,
     out[i] = open >= max_open ? 0.0f : (float)back / (float)samples;
 }
 
+/* The nearest surface met on its front by `samples` cosine-distributed rays (the world's sample
+ * set) within `reach`: its triangle in tree order, or -1 (as the float's bits: out is float),
+ * and the distance. contact_light.py finds with it the surface a corner's vertex stands on. */
+__kernel void touching_triangle(const int point_begin, const int point_end,
+                                __global const float *position, __global const float *normal,
+                                __global const BvhNode *nodes, const int node_count,
+                                __global const float4 *tris, const float ray_eps,
+                                const int samples, const float reach, __global float *out,
+                                __global int *error)
+{
+    const int i = point_begin + (int)get_global_id(0);
+    if (i >= point_end)
+        return;
+    const float3 p = vload3(i, position);
+    const float3 n = normalize(vload3(i, normal));
+    const float3 org = ray_origin(p, n, ray_eps);
+    const float2 rot = sample_rotation(point_seed(p), -1);
+    float3 t, b;
+    pbgi_tangent_frame(n, &t, &b);
+    int best_tri = -1;
+    float best = reach;
+    for (int k = 0; k < samples; ++k) {
+        const float2 d = concentric_disk(sample2(k, samples, rot));
+        const float z = sqrt(fmax(1.0f - d.x * d.x - d.y * d.y, 0.0f));
+        const float3 w = normalize(t * d.x + b * d.y + n * z);
+        float hit_t;
+        const int tri = bvh_closest_front(org, w, best, nodes, node_count, tris, error, &hit_t);
+        if (tri >= 0 && hit_t < best) {
+            best = hit_t;
+            best_tri = tri;
+        }
+    }
+    out[2 * i] = as_float(best_tri);
+    out[2 * i + 1] = best;
+}
+
 /* Record layout, for the host's check against LIGHT_RECORD_DTYPE: sizeof, then offsets. */
 __kernel void direct_light_layout(__global int *out)
 {

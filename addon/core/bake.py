@@ -19,6 +19,10 @@ Lambertian surface would reflect (Cycles' Diffuse bake convention):
    box with a lamp in it) emit nothing out of it, and receivers inside one see no light;
    the raster cube would let the outside leak in (and out) through small coverage gaps.
    Surfels straddling a shell's boundary show their open part.
+6. contact (vertex receivers, `corners`): receivers whose corners lie partly in contact are
+   split (contact.py); a receiver whose vertex stands on another surface (a box's bottom edge
+   on the floor) drops the raster pixels below that surface's plane and adds the surface's
+   light at its foot, traced there (contact_light.py).
 
 The AO bake (`bake_type` "ao", `_bake_ao_on`) is one gather: every surfel within `ao_distance`
 is an opaque occluder, and the result is the cosine-weighted fraction of the hemisphere (above
@@ -38,6 +42,7 @@ from .bvh import TriangleBVH
 from .cl_runtime import Runtime, get_runtime, list_devices
 from .cluster_tree import bounce_points, build_cluster_tree
 from .contact import split_at_contact
+from .contact_light import Feet, find_feet, foot_light
 from .direct import direct_light
 from .emitters import emitter_lights, emitter_samples, emitters_only, traced_at_receivers
 from .enclosure import StraddlingSurfels, open_scale
@@ -205,9 +210,17 @@ def _split_and_run(run, rt: Runtime, scene: SceneArrays, receivers: Receivers,
     step = CONTACT_STEP_RADII * radius0
     split = split_at_contact(rt, scene, receivers, corners, max_step=step,
                              reach=CONTACT_REACH_STEPS * step, bvh=bvh, cancel=cancel)
+    feet = None
+    if settings.use_indirect and settings.bake_type != "ao":
+        feet = find_feet(rt, scene, split.receivers,
+                         replace(corners, corner_receiver=split.corner_receiver), step=step,
+                         radius=radius0, res=settings.raster_resolution, bvh=bvh,
+                         cancel=cancel)
     stages.finish()
     result = run(rt, scene, split.receivers, settings, stages, progress, cancel,
-                 bounce_gathers, bvh=bvh)
+                 bounce_gathers, bvh=bvh, feet=feet)
+    if feet is not None:
+        result.stats["contact_feet"] = feet.count
     result.stats["contact_splits"] = int(split.split.size)
     result.stats["receivers"] = receivers.count
     return BakeResult(result.rgb[:receivers.count], result.stats,
@@ -219,6 +232,14 @@ def _surfels_and_gatherer(rt: Runtime, scene: SceneArrays, settings: BakeSetting
     """The surfels, the cluster tree over them and its Gatherer (stages "surfels" and "tree"),
     and the target surfel radius. Light bakes give emitters their backward twins; the AO bake
     (`occlusion`) does not: both sides occlude anyway."""
+    surfels = _make_surfels(scene, settings, stages, occlusion=occlusion)
+    return (surfels, *_tree_and_gatherer(rt, scene, surfels, settings, stages,
+                                         occlusion=occlusion))
+
+
+def _make_surfels(scene: SceneArrays, settings: BakeSettings, stages: _Stages, *,
+                  occlusion: bool) -> Surfels:
+    """Stage "surfels" (see _surfels_and_gatherer)."""
     stages.start("surfels")
     surfels = make_surfels(scene, settings)
     if not occlusion:
@@ -227,6 +248,12 @@ def _surfels_and_gatherer(rt: Runtime, scene: SceneArrays, settings: BakeSetting
     if surfels.count == 0:
         raise PbgiError("Nothing to bake: the scene has no faces with area. Add mesh objects "
                         "with faces (objects hidden from render do not count).")
+    return surfels
+
+
+def _tree_and_gatherer(rt: Runtime, scene: SceneArrays, surfels: Surfels,
+                       settings: BakeSettings, stages: _Stages, *, occlusion: bool):
+    """Stage "tree" (see _surfels_and_gatherer): the tree, its Gatherer, the surfel radius."""
     stages.start("tree")
     tree = build_cluster_tree(surfels)
     radius0 = target_surfel_radius(scene, settings)
@@ -235,17 +262,16 @@ def _surfels_and_gatherer(rt: Runtime, scene: SceneArrays, settings: BakeSetting
                         traversal=settings.traversal, reorder=settings.reorder,
                         occlusion=occlusion)
     stages.finish()
-    return surfels, tree, gatherer, radius0
+    return tree, gatherer, radius0
 
 
-def direct_at_surfels(rt: Runtime, scene: SceneArrays, surfels: Surfels,
-                      straddling: StraddlingSurfels,
-                      settings: BakeSettings, bvh: TriangleBVH,
-                      cancel: CancelFn | None = None,
-                      lit_by_emitters: SceneArrays | None = None) -> np.ndarray:
-    """Lamps and world at every surfel, float32 (S, 3), and the lamps of `lit_by_emitters`
-    (`emitters_only`: emissive triangles as lamps) at `emitter_samples` rays each: at its
-    center, a straddling surfel at its open points (step 2 of the module docstring)."""
+def direct_at_points(rt: Runtime, scene: SceneArrays, settings: BakeSettings,
+                     bvh: TriangleBVH, cancel: CancelFn | None = None,
+                     lit_by_emitters: SceneArrays | None = None
+                     ) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+    """The direct light a surface sends on at points (float32 (N, 3) positions, normals):
+    lamps and world, and the lamps of `lit_by_emitters` (`emitters_only`: emissive triangles
+    as lamps) at `emitter_samples` rays each."""
 
     def at(p: np.ndarray, n: np.ndarray) -> np.ndarray:
         light = direct_light(rt, scene, p, n, settings, bvh=bvh, cancel=cancel)
@@ -256,16 +282,27 @@ def direct_at_surfels(rt: Runtime, scene: SceneArrays, surfels: Surfels,
                                          cancel=cancel)
         return light
 
+    return at
+
+
+def direct_at_surfels(rt: Runtime, scene: SceneArrays, surfels: Surfels,
+                      straddling: StraddlingSurfels,
+                      settings: BakeSettings, bvh: TriangleBVH,
+                      cancel: CancelFn | None = None,
+                      lit_by_emitters: SceneArrays | None = None) -> np.ndarray:
+    """`direct_at_points` at every surfel, float32 (S, 3): at its center, a straddling surfel
+    at its open points (step 2 of the module docstring)."""
+    at = direct_at_points(rt, scene, settings, bvh, cancel, lit_by_emitters)
     return straddling.direct(at(surfels.position, surfels.normal), at, surfels.normal)
 
 
 def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: BakeSettings,
              stages: _Stages, progress: ProgressFn | None, cancel: CancelFn | None,
-             bounce_gathers: int, bvh: TriangleBVH | None = None) -> BakeResult:
-    """The bake on one device (see the module docstring); `bvh`: the scene's, if built."""
-    surfels, tree, gatherer, radius0 = _surfels_and_gatherer(rt, scene, settings, stages,
-                                                             occlusion=False)
-
+             bounce_gathers: int, bvh: TriangleBVH | None = None,
+             feet: Feet | None = None) -> BakeResult:
+    """The bake on one device (see the module docstring); `bvh`: the scene's, if built;
+    `feet`: the receivers that stand on another surface (contact_light.py)."""
+    surfels = _make_surfels(scene, settings, stages, occlusion=False)
     if bvh is None and (settings.use_indirect or settings.use_direct):
         bvh = TriangleBVH.build(scene)
     # Surfels inside closed shells (the floor under a box, the inside of a box with a lamp in
@@ -276,6 +313,8 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
     straddling = StraddlingSurfels.find(rt, scene, surfels, bvh, cancel)
     surfel_open = straddling.open[:, None]
     stages.finish()
+    tree, gatherer, radius0 = _tree_and_gatherer(rt, scene, surfels, settings, stages,
+                                                 occlusion=False)
 
     gather_seconds = {"receiver order": 0.0, "gather batches": 0.0}
 
@@ -289,6 +328,7 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
     emission = surfels.emission.astype(np.float32)
     has_emission = bool(np.any(emission > 0))
     radiance_sum = np.zeros_like(emission)
+    first_bounce = radiance_sum
     # Few emissive triangles: lamps for the surfels and, in smaller bakes, the receivers, ray
     # traced (emitters.py).
     emitters = emitter_lights(scene) if has_emission else None
@@ -319,6 +359,7 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
             stages.finish()
         bounce = surfels.albedo * direct_s
         radiance_sum += bounce
+        first_bounce = bounce
         # Light bounced twice or more is smooth: coarser clusters (SMOOTH_SOLID_ANGLE times
         # the setting) after the first bounce gather.
         smooth = min(1.0, SMOOTH_SOLID_ANGLE * settings.max_solid_angle)
@@ -341,10 +382,20 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
         final_radiance = final_radiance + emission
     position = inset_receivers(receivers, INSET_RADII * radius0)
     value = np.zeros((receivers.count, 3), np.float32)
+    if feet is None or not settings.use_indirect:
+        feet = Feet.none()
     if np.any(final_radiance > 0):
         stages.start("gather at receivers")
-        gathered = run_gather(position, receivers.normal, final_radiance,
-                              receivers.geometric_normal)
+        # A receiver standing on a surface drops the pixels below that surface's plane: what
+        # it sees there is the surface at its foot (contact_light.py).
+        mask_normal = receivers.geometric_normal.copy()
+        mask_normal[feet.receiver] = feet.plane_normal
+        gathered = run_gather(position, receivers.normal, final_radiance, mask_normal)
+        if feet.count:
+            gathered[feet.receiver] += foot_light(
+                feet, surfels, direct_at_points(rt, scene, settings, bvh, cancel,
+                                                lit_by_emitters),
+                radiance_sum - first_bounce, straddling.center_open())
         stages.finish()
         stages.start("enclosure")
         value += gathered * open_scale(rt, scene, position, receivers.geometric_normal, bvh,
@@ -374,11 +425,12 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
 
 def _bake_ao_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: BakeSettings,
                 stages: _Stages, progress: ProgressFn | None, cancel: CancelFn | None,
-                _bounce_gathers: int = 0, bvh: TriangleBVH | None = None) -> BakeResult:
+                _bounce_gathers: int = 0, bvh: TriangleBVH | None = None,
+                feet: Feet | None = None) -> BakeResult:
     """The AO bake on one device (see the module docstring): grey, 1 where nothing is within
     `ao_distance`. Emission, lamps and albedo play no part; back faces occlude too. It traces
     no rays: `bvh` is not needed."""
-    del bvh
+    del bvh, feet
     surfels, tree, gatherer, radius0 = _surfels_and_gatherer(rt, scene, settings, stages,
                                                              occlusion=True)
     stages.start("occlusion")

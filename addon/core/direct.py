@@ -303,3 +303,25 @@ def back_face_fraction(rt, scene: SceneArrays, position, normal, *,
                             max(256, rays_per_launch(rt) // max(samples, 1)), middle, cancel,
                             "The bake was cancelled.")
     return out[:, 0]
+
+
+def touching_triangle(rt, scene: SceneArrays, position, normal, *, samples: int, reach: float,
+                      bvh: TriangleBVH | None = None,
+                      cancel: Callable[[], bool] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The nearest triangle met on its front by `samples` cosine-distributed rays from each
+    point within `reach` (kernel `touching_triangle`): (scene triangle index int64 (N,), -1 for
+    none; its distance float32 (N,), `reach` for none)."""
+    p, n = check_points(position, normal)
+    if p.shape[0] == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.float32)
+    bvh = TriangleBVH.build(scene) if bvh is None else bvh
+
+    def middle(_extra, eps):
+        return eps, np.int32(samples), np.float32(reach)
+
+    out = _run_point_kernel(rt, "touching_triangle", scene, p, n, bvh, {}, 2,
+                            max(256, rays_per_launch(rt) // max(samples, 1)), middle, cancel,
+                            "The bake was cancelled.")
+    tree_index = np.ascontiguousarray(out[:, 0]).view(np.int32).astype(np.int64)
+    index = np.where(tree_index >= 0, bvh.triangle_order[np.maximum(tree_index, 0)], -1)
+    return index, out[:, 1].copy()

@@ -175,16 +175,17 @@ def _front_hit(org: np.ndarray, direction: np.ndarray, tmax: float,
 
 
 def nearest_hits(org: np.ndarray, direction: np.ndarray, tris: np.ndarray,
-                 far: float = RAY_FAR) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                 far: float = RAY_FAR, front_only: bool = False
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The nearest triangle (T, 3, 3: v0, e1, e2) along each ray org + t dir, 0 < t < `far`
-    (brute force): (index int64 (R,), -1 for no hit; t float (R,), inf for no hit; front bool
-    (R,): met on its front side)."""
+    (brute force; `front_only`: of those met on their front): (index int64 (R,), -1 for no
+    hit; t float (R,), inf for no hit; front bool (R,): met on its front side)."""
     n = org.shape[0]
     index, dist, front = np.full(n, -1, np.int64), np.full(n, np.inf), np.zeros(n, bool)
     if tris.shape[0] == 0:
         return index, dist, front
     for s, t, det in _ray_hits(org, direction, tris):
-        t = np.where(t < np.float32(far), t, np.inf)
+        t = np.where((t < np.float32(far)) & ((det > 0) | (not front_only)), t, np.inf)
         nearest = np.argmin(t, axis=1)
         rows = np.arange(t.shape[0])
         hit = np.isfinite(t[rows, nearest])
@@ -229,6 +230,23 @@ def back_face_fraction_reference(scene: SceneArrays, position, normal,
     if max_open is not None:  # the kernel stops at the max_open-th open ray: 0
         fraction[(~back).sum(axis=1) >= max_open] = 0.0
     return fraction
+
+
+def touching_triangle_reference(scene: SceneArrays, position, normal, samples: int,
+                                reach: float) -> tuple[np.ndarray, np.ndarray]:
+    """The numpy twin of `touching_triangle`: (scene triangle int64 (N,), -1 for none;
+    distance float (N,), `reach` for none)."""
+    p, n = check_points(position, normal)
+    p, n = p.astype(np.float64), _unit(n.astype(np.float64))
+    org = ray_origins(p, n, float(np.float32(shadow_epsilon(scene, p.astype(np.float32)))))
+    w = cosine_hemisphere(n, _samples2(samples, _sample_rotation(_point_seed(
+        p.astype(np.float32)), -1)))
+    index, dist, _ = nearest_hits(np.repeat(org, samples, axis=0), w.reshape(-1, 3),
+                                  triangle_edges(scene), reach, front_only=True)
+    index, dist = index.reshape(-1, samples), dist.reshape(-1, samples)
+    best = np.argmin(dist, axis=1)
+    rows = np.arange(index.shape[0])
+    return index[rows, best], np.minimum(dist[rows, best], reach)
 
 
 def _spot_attenuation(lights: Lights, li: int, dir_from_light: np.ndarray) -> np.ndarray:

@@ -152,6 +152,13 @@ class StraddlingSurfels:
         center[rows] = np.maximum(center[rows], point_open.max(axis=1))
         return cls(center, rows, points, point_open)
 
+    def center_open(self) -> np.ndarray:
+        """float32 (S,): each surfel's openness at its center (0 for the straddling ones, whose
+        centers are enclosed: their later bounces were gathered there, in the dark)."""
+        out = self.open.copy()
+        out[self.rows] = 0.0
+        return out
+
     def _open_part(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The straddling surfels with an open point (int64 (M,)), their points (float32
         (M, Q, 3)) and the points' openness (float32 (M, Q))."""

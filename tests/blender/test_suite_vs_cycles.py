@@ -27,49 +27,58 @@ refdata = suite_eval.refdata  # tests/reference, put on sys.path by suite_eval
 GOAL = 0.05  # relative RMSE every suite scene should reach at default settings (issue 10)
 # Guards: measured relative RMSE (corner domain) at the commit that set them, plus a margin.
 GUARD = {
-    "hard_indirect_b1": 0.048,      # 4.06% at the commit that set these (4.07% before
+    "hard_indirect_b1": 0.040,      # 3.59% (4.06% before vertices standing on a surface saw
+                                    # its light at their foot; 4.07% before
                                     # OPEN_BEHIND and FRONT_FILLS; 3.98% with
                                     # PLANE_JOINS, off for its GPU cost: docs/design.md
                                     # section 4; 5.24% before a floor
                                     # piece reaching out beside a box was tested near its
                                     # corners; 5.71% before a facing surface hid back faces)
     "hard_direct": 0.025,           # 1.91%
-    "hard_combined_b8": 0.044,      # 3.90% (3.92% with square splats; 3.86% before
+    "hard_combined_b8": 0.042,      # 3.81% (3.90% before the feet; 3.92% with square
+                                    # splats; 3.86% before
                                     # OPEN_BEHIND and FRONT_FILLS;
                                     # 3.82% with the later bounces gathered per leaf;
                                     # 4.33%; 5.15%)
     "interior_direct": 0.011,       # 0.75% (0.90% before receivers split at contact; 0.97%
                                     # with the panel's light gathered, not traced)
-    "interior_indirect_b1": 0.040,  # 3.43% (4.09% before receivers split at contact;
+    "interior_indirect_b1": 0.037,  # 3.36% (3.43% before the feet; 4.09% before receivers
+                                    # split at contact;
                                     # 4.24% with square splats; 4.42% before
                                     # OPEN_BEHIND and FRONT_FILLS;
                                     # 4.47% with the panel's light gathered; 5.40%
                                     # before the wall behind the light panel was silenced;
                                     # 6.03%; 6.62%; 9.23% before slivers)
-    "interior_indirect_b8": 0.084,  # 7.89% (8.14% before receivers split at contact;
+    "interior_indirect_b8": 0.084,  # 7.82% (7.89% before the feet; 8.14% before receivers
+                                    # split at contact;
                                     # 8.56% with square splats; 9.30% before
                                     # OPEN_BEHIND and FRONT_FILLS;
                                     # 9.25% with the later bounces gathered per leaf;
                                     # 10.29%; 12.05%; 12.70%; 15.91%)
-    "interior_combined_b8": 0.042,  # 3.79% (3.85% before receivers split at contact;
+    "interior_combined_b8": 0.041,  # 3.75% (3.79% before the feet; 3.85% before receivers
+                                    # split at contact;
                                     # 4.05% with square splats; 4.42% before
                                     # OPEN_BEHIND and FRONT_FILLS;
                                     # 4.39%; 4.94%; 5.70%; 6.00%; 6.81%)
-    "enclosed_indirect_b8": 0.031,  # 2.48% (2.49%; 3.02%; 3.45%; 4.07%; 3.71%: pixels over-counted
-                                    # through merged layers, now hidden, had offset a thin
-                                    # slab's double coverage; docs/design.md section 9)
+    "enclosed_indirect_b8": 0.025,  # 2.03% (2.48% before the feet; 2.49%; 3.02%; 3.45%;
+                                    # 4.07%; 3.71%: pixels over-counted through merged
+                                    # layers, now hidden, had offset a thin slab's double
+                                    # coverage; docs/design.md section 9)
     "outdoor_direct": 0.018,        # 1.29% (1.93% before each open corner at a contact got
                                     # its own receiver; 14.78% before a face resting on the
                                     # one-sided ground stopped seeing the sky under it)
-    "outdoor_indirect_b1": 0.057,   # 5.17% (5.65% with one receiver for a contact's open
-                                    # corners): the ground at the sunlit walls' feet reads
-                                    # 0.85-0.88x (the walls seen edge-on: issue 10)
-    "outdoor_combined_b8": 0.028,   # 2.33% (2.49%; 14.66% before the resting faces' fix)
+    "outdoor_indirect_b1": 0.049,   # 4.39% (5.17% before the ground at the walls' feet saw
+                                    # the walls' light there, 0.85-0.88x of Cycles; 5.65%
+                                    # with one receiver for a contact's open corners)
+    "outdoor_combined_b8": 0.028,   # 2.48% (2.33% before the feet; 2.49%; 14.66% before the
+                                    # resting faces' fix)
     "clutter_direct": 0.125,        # 11.52% (13.75% at 44d0a4b): the smooth-shaded small
                                     # boxes' edge corners (a side corner at a lit top edge
                                     # reads 0 where Cycles gives the top's light)
-    "clutter_indirect_b1": 0.225,   # 21.21%: walls 1.25-1.33x, the front layer adds the floor
-                                    # and the boxes seen past each other at grazing angles
+    "clutter_indirect_b1": 0.100,   # 9.10% (21.21% before the boxes' bottom corners saw the
+                                    # floor's light at their foot); walls 1.25-1.33x, the
+                                    # front layer adds the floor and the boxes seen past
+                                    # each other at grazing angles
 }
 DARK_ROOM_GUARD = 0.01  # 0.55% measured (1.00% before OPEN_BEHIND and FRONT_FILLS; 0.99%;
 #                          1.02% with PLANE_JOINS; 0.74% while the

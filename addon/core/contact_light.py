@@ -1,0 +1,240 @@
+"""Light at a contact line: what a vertex standing on another surface sees below its plane.
+
+How it works
+------------
+A box standing on a floor has vertices on the floor: the bottom corners of its side faces.
+Cycles bakes such a corner at its vertex, and from there every direction below the floor's
+plane meets the floor at once, at the box's foot: half of the corner's hemisphere shows the
+floor's radiance right at the box's edge, where a lamp may light it fully, half (its disk half
+hidden by the box) or not at all (in the box's shadow). The receiver pbgi gathers at lies up
+to two surfel radii up the face (receivers.py), and the floor's surfels are as wide: it saw
+their mean over a strip in front of the box. Measured on a box under a spot (indirect light,
+one bounce): the bottom corners on its shadowed side Cycles 0.00, pbgi 0.12; on the side where
+the box hides half of the lamp Cycles 0.30, pbgi 0.53.
+
+So each corner of a vertex receiver casts FOOT_SAMPLES short rays over its face's hemisphere
+from its contact test point (contact.py, a twentieth of a surfel radius toward its face's
+center). The nearest surface they meet on its front whose plane passes through the vertex is
+the surface the vertex stands on (a floor under a box, another box under a stacked one, the
+floor at a wall's foot). A receiver all of whose corners stand on one plane (`Feet`) gathers
+with that plane as its mask: pixels below it are dropped, as pixels below a face's own plane
+are (raster.h raster_integrate). It adds the surface's radiance at the foot times the
+cosine-weighted share of the dropped pixels: the albedo of the surfel under the foot times the
+direct light traced at the foot (a point a fiftieth of a radius out of the receiver's face, on
+the surface), plus that surfel's light of the later bounces (`foot_light`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from .bvh import TriangleBVH
+from .cl_runtime import Runtime
+from .contact import corner_points
+from .direct import shadow_epsilon, touching_triangle
+from .frame import tangent_frame
+from .gather_rules import GEO_SAME_COS
+from .raster_cube import pixel_directions, pixel_weights
+from .receivers import ReceiverCorners
+from .scene import Receivers, SceneArrays
+from .surfels import Surfels
+
+FOOT_SAMPLES = 16
+"""Rays per corner looking for the surface its vertex stands on."""
+FOOT_REACH = 0.5
+"""... within this many surfel radii of the corner's test point."""
+FOOT_PLANE_TOL = 0.01
+"""The surface's plane passes this close (surfel radii) to the vertex: it stands on it."""
+FOOT_STEP = 0.02
+"""The feet: this many surfel radii from the vertex, on the surface, ..."""
+FOOT_ANGLES = np.radians([-60.0, 0.0, 60.0])
+"""... out of the receiver's face and turned by these angles about the surface's normal: the
+surface's light at the vertex differs by direction where the vertex is a corner of the
+receiver's object (at a box's corner the floor in front of one side lies in its shadow, the
+floor past the corner may not), and the dropped pixels see it from every side."""
+PROBE_STEP = 0.5
+PROBE_LIFT = 0.01
+PROBE_REACH = 0.05
+"""The surface goes on around the vertex: from points PROBE_STEP radii from the vertex in the
+feet's directions, PROBE_LIFT radii in front of the plane (or 4 ray offsets, if more), rays
+toward it meet it first (a triangle on that plane), within twice that plus PROBE_REACH radii.
+The points lie farther out than they lie in front, so the rays meet the plane before the face
+of the receiver's own object beside them."""
+OPEN_SURFEL = 0.5
+"""The surfel under a foot is the nearest at least this open (enclosure.py)."""
+SAME_PLANE_COS = 0.999
+"""Corners of a receiver stand on one plane when their planes' normals agree this closely."""
+
+
+@dataclass(frozen=True)
+class Feet:
+    """Vertex receivers that stand on another surface, and where.
+
+    - `receiver`: int64 (F,), the receivers.
+    - `plane_normal`: float32 (F, 3), unit normal of the surface stood on, facing the receiver.
+    - `point`: float32 (F, K, 3), the feet: on that surface, just out of the receiver's face,
+      K = len(FOOT_ANGLES) of them around the vertex.
+    - `triangle`: int64 (F,), the scene triangle stood on.
+    - `below`: float32 (F,), the cosine-weighted share (of pi) of the receiver's raster-cube
+      pixels that lie below the plane (and above its face's own plane), which the gather drops.
+    """
+
+    receiver: np.ndarray
+    plane_normal: np.ndarray
+    point: np.ndarray
+    triangle: np.ndarray
+    below: np.ndarray
+
+    @property
+    def count(self) -> int:
+        return int(self.receiver.shape[0])
+
+    @classmethod
+    def none(cls) -> Feet:
+        return cls(np.zeros(0, np.int64), np.zeros((0, 3), np.float32),
+                   np.zeros((0, FOOT_ANGLES.size, 3), np.float32), np.zeros(0, np.int64),
+                   np.zeros(0, np.float32))
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-30)
+
+
+def find_feet(rt: Runtime, scene: SceneArrays, receivers: Receivers, corners: ReceiverCorners,
+              *, step: float, radius: float, res: int, bvh: TriangleBVH | None = None,
+              cancel: Callable[[], bool] | None = None) -> Feet:
+    """The receivers standing on another surface (see the module docstring). `step`: how far
+    a corner's test point lies from its vertex at most (contact.py); `radius`: the surfel
+    radius; `res`: the raster resolution (the dropped pixels' share depends on it)."""
+    if corners.count == 0:
+        return Feet.none()
+    cr = corners.corner_receiver.astype(np.int64)
+    face_normal = corners.corner_face_normal.astype(np.float64)
+    usable = np.flatnonzero(np.linalg.norm(face_normal, axis=1) > 0.5)
+    if usable.size == 0:
+        return Feet.none()
+    points = corner_points(receivers, corners, step)
+    hit, _ = touching_triangle(rt, scene, points[usable], face_normal[usable],
+                               samples=FOOT_SAMPLES, reach=FOOT_REACH * radius, bvh=bvh,
+                               cancel=cancel)
+    tri = np.full(corners.count, -1, np.int64)
+    tri[usable] = hit
+    ok = tri >= 0
+    v = scene.triangle_vertices[np.maximum(tri, 0)].astype(np.float64)
+    plane_n = _unit(np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]))
+    vertex = receivers.position[cr].astype(np.float64)
+    offset = np.einsum("ij,ij->i", plane_n, vertex - v[:, 0])
+    facing = np.einsum("ij,ij->i", plane_n, face_normal)
+    # On the plane, and neither the face's own plane nor one facing it (contact.py's case).
+    ok &= (np.abs(offset) <= FOOT_PLANE_TOL * radius) & (np.abs(facing) < SAME_PLANE_COS)
+    # A receiver stands on a plane when every corner of it does, on the same one.
+    first = np.full(receivers.count, -1, np.int64)
+    first[cr[::-1]] = np.arange(cr.shape[0])[::-1]
+    lead = first[cr]
+    agree = ok & ok[lead] & (np.einsum("ij,ij->i", plane_n, plane_n[lead]) > SAME_PLANE_COS)
+    total = np.bincount(cr, minlength=receivers.count)
+    standing = np.flatnonzero((np.bincount(cr, weights=agree, minlength=receivers.count)
+                               == total) & (total > 0))
+    if standing.size == 0:
+        return Feet.none()
+    corner = first[standing]
+    n_s = plane_n[corner]
+    g = receivers.geometric_normal[standing].astype(np.float64)
+    out = _unit(g - np.einsum("ij,ij->i", g, n_s)[:, None] * n_s)
+    side = np.cross(n_s, out)
+    turned = (np.cos(FOOT_ANGLES)[None, :, None] * out[:, None]
+              + np.sin(FOOT_ANGLES)[None, :, None] * side[:, None])
+    vertex = receivers.position[standing].astype(np.float64)[:, None]
+    # The surface must go on around the vertex where the dropped pixels look: at a house's
+    # corner the ground's vertex lies on the plane of a wall, but half of the directions
+    # below that plane pass the corner, not the wall.
+    k = FOOT_ANGLES.size
+    probe = vertex + PROBE_STEP * radius * turned
+    # In front of the plane by more than the rays' origin offset (direct.py ray_origins).
+    lift = max(PROBE_LIFT * radius, 4 * shadow_epsilon(scene, probe.reshape(-1, 3)))
+    probe = probe + lift * n_s[:, None]
+    probe_n = np.repeat(-n_s, k, axis=0)
+    hit, _ = touching_triangle(rt, scene, probe.reshape(-1, 3), probe_n, samples=FOOT_SAMPLES,
+                               reach=2 * lift + PROBE_REACH * radius, bvh=bvh, cancel=cancel)
+    pv = scene.triangle_vertices[np.maximum(hit, 0)].astype(np.float64)
+    pn = _unit(np.cross(pv[:, 1] - pv[:, 0], pv[:, 2] - pv[:, 0]))
+    same = ((hit >= 0) & (np.einsum("ij,ij->i", pn, -probe_n) > SAME_PLANE_COS)
+            & (np.abs(np.einsum("ij,ij->i", pn, vertex.repeat(k, axis=0).reshape(-1, 3)
+                                - pv[:, 0])) <= FOOT_PLANE_TOL * radius))
+    around = same.reshape(-1, k).all(axis=1)
+    standing, corner, n_s, g, turned = (a[around] for a in (standing, corner, n_s, g, turned))
+    point = (receivers.position[standing].astype(np.float64)[:, None]
+             + FOOT_STEP * radius * turned)
+    return Feet(standing, n_s.astype(np.float32), point.astype(np.float32), tri[corner],
+                dropped_share(receivers.normal[standing], g, n_s, res))
+
+
+def dropped_share(normal: np.ndarray, geometric: np.ndarray, plane_normal: np.ndarray,
+                  res: int) -> np.ndarray:
+    """float32 (F,): the cosine-weighted share (of pi) of the raster-cube pixels (frames of the
+    shading `normal`s) whose centers lie below the planes of `plane_normal` but above those of
+    `geometric` where that differs from the shading normal: the pixels a gather masked by the
+    plane drops that the face's own mask keeps (raster.h raster_integrate's test, in float32)."""
+    n = _unit(np.asarray(normal, np.float32)).astype(np.float32)
+    t, b = tangent_frame(n)
+    local = pixel_directions(res).astype(np.float32)
+    world = (local[None, :, 0, None] * t[:, None] + local[None, :, 1, None] * b[:, None]
+             + local[None, :, 2, None] * n[:, None])
+    below = np.einsum("fpk,fk->fp", world, np.asarray(plane_normal, np.float32)) <= 0
+    g = np.asarray(geometric, np.float32)
+    own_mask = np.einsum("ij,ij->i", g, n) < GEO_SAME_COS
+    above_face = np.einsum("fpk,fk->fp", world, g) > 0
+    below &= ~own_mask[:, None] | above_face
+    return (below @ pixel_weights(res) / np.pi).astype(np.float32)
+
+
+def surfel_under(surfels: Surfels, triangle: np.ndarray, point: np.ndarray,
+                 usable: np.ndarray) -> np.ndarray:
+    """int64 (F,): for each point on scene `triangle`, the nearest of the `usable` (bool (S,))
+    surfels standing for that triangle (the nearest of all usable ones where none does:
+    surfels merged from small triangles keep one triangle's index). Emitters' backward twins
+    are never chosen."""
+    usable = usable if surfels.twin is None else usable & ~surfels.twin
+    own = np.flatnonzero(usable)
+    if own.size == 0:
+        own = np.arange(surfels.count)
+    order = own[np.argsort(surfels.triangle[own], kind="stable")]
+    sorted_tri = surfels.triangle[order]
+    lo = np.searchsorted(sorted_tri, triangle, "left")
+    hi = np.searchsorted(sorted_tri, triangle, "right")
+    out = np.full(triangle.shape[0], -1, np.int64)
+    pos = surfels.position.astype(np.float64)
+    for i in np.flatnonzero(hi > lo):
+        cand = order[lo[i]:hi[i]]
+        out[i] = cand[np.argmin(((pos[cand] - point[i]) ** 2).sum(axis=1))]
+    rest = np.flatnonzero(out < 0)
+    for s in range(0, rest.size, 256):
+        rows = rest[s:s + 256]
+        d2 = ((point[rows, None].astype(np.float64) - pos[None, own]) ** 2).sum(axis=2)
+        out[rows] = own[np.argmin(d2, axis=1)]
+    return out
+
+
+def foot_light(feet: Feet, surfels: Surfels, direct_at: Callable[[np.ndarray, np.ndarray],
+               np.ndarray], later_bounces: np.ndarray, surfel_open: np.ndarray) -> np.ndarray:
+    """float32 (F, 3): what each receiver of `feet` sees below the plane it stands on, in the
+    gather's units: the surface's radiance at the foot (the albedo of the surfel under it
+    times the mean of `direct_at(points, normals)` at the feet, plus `later_bounces` (S, 3),
+    the light of bounces after the first that the surfels send, at that surfel) times the
+    share the gather dropped.
+    `surfel_open` (S,): the openness of the surfels' centers (enclosure.py): the surfel under
+    a foot is the nearest open one (a foot beside a box lies nearer to the floor's pieces
+    under the box than to those beside it, and those send nothing; a piece straddling the
+    box's edge gathered its later bounces at its center, under the box)."""
+    if feet.count == 0:
+        return np.zeros((0, 3), np.float32)
+    s = surfel_under(surfels, feet.triangle, feet.point[:, FOOT_ANGLES.size // 2],
+                     surfel_open >= OPEN_SURFEL)
+    k = FOOT_ANGLES.size
+    direct = direct_at(feet.point.reshape(-1, 3), np.repeat(feet.plane_normal, k, axis=0)
+                       ).reshape(-1, k, 3).mean(axis=1)
+    radiance = surfels.albedo[s] * direct + later_bounces[s] * surfel_open[s, None]
+    return (radiance * feet.below[:, None]).astype(np.float32)
