@@ -48,7 +48,7 @@ from .emitters import emitter_lights, emitter_samples, emitters_only, traced_at_
 from .enclosure import StraddlingSurfels, open_scale
 from .errors import DeviceError, PbgiError, raise_if_cancelled
 from .gather import Gatherer
-from .receivers import INSET_RADII, ReceiverCorners, inset_receivers
+from .receivers import INSET_RADII, ReceiverCorners, direct_light_points, inset_receivers
 from .scene import Receivers, SceneArrays
 from .settings import BakeSettings
 from .surfels import Surfels, make_surfels, target_surfel_radius, with_back_emission
@@ -403,10 +403,11 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
         stages.finish()
     if settings.use_direct:
         stages.start("direct at receivers")
-        value += direct_light(rt, scene, position, receivers.normal, settings, bvh=bvh,
+        at = direct_light_points(receivers, position, radius0)
+        value += direct_light(rt, scene, at, receivers.normal, settings, bvh=bvh,
                               cancel=cancel)
         if trace_emitters_at_receivers:
-            value += direct_light(rt, lit_by_emitters, position, receivers.normal, settings,
+            value += direct_light(rt, lit_by_emitters, at, receivers.normal, settings,
                                   bvh=bvh, cancel=cancel)
         stages.finish()
     if settings.use_color:

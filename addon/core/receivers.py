@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .gather_rules import GEO_SAME_COS
 from .scene import Receivers
 from .validate import as_array as _as
 
@@ -148,6 +149,30 @@ def inset_points(position: np.ndarray, inset: np.ndarray, max_distance: float) -
 def inset_receivers(receivers: Receivers, max_distance: float) -> np.ndarray:
     """Receiver positions moved along `receivers.inset` (`inset_points`). float32 (R, 3)."""
     return inset_points(receivers.position, receivers.inset, max_distance)
+
+
+DIRECT_INSET_RADII = 0.05
+"""Where a receiver's shading normal is its face's, its direct light is traced this many
+surfel radii from its vertex, not at the gather's inset (INSET_RADII): Cycles traces it at the
+vertex, and the longer inset carried the top corners of boxes that overlap other boxes into
+them (the clutter room's flat boxes read 0 there where Cycles gives the top's full light;
+interior_direct 0.75% -> 0.37%, clutter_direct 11.52% -> 10.86%, 2026-12-24). At a smooth-shaded
+edge (a geometric normal of its own, `Receivers.geometric_normal`) the receiver keeps the
+longer inset: the shading normal leans over the edge, and a lamp behind the face lit the
+point near the vertex with it (the hard-surface room's smooth box: hard_direct 1.90% -> 3.83%
+with every receiver near its vertex). Cycles at such a vertex is shadowed or not by the
+neighbouring faces as its float rounding goes (two corners of one vertex, one normal: 0.97
+and 0.17)."""
+
+
+def direct_light_points(receivers: Receivers, inset_position: np.ndarray, radius: float
+                        ) -> np.ndarray:
+    """Where the receivers' direct light is traced (DIRECT_INSET_RADII): float32 (R, 3), near
+    the vertex where the shading normal is the face's, `inset_position` (the gather's)
+    elsewhere. `radius`: the surfel radius."""
+    own_face = np.einsum("ij,ij->i", receivers.geometric_normal, receivers.normal) > GEO_SAME_COS
+    near = inset_receivers(receivers, DIRECT_INSET_RADII * radius)
+    return np.where(own_face[:, None], near, inset_position).astype(np.float32)
 
 
 GEO_SPLIT_COS = float(np.cos(np.radians(20.0)))

@@ -40,7 +40,9 @@ GUARD = {
                                     # OPEN_BEHIND and FRONT_FILLS;
                                     # 3.82% with the later bounces gathered per leaf;
                                     # 4.33%; 5.15%)
-    "interior_direct": 0.011,       # 0.75% (0.90% before receivers split at contact; 0.97%
+    "interior_direct": 0.006,       # 0.37% (0.75% with the direct light traced at the
+                                    # gather's inset; 0.90% before receivers split at
+                                    # contact; 0.97%
                                     # with the panel's light gathered, not traced)
     "interior_indirect_b1": 0.037,  # 3.36% (3.43% before the feet; 4.09% before receivers
                                     # split at contact;
@@ -70,9 +72,11 @@ GUARD = {
     "outdoor_indirect_b1": 0.049,   # 4.39% (5.17% before the ground at the walls' feet saw
                                     # the walls' light there, 0.85-0.88x of Cycles; 5.65%
                                     # with one receiver for a contact's open corners)
-    "outdoor_combined_b8": 0.028,   # 2.48% (2.33% before the feet; 2.49%; 14.66% before the
+    "outdoor_combined_b8": 0.028,   # 2.55% (2.48% with the direct light at the gather's
+                                    # inset; 2.33% before the feet; 2.49%; 14.66% before the
                                     # resting faces' fix)
-    "clutter_direct": 0.125,        # 11.52% (13.75% at 44d0a4b): the smooth-shaded small
+    "clutter_direct": 0.120,        # 10.86% (11.52% with the direct light traced at the
+                                    # gather's inset; 13.75% at 44d0a4b): the smooth-shaded small
                                     # boxes' edge corners (a side corner at a lit top edge
                                     # reads 0 where Cycles gives the top's light)
     "clutter_indirect_b1": 0.100,   # 9.10% (21.21% before the boxes' bottom corners saw the
