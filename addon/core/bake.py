@@ -232,14 +232,6 @@ def _surfels_and_gatherer(rt: Runtime, scene: SceneArrays, settings: BakeSetting
     """The surfels, the cluster tree over them and its Gatherer (stages "surfels" and "tree"),
     and the target surfel radius. Light bakes give emitters their backward twins; the AO bake
     (`occlusion`) does not: both sides occlude anyway."""
-    surfels = _make_surfels(scene, settings, stages, occlusion=occlusion)
-    return (surfels, *_tree_and_gatherer(rt, scene, surfels, settings, stages,
-                                         occlusion=occlusion))
-
-
-def _make_surfels(scene: SceneArrays, settings: BakeSettings, stages: _Stages, *,
-                  occlusion: bool) -> Surfels:
-    """Stage "surfels" (see _surfels_and_gatherer)."""
     stages.start("surfels")
     surfels = make_surfels(scene, settings)
     if not occlusion:
@@ -248,12 +240,6 @@ def _make_surfels(scene: SceneArrays, settings: BakeSettings, stages: _Stages, *
     if surfels.count == 0:
         raise PbgiError("Nothing to bake: the scene has no faces with area. Add mesh objects "
                         "with faces (objects hidden from render do not count).")
-    return surfels
-
-
-def _tree_and_gatherer(rt: Runtime, scene: SceneArrays, surfels: Surfels,
-                       settings: BakeSettings, stages: _Stages, *, occlusion: bool):
-    """Stage "tree" (see _surfels_and_gatherer): the tree, its Gatherer, the surfel radius."""
     stages.start("tree")
     tree = build_cluster_tree(surfels)
     radius0 = target_surfel_radius(scene, settings)
@@ -262,7 +248,7 @@ def _tree_and_gatherer(rt: Runtime, scene: SceneArrays, surfels: Surfels,
                         traversal=settings.traversal, reorder=settings.reorder,
                         occlusion=occlusion)
     stages.finish()
-    return tree, gatherer, radius0
+    return surfels, tree, gatherer, radius0
 
 
 def direct_at_points(rt: Runtime, scene: SceneArrays, settings: BakeSettings,
@@ -302,7 +288,9 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
              feet: Feet | None = None) -> BakeResult:
     """The bake on one device (see the module docstring); `bvh`: the scene's, if built;
     `feet`: the receivers that stand on another surface (contact_light.py)."""
-    surfels = _make_surfels(scene, settings, stages, occlusion=False)
+    # The tree first: a tree too big for the device is refused before any buffer is made.
+    surfels, tree, gatherer, radius0 = _surfels_and_gatherer(rt, scene, settings, stages,
+                                                             occlusion=False)
     if bvh is None and (settings.use_indirect or settings.use_direct):
         bvh = TriangleBVH.build(scene)
     # Surfels inside closed shells (the floor under a box, the inside of a box with a lamp in
@@ -313,8 +301,6 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
     straddling = StraddlingSurfels.find(rt, scene, surfels, bvh, cancel)
     surfel_open = straddling.open[:, None]
     stages.finish()
-    tree, gatherer, radius0 = _tree_and_gatherer(rt, scene, surfels, settings, stages,
-                                                 occlusion=False)
 
     gather_seconds = {"receiver order": 0.0, "gather batches": 0.0}
 
@@ -328,7 +314,8 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
     emission = surfels.emission.astype(np.float32)
     has_emission = bool(np.any(emission > 0))
     radiance_sum = np.zeros_like(emission)
-    first_bounce = radiance_sum
+    first_bounce = np.zeros_like(emission)
+    emission_seen = np.zeros_like(emission)  # at the surfels, where emission is gathered
     # Few emissive triangles: lamps for the surfels and, in smaller bakes, the receivers, ray
     # traced (emitters.py).
     emitters = emitter_lights(scene) if has_emission else None
@@ -395,7 +382,7 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
             gathered[feet.receiver] += foot_light(
                 feet, surfels, direct_at_points(rt, scene, settings, bvh, cancel,
                                                 lit_by_emitters),
-                radiance_sum - first_bounce, straddling.center_open())
+                radiance_sum - first_bounce, straddling.center_open(), emission_seen)
         stages.finish()
         stages.start("enclosure")
         value += gathered * open_scale(rt, scene, position, receivers.geometric_normal, bvh,

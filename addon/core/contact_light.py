@@ -219,12 +219,15 @@ def surfel_under(surfels: Surfels, triangle: np.ndarray, point: np.ndarray,
 
 
 def foot_light(feet: Feet, surfels: Surfels, direct_at: Callable[[np.ndarray, np.ndarray],
-               np.ndarray], later_bounces: np.ndarray, surfel_open: np.ndarray) -> np.ndarray:
+               np.ndarray], later_bounces: np.ndarray, surfel_open: np.ndarray,
+               emission_seen: np.ndarray) -> np.ndarray:
     """float32 (F, 3): what each receiver of `feet` sees below the plane it stands on, in the
     gather's units: the surface's radiance at the foot (the albedo of the surfel under it
     times the mean of `direct_at(points, normals)` at the feet, plus `later_bounces` (S, 3),
     the light of bounces after the first that the surfels send, at that surfel) times the
-    share the gather dropped.
+    share the gather dropped. `emission_seen` (S, 3): the emission the surfels saw where it
+    is gathered, not traced as lamps (bake.py; zeros otherwise): the surfel's own stands for
+    the foot's.
     `surfel_open` (S,): the openness of the surfels' centers (enclosure.py): the surfel under
     a foot is the nearest open one (a foot beside a box lies nearer to the floor's pieces
     under the box than to those beside it, and those send nothing; a piece straddling the
@@ -236,5 +239,6 @@ def foot_light(feet: Feet, surfels: Surfels, direct_at: Callable[[np.ndarray, np
     k = FOOT_ANGLES.size
     direct = direct_at(feet.point.reshape(-1, 3), np.repeat(feet.plane_normal, k, axis=0)
                        ).reshape(-1, k, 3).mean(axis=1)
-    radiance = surfels.albedo[s] * direct + later_bounces[s] * surfel_open[s, None]
+    radiance = (surfels.albedo[s] * (direct + emission_seen[s])
+                + later_bounces[s] * surfel_open[s, None])
     return (radiance * feet.below[:, None]).astype(np.float32)
