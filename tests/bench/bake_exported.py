@@ -4,6 +4,8 @@ OpenCL device, timing every stage; writes each bake's RGB per receiver and a JSO
     python tests/bench/bake_exported.py DATA_DIR OUT_DIR [--device NVIDIA] [NAMES ...]
 
 Each scene is baked twice; the second bake's time is reported (the first builds the kernels).
+Scenes exported with their corners are baked with them, as the add-on bakes vertex targets
+(split at contact, feet), and their values per corner are written too.
 Errors against the Cycles references are computed on the development machine
 (`bench_suite.py --exported OUT_DIR`) from the RGB files, which keeps this script free of the
 references and of bpy.
@@ -24,6 +26,7 @@ import numpy as np  # noqa: E402
 
 from addon.core.bake import bake  # noqa: E402
 from addon.core.cl_runtime import get_runtime  # noqa: E402
+from addon.core.receivers import ReceiverCorners  # noqa: E402
 from addon.core.scene import Receivers, SceneArrays  # noqa: E402
 from addon.core.settings import BakeSettings  # noqa: E402
 
@@ -34,7 +37,10 @@ def load(data: Path, name: str):
         rec = Receivers(position=f["position"], normal=f["normal"], albedo=f["albedo"],
                         inset=f["inset"], geometric_normal=f["geometric_normal"])
         settings = BakeSettings(**json.loads(str(f["settings"])))
-    return scene, rec, settings
+        corners = (ReceiverCorners(f["corner_receiver"], f["corner_inset"],
+                                   f["corner_face_normal"])
+                   if "corner_receiver" in f.files else None)
+    return scene, rec, settings, corners
 
 
 def main(argv=None) -> int:
@@ -49,12 +55,14 @@ def main(argv=None) -> int:
     rt = get_runtime(args.device)
     rows = []
     for name in names:
-        scene, rec, settings = load(args.data, name)
-        bake(scene, rec, settings, runtime=rt)  # kernels built, caches warm
+        scene, rec, settings, corners = load(args.data, name)
+        bake(scene, rec, settings, runtime=rt, corners=corners)  # kernels built, caches warm
         start = time.perf_counter()
-        result = bake(scene, rec, settings, runtime=rt)
+        result = bake(scene, rec, settings, runtime=rt, corners=corners)
         seconds = time.perf_counter() - start
         np.save(args.out / f"{name}.rgb.npy", result.rgb)
+        if result.corner_rgb is not None:
+            np.save(args.out / f"{name}.corner_rgb.npy", result.corner_rgb)
         rows.append({"name": name, "seconds": seconds, "receivers": rec.count,
                      "surfels": result.stats["surfels"], "stages": result.stats["seconds"],
                      "device": rt.info.label})

@@ -80,10 +80,18 @@ def exported_table(export_dir: Path, baked_dir: Path, cpu_json: Path) -> str:
     for name, row in timing.items():
         ref = refdata.load(name)
         rgb = np.load(baked_dir / f"{name}.rgb.npy")
+        per_corner = baked_dir / f"{name}.corner_rgb.npy"
+        corner_rgb = np.load(per_corner) if per_corner.exists() else None
         with np.load(export_dir / f"{name}.job.npz", allow_pickle=False) as f:
             slices = json.loads(str(f["slices"]))
-            values = {obj: rgb[start:stop][f[f"corner_receiver_{k}"]]
-                      for k, (obj, start, stop) in enumerate(slices)}
+            values, first = {}, 0
+            for k, (obj, start, stop) in enumerate(slices):
+                corner_map = f[f"corner_receiver_{k}"]
+                # Values per corner where the bake had the corners (in slice order), else
+                # each corner's receiver's.
+                values[obj] = (rgb[start:stop][corner_map] if corner_rgb is None
+                               else corner_rgb[first:first + corner_map.shape[0]])
+                first += corner_map.shape[0]
         rmse = refdata.relative_rmse(values, ref)
         est = bench_cornell._matching_estimate(
             cpu[name]["rows"], {"rmse": rmse, "noise_floor": refdata.noise_floor(ref),

@@ -4,8 +4,9 @@
     .venv/bin/python tests/bench/export_suite.py OUT_DIR [NAMES ...]
 
 Writes `<name>.scene.npz` (SceneArrays.save_npz) and `<name>.job.npz` (receivers: position,
-normal, albedo, inset, geometric_normal; settings as JSON; per baked object its receiver range
-and corner map) per suite reference (default: all of tests/blender/suite.py's).
+normal, albedo, inset, geometric_normal; the vertex targets' corners, as the bake gets them;
+settings as JSON; per baked object its receiver range and corner map) per suite reference
+(default: all of tests/blender/suite.py's).
 """
 
 from __future__ import annotations
@@ -40,6 +41,10 @@ def export(name: str, out: Path) -> None:
     rec = job.receivers
     arrays = {k: getattr(rec, k) for k in ("position", "normal", "albedo", "inset",
                                            "geometric_normal")}
+    if job.corners is not None:  # the split at contact and the feet need them
+        arrays.update(corner_receiver=job.corners.corner_receiver,
+                      corner_inset=job.corners.corner_inset,
+                      corner_face_normal=job.corners.corner_face_normal)
     slices = []
     for k, s in enumerate(job.slices):
         slices.append([s.target.object_name, s.start, s.stop])
