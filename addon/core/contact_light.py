@@ -42,7 +42,7 @@ from .receivers import ReceiverCorners
 from .scene import Receivers, SceneArrays
 from .surfels import Surfels
 
-FOOT_SAMPLES = 16
+FOOT_SAMPLES = 8
 """Rays per corner looking for the surface its vertex stands on."""
 FOOT_REACH = 0.5
 """... within this many surfel radii of the corner's test point."""
