@@ -48,6 +48,7 @@ from .emitters import emitter_lights, emitter_samples, emitters_only, traced_at_
 from .enclosure import StraddlingSurfels, open_scale
 from .errors import DeviceError, PbgiError, raise_if_cancelled
 from .gather import Gatherer
+from .gather_rules import GEO_SAME_COS
 from .receivers import INSET_RADII, ReceiverCorners, direct_light_points, inset_receivers
 from .scene import Receivers, SceneArrays
 from .settings import BakeSettings
@@ -390,7 +391,15 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
         stages.finish()
     if settings.use_direct:
         stages.start("direct at receivers")
-        at = direct_light_points(receivers, position, radius0)
+        # At a smooth-shaded edge the direct light is traced at the gather's inset, unless
+        # that lies inside another object (a box overlapping this one: receivers.py).
+        smooth = np.flatnonzero(np.einsum("ij,ij->i", receivers.geometric_normal,
+                                          receivers.normal) <= GEO_SAME_COS)
+        buried = np.zeros(receivers.count, bool)
+        if smooth.size:
+            buried[smooth] = open_scale(rt, scene, position[smooth],
+                                        receivers.geometric_normal[smooth], bvh, cancel) < 0.5
+        at = direct_light_points(receivers, position, radius0, buried)
         value += direct_light(rt, scene, at, receivers.normal, settings, bvh=bvh,
                               cancel=cancel)
         if trace_emitters_at_receivers:

@@ -162,17 +162,22 @@ longer inset: the shading normal leans over the edge, and a lamp behind the face
 point near the vertex with it (the hard-surface room's smooth box: hard_direct 1.90% -> 3.83%
 with every receiver near its vertex). Cycles at such a vertex is shadowed or not by the
 neighbouring faces as its float rounding goes (two corners of one vertex, one normal: 0.97
-and 0.17)."""
+and 0.17). Unless the longer inset lies inside another object (a box overlapping this one):
+then near the vertex too (clutter_direct 10.86% -> 9.85%)."""
 
 
-def direct_light_points(receivers: Receivers, inset_position: np.ndarray, radius: float
-                        ) -> np.ndarray:
+def direct_light_points(receivers: Receivers, inset_position: np.ndarray, radius: float,
+                        buried: np.ndarray | None = None) -> np.ndarray:
     """Where the receivers' direct light is traced (DIRECT_INSET_RADII): float32 (R, 3), near
-    the vertex where the shading normal is the face's, `inset_position` (the gather's)
-    elsewhere. `radius`: the surfel radius."""
-    own_face = np.einsum("ij,ij->i", receivers.geometric_normal, receivers.normal) > GEO_SAME_COS
+    the vertex where the shading normal is the face's or where the gather's inset position
+    lies `buried` (bool (R,), inside another object), `inset_position` elsewhere. `radius`:
+    the surfel radius."""
+    near_vertex = np.einsum("ij,ij->i", receivers.geometric_normal,
+                            receivers.normal) > GEO_SAME_COS
+    if buried is not None:
+        near_vertex |= buried
     near = inset_receivers(receivers, DIRECT_INSET_RADII * radius)
-    return np.where(own_face[:, None], near, inset_position).astype(np.float32)
+    return np.where(near_vertex[:, None], near, inset_position).astype(np.float32)
 
 
 GEO_SPLIT_COS = float(np.cos(np.radians(20.0)))

@@ -75,8 +75,10 @@ GUARD = {
     "outdoor_combined_b8": 0.028,   # 2.55% (2.48% with the direct light at the gather's
                                     # inset; 2.33% before the feet; 2.49%; 14.66% before the
                                     # resting faces' fix)
-    "clutter_direct": 0.120,        # 10.86% (11.52% with the direct light traced at the
-                                    # gather's inset; 13.75% at 44d0a4b): the smooth-shaded small
+    "clutter_direct": 0.110,        # 9.85% (10.86% with smooth edges traced inside the
+                                    # boxes overlapping them; 11.52% with the direct light
+                                    # traced at the gather's inset; 13.75% at 44d0a4b): the
+                                    # smooth-shaded small
                                     # boxes' edge corners (a side corner at a lit top edge
                                     # reads 0 where Cycles gives the top's light)
     "clutter_indirect_b1": 0.100,   # 9.10% (21.21% before the boxes' bottom corners saw the

@@ -11,14 +11,41 @@ from addon.core.settings import BakeSettings
 from geometry import make_scene, outward_box, quad
 
 
-def top_face_receivers(lo, hi, z):
-    """The top face [lo, hi]^2 at height z as one quad: its four corners' receivers."""
+def top_face_receivers(lo, hi, z, smooth: bool = False):
+    """The top face [lo, hi]^2 at height z as one quad: its four corners' receivers; `smooth`:
+    with a smooth-shaded box's corner normals (leaning out over the edges)."""
     vertices = np.array([[lo, lo, z], [hi, lo, z], [hi, hi, z], [lo, hi, z]], np.float32)
     corner_vertex = np.arange(4)
     up = np.tile([0.0, 0.0, 1.0], (4, 1))
     center = np.tile([(lo + hi) / 2, (lo + hi) / 2, z], (4, 1))
-    return vertex_receivers(vertices, corner_vertex, up, np.full((4, 3), 0.5),
+    normal = up
+    if smooth:
+        out = np.sign(vertices[:, :2] - center[:, :2])
+        normal = np.column_stack([out, np.ones(4)]) / np.sqrt(3.0)
+    return vertex_receivers(vertices, corner_vertex, normal, np.full((4, 3), 0.5),
                             corner_face_center=center, corner_face_normal=up)
+
+
+def overlapping_boxes_scene():
+    """A floor, box A [0, 0.2]^2 x [0, 0.1] and a taller box B overlapping A whose side passes
+    1 mm from A's top corner at (0, 0, 0.1), under a sun straight overhead."""
+    sun = make_light(LIGHT_SUN, direction=(0, 0, -1), power=3.0)
+    return make_scene([(quad((0.1, 0.1, 0), (1, 0, 0), (0, 1, 0), 8), (0.5,) * 3, (0,) * 3),
+                       (outward_box((0, 0, 0), (0.2, 0.2, 0.1), 2), (0.5,) * 3, (0,) * 3),
+                       (outward_box((0.001, 0.001, 0), (0.05, 0.05, 0.12), 2), (0.5,) * 3,
+                        (0,) * 3)], lights=sun)
+
+
+def test_a_smooth_box_top_corner_beside_a_taller_box_is_lit_at_its_vertex(runtime):
+    """The same corner smooth-shaded: its shading normal leans out over both edges, so its
+    direct light is traced at the gather's inset (the face's own edge shadows a lamp behind
+    it there) unless that point lies inside another object, as here inside B."""
+    vr = top_face_receivers(0.0, 0.2, 0.1, smooth=True)
+    assert np.all(vr.receivers.geometric_normal[:, 2] > 0.999)  # split off: the top's normal
+    settings = BakeSettings(use_direct=True, use_indirect=False, use_color=False)
+    value = bake(overlapping_boxes_scene(), vr.receivers, settings, runtime=runtime,
+                 corners=vr.corners).corner_rgb[:, 0]
+    np.testing.assert_allclose(value, 3.0 / np.pi / np.sqrt(3.0), rtol=1e-4)
 
 
 def test_a_box_top_corner_beside_a_taller_box_is_lit_at_its_vertex(runtime):
@@ -26,11 +53,7 @@ def test_a_box_top_corner_beside_a_taller_box_is_lit_at_its_vertex(runtime):
     Cycles traces the corner's light at the vertex: under a sun straight overhead it is lit.
     The gather's inset (a tenth of the way toward the face's center) lies inside B, in the
     dark; the direct light is traced near the vertex instead."""
-    sun = make_light(LIGHT_SUN, direction=(0, 0, -1), power=3.0)
-    scene = make_scene([(quad((0.1, 0.1, 0), (1, 0, 0), (0, 1, 0), 8), (0.5,) * 3, (0,) * 3),
-                        (outward_box((0, 0, 0), (0.2, 0.2, 0.1), 2), (0.5,) * 3, (0,) * 3),
-                        (outward_box((0.001, 0.001, 0), (0.05, 0.05, 0.12), 2), (0.5,) * 3,
-                         (0,) * 3)], lights=sun)
+    scene = overlapping_boxes_scene()
     vr = top_face_receivers(0.0, 0.2, 0.1)
     settings = BakeSettings(use_direct=True, use_indirect=False, use_color=False)
     value = bake(scene, vr.receivers, settings, runtime=runtime,
