@@ -461,6 +461,16 @@ static float3 light_contribution(const LightRecord *lt, int li, float3 p, float3
     return power * (factor * frac / (PBGI_PI * area));
 }
 
+/* Ray k of `samples` cosine-distributed about n (frame t, b), the set rotated by rot: the
+ * sample set the world's light and the enclosure and contact rays share. */
+static inline float3 cosine_direction(float3 n, float3 t, float3 b, int k, int samples,
+                                      float2 rot)
+{
+    const float2 d = concentric_disk(sample2(k, samples, rot));
+    const float z = sqrt(fmax(1.0f - d.x * d.x - d.y * d.y, 0.0f));
+    return normalize(t * d.x + b * d.y + n * z);
+}
+
 /* World: constant radiance times the escaping fraction of cosine-distributed rays. */
 static float world_visibility(float3 n, float3 org, uint seed, int salt, int samples,
                               const __global BvhNode *nodes, int node_count,
@@ -471,9 +481,7 @@ static float world_visibility(float3 n, float3 org, uint seed, int salt, int sam
     pbgi_tangent_frame(n, &t, &b);
     int open = 0;
     for (int k = 0; k < samples; ++k) {
-        const float2 d = concentric_disk(sample2(k, samples, rot));
-        const float z = sqrt(fmax(1.0f - d.x * d.x - d.y * d.y, 0.0f));
-        const float3 w = normalize(t * d.x + b * d.y + n * z);
+        const float3 w = cosine_direction(n, t, b, k, samples, rot);
         if (!bvh_occluded(org, w, PBGI_RAY_FAR, nodes, node_count, tris, error))
             ++open;
     }
@@ -527,6 +535,19 @@ __kernel void direct_light(const int point_begin, const int point_end,
     vstore3(sum, i, out);
 }
 
+/* Point i's unit normal n, its frame (t, b), ray origin and the rotation of the world's sample
+ * set (salt -1) that the enclosure and contact kernels cast from it (`cosine_direction`). */
+static inline void cosine_rays_at(int i, __global const float *position,
+                                  __global const float *normal, float ray_eps, float3 *n,
+                                  float3 *t, float3 *b, float3 *org, float2 *rot)
+{
+    const float3 p = vload3(i, position);
+    *n = normalize(vload3(i, normal));
+    *org = ray_origin(p, *n, ray_eps);
+    *rot = sample_rotation(point_seed(p), -1);
+    pbgi_tangent_frame(*n, t, b);
+}
+
 /* Fraction of cosine-distributed rays (the world's sample set, salt -1) whose first hit is the
  * back of a surface: 1 for a point enclosed by a closed object (under a box standing on it),
  * 0 in the open. The gather uses it to silence receivers that cannot see any light. Once
@@ -546,17 +567,12 @@ __kernel void back_face_fraction(const int point_begin, const int point_end,
     const int i = point_begin + (int)get_global_id(0);
     if (i >= point_end)
         return;
-    const float3 p = vload3(i, position);
-    const float3 n = normalize(vload3(i, normal));
-    const float3 org = ray_origin(p, n, ray_eps);
-    const float2 rot = sample_rotation(point_seed(p), -1);
-    float3 t, b;
-    pbgi_tangent_frame(n, &t, &b);
+    float3 n, t, b, org;
+    float2 rot;
+    cosine_rays_at(i, position, normal, ray_eps, &n, &t, &b, &org, &rot);
     int back = 0, open = 0;
     for (int k = 0; k < samples && open < max_open; ++k) {
-        const float2 d = concentric_disk(sample2(k, samples, rot));
-        const float z = sqrt(fmax(1.0f - d.x * d.x - d.y * d.y, 0.0f));
-        const float3 w = normalize(t * d.x + b * d.y + n * z);
+        const float3 w = cosine_direction(n, t, b, k, samples, rot);
         if ((near > 0.0f && bvh_occluded(org, w, near, nodes, node_count, tris, error))
             || (far > near && bvh_first_facing(org, w, far, emitters_two_sided, nodes,
                                                node_count, tris, error) < 0))
@@ -580,18 +596,13 @@ __kernel void touching_triangle(const int point_begin, const int point_end,
     const int i = point_begin + (int)get_global_id(0);
     if (i >= point_end)
         return;
-    const float3 p = vload3(i, position);
-    const float3 n = normalize(vload3(i, normal));
-    const float3 org = ray_origin(p, n, ray_eps);
-    const float2 rot = sample_rotation(point_seed(p), -1);
-    float3 t, b;
-    pbgi_tangent_frame(n, &t, &b);
+    float3 n, t, b, org;
+    float2 rot;
+    cosine_rays_at(i, position, normal, ray_eps, &n, &t, &b, &org, &rot);
     int best_tri = -1;
     float best = reach;
     for (int k = 0; k < samples; ++k) {
-        const float2 d = concentric_disk(sample2(k, samples, rot));
-        const float z = sqrt(fmax(1.0f - d.x * d.x - d.y * d.y, 0.0f));
-        const float3 w = normalize(t * d.x + b * d.y + n * z);
+        const float3 w = cosine_direction(n, t, b, k, samples, rot);
         float hit_t;
         const int tri = bvh_closest_front(org, w, best, nodes, node_count, tris, error, &hit_t);
         if (tri >= 0 && hit_t < best) {
