@@ -16,12 +16,16 @@ So each corner of a vertex receiver casts FOOT_SAMPLES short rays over its face'
 from its contact test point (contact.py, a twentieth of a surfel radius toward its face's
 center). The nearest surface they meet on its front whose plane passes through the vertex is
 the surface the vertex stands on (a floor under a box, another box under a stacked one, the
-floor at a wall's foot). A receiver all of whose corners stand on one plane (`Feet`) gathers
-with that plane as its mask: pixels below it are dropped, as pixels below a face's own plane
-are (raster.h raster_integrate). It adds the surface's radiance at the foot times the
-cosine-weighted share of the dropped pixels: the albedo of the surfel under the foot times the
-direct light traced at the foot (a point a fiftieth of a radius out of the receiver's face, on
-the surface), plus that surfel's light of the later bounces (`foot_light`).
+floor at a wall's foot), if the surface goes on around the vertex: rays from three points half
+a radius out on its plane meet that plane first (a ground vertex at a house's corner lies on a
+wall's plane, but half of the directions below that plane pass the corner). A receiver all of
+whose corners stand on one plane (`Feet`) gathers with that plane as its mask: pixels below it
+are dropped, as pixels below a face's own plane are (raster.h raster_integrate). It adds the
+surface's radiance at the foot times the cosine-weighted share of the dropped pixels: the
+albedo of the nearest surfel with an open center times the direct light traced at three feet
+(points a fiftieth of a radius from the vertex on the surface, out of the receiver's face and
+turned 60 degrees either way), plus that surfel's light of the later bounces and its gathered
+emission (`foot_light`). docs/design.md section 8 has the measurements.
 """
 
 from __future__ import annotations
