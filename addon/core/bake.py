@@ -372,6 +372,7 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
     value = np.zeros((receivers.count, 3), np.float32)
     if feet is None or not settings.use_indirect:
         feet = Feet.none()
+    receiver_open = None
     if np.any(final_radiance > 0):
         stages.start("gather at receivers")
         # A receiver standing on a surface drops the pixels below that surface's plane: what
@@ -386,8 +387,9 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
                 radiance_sum - first_bounce, straddling.center_open(), emission_seen)
         stages.finish()
         stages.start("enclosure")
-        value += gathered * open_scale(rt, scene, position, receivers.geometric_normal, bvh,
-                                       cancel)[:, None]
+        receiver_open = open_scale(rt, scene, position, receivers.geometric_normal, bvh,
+                                   cancel)
+        value += gathered * receiver_open[:, None]
         stages.finish()
     if settings.use_direct:
         stages.start("direct at receivers")
@@ -396,9 +398,11 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
         smooth = np.flatnonzero(np.einsum("ij,ij->i", receivers.geometric_normal,
                                           receivers.normal) <= GEO_SAME_COS)
         buried = np.zeros(receivers.count, bool)
-        if smooth.size:
-            buried[smooth] = open_scale(rt, scene, position[smooth],
-                                        receivers.geometric_normal[smooth], bvh, cancel) < 0.5
+        if smooth.size:  # the enclosure stage's weights where it ran (the same rays)
+            buried[smooth] = (receiver_open[smooth] if receiver_open is not None
+                              else open_scale(rt, scene, position[smooth],
+                                              receivers.geometric_normal[smooth], bvh,
+                                              cancel)) < 0.5
         at = direct_light_points(receivers, position, radius0, buried)
         value += direct_light(rt, scene, at, receivers.normal, settings, bvh=bvh,
                               cancel=cancel)
