@@ -22,10 +22,10 @@ wall's plane, but half of the directions below that plane pass the corner). A re
 whose corners stand on one plane (`Feet`) gathers with that plane as its mask: pixels below it
 are dropped, as pixels below a face's own plane are (raster.h raster_integrate). It adds the
 surface's radiance at the foot times the cosine-weighted share of the dropped pixels: the
-albedo of the nearest surfel with an open center times the direct light traced at three feet
+albedo of the nearest surfels with open centers times the direct light traced at three feet
 (points a fiftieth of a radius from the vertex on the surface, out of the receiver's face and
-turned 60 degrees either way), plus that surfel's light of the later bounces and its gathered
-emission (`foot_light`). docs/design.md section 8 has the measurements.
+turned 60 degrees either way), plus those surfels' mean light of the later bounces and their
+gathered emission (`foot_light`). docs/design.md section 8 has the measurements.
 """
 
 from __future__ import annotations
@@ -68,7 +68,9 @@ toward it meet it first (a triangle on that plane), within twice that plus PROBE
 The points lie farther out than they lie in front, so the rays meet the plane before the face
 of the receiver's own object beside them."""
 OPEN_SURFEL = 0.5
-"""The surfel under a foot is the nearest at least this open (enclosure.py)."""
+UNDER_SURFELS = 8
+"""The surfels under a foot: the UNDER_SURFELS nearest at least OPEN_SURFEL open at their
+centers (enclosure.py); their mean albedo and later bounces stand for the foot's."""
 SAME_PLANE_COS = 0.999
 """Corners of a receiver stand on one plane when their planes' normals agree this closely."""
 
@@ -195,12 +197,12 @@ def dropped_share(normal: np.ndarray, geometric: np.ndarray, plane_normal: np.nd
     return (below @ pixel_weights(res) / np.pi).astype(np.float32)
 
 
-def surfel_under(surfels: Surfels, triangle: np.ndarray, point: np.ndarray,
-                 usable: np.ndarray) -> np.ndarray:
-    """int64 (F,): for each point on scene `triangle`, the nearest of the `usable` (bool (S,))
-    surfels standing for that triangle (the nearest of all usable ones where none does:
-    surfels merged from small triangles keep one triangle's index). Emitters' backward twins
-    are never chosen."""
+def surfels_under(surfels: Surfels, triangle: np.ndarray, point: np.ndarray,
+                  usable: np.ndarray, count: int) -> np.ndarray:
+    """int64 (F, count): for each point on scene `triangle`, the `count` nearest of the
+    `usable` (bool (S,)) surfels standing for that triangle, nearest first, the last repeated
+    where it has fewer (the nearest of all usable ones where none does: surfels merged from
+    small triangles keep one triangle's index). Emitters' backward twins are never chosen."""
     usable = usable if surfels.twin is None else usable & ~surfels.twin
     own = np.flatnonzero(usable)
     if own.size == 0:
@@ -209,16 +211,22 @@ def surfel_under(surfels: Surfels, triangle: np.ndarray, point: np.ndarray,
     sorted_tri = surfels.triangle[order]
     lo = np.searchsorted(sorted_tri, triangle, "left")
     hi = np.searchsorted(sorted_tri, triangle, "right")
-    out = np.full(triangle.shape[0], -1, np.int64)
+    out = np.full((triangle.shape[0], count), -1, np.int64)
     pos = surfels.position.astype(np.float64)
+
+    def nearest(cand: np.ndarray, d2: np.ndarray) -> np.ndarray:
+        rank = cand[np.argsort(d2, kind="stable")[:count]]
+        return np.concatenate([rank, np.repeat(rank[-1:], count - rank.size)])
+
     for i in np.flatnonzero(hi > lo):
         cand = order[lo[i]:hi[i]]
-        out[i] = cand[np.argmin(((pos[cand] - point[i]) ** 2).sum(axis=1))]
-    rest = np.flatnonzero(out < 0)
+        out[i] = nearest(cand, ((pos[cand] - point[i]) ** 2).sum(axis=1))
+    rest = np.flatnonzero(out[:, 0] < 0)
     for s in range(0, rest.size, 256):
         rows = rest[s:s + 256]
         d2 = ((point[rows, None].astype(np.float64) - pos[None, own]) ** 2).sum(axis=2)
-        out[rows] = own[np.argmin(d2, axis=1)]
+        for i, row in zip(rows, d2):
+            out[i] = nearest(own, row)
     return out
 
 
@@ -226,23 +234,27 @@ def foot_light(feet: Feet, surfels: Surfels, direct_at: Callable[[np.ndarray, np
                np.ndarray], later_bounces: np.ndarray, surfel_open: np.ndarray,
                emission_seen: np.ndarray) -> np.ndarray:
     """float32 (F, 3): what each receiver of `feet` sees below the plane it stands on, in the
-    gather's units: the surface's radiance at the foot (the albedo of the surfel under it
-    times the mean of `direct_at(points, normals)` at the feet, plus `later_bounces` (S, 3),
-    the light of bounces after the first that the surfels send, at that surfel) times the
-    share the gather dropped. `emission_seen` (S, 3): the emission the surfels saw where it
-    is gathered, not traced as lamps (bake.py; zeros otherwise): the surfel's own stands for
-    the foot's.
-    `surfel_open` (S,): the openness of the surfels' centers (enclosure.py): the surfel under
-    a foot is the nearest open one (a foot beside a box lies nearer to the floor's pieces
-    under the box than to those beside it, and those send nothing; a piece straddling the
-    box's edge gathered its later bounces at its center, under the box)."""
+    gather's units: the surface's radiance at the foot (the mean albedo of the surfels under it,
+    `surfels_under`, times the mean of `direct_at(points, normals)` at the feet, plus their
+    mean `later_bounces` (S, 3), the light of bounces after the first that the surfels send)
+    times the share the gather dropped. `emission_seen` (S, 3): the emission the surfels saw
+    where it is gathered, not traced as lamps (bake.py; zeros otherwise): theirs stands for the
+    foot's. `surfel_open` (S,): the openness of the surfels' centers (enclosure.py): the
+    surfels under a foot are the nearest open ones (a foot beside a box lies nearer to the
+    floor's pieces under the box than to those beside it, and those send nothing; a piece
+    straddling the box's edge gathered its later bounces at its center, under the box).
+    """
     if feet.count == 0:
         return np.zeros((0, 3), np.float32)
-    s = surfel_under(surfels, feet.triangle, feet.point[:, FOOT_ANGLES.size // 2],
-                     surfel_open >= OPEN_SURFEL)
+    s = surfels_under(surfels, feet.triangle, feet.point[:, FOOT_ANGLES.size // 2],
+                      surfel_open >= OPEN_SURFEL, UNDER_SURFELS)
     k = FOOT_ANGLES.size
     direct = direct_at(feet.point.reshape(-1, 3), np.repeat(feet.plane_normal, k, axis=0)
                        ).reshape(-1, k, 3).mean(axis=1)
-    radiance = (surfels.albedo[s] * (direct + emission_seen[s])
-                + later_bounces[s] * surfel_open[s, None])
+    # Each surfel's later bounces were gathered at one point of its leaf or group: the mean
+    # of the nearest few stands for the light at the foot.
+    albedo = surfels.albedo[s].mean(axis=1)
+    borrowed = (surfels.albedo[s] * emission_seen[s]
+                + later_bounces[s] * surfel_open[s, None]).mean(axis=1)
+    radiance = albedo * direct + borrowed
     return (radiance * feet.below[:, None]).astype(np.float32)

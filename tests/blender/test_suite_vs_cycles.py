@@ -51,18 +51,19 @@ GUARD = {
                                     # 4.47% with the panel's light gathered; 5.40%
                                     # before the wall behind the light panel was silenced;
                                     # 6.03%; 6.62%; 9.23% before slivers)
-    "interior_indirect_b8": 0.084,  # 7.82% (7.89% before the feet; 8.14% before receivers
+    "interior_indirect_b8": 0.084,  # 7.68% (7.89% before the feet; 8.14% before receivers
                                     # split at contact;
                                     # 8.56% with square splats; 9.30% before
                                     # OPEN_BEHIND and FRONT_FILLS;
                                     # 9.25% with the later bounces gathered per leaf;
                                     # 10.29%; 12.05%; 12.70%; 15.91%)
-    "interior_combined_b8": 0.041,  # 3.75% (3.79% before the feet; 3.85% before receivers
+    "interior_combined_b8": 0.041,  # 3.65% (3.79% before the feet; 3.85% before receivers
                                     # split at contact;
                                     # 4.05% with square splats; 4.42% before
                                     # OPEN_BEHIND and FRONT_FILLS;
                                     # 4.39%; 4.94%; 5.70%; 6.00%; 6.81%)
-    "enclosed_indirect_b8": 0.025,  # 2.03% (2.48% before the feet; 2.49%; 3.02%; 3.45%;
+    "enclosed_indirect_b8": 0.025,  # 1.92% (2.03% with one surfel's later bounces under each
+                                    # foot; 2.48% before the feet; 2.49%; 3.02%; 3.45%;
                                     # 4.07%; 3.71%: pixels over-counted through merged
                                     # layers, now hidden, had offset a thin slab's double
                                     # coverage; docs/design.md section 9)
