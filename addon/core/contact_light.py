@@ -198,11 +198,13 @@ def dropped_share(normal: np.ndarray, geometric: np.ndarray, plane_normal: np.nd
 
 
 def surfels_under(surfels: Surfels, triangle: np.ndarray, point: np.ndarray,
-                  usable: np.ndarray, count: int) -> np.ndarray:
+                  plane_normal: np.ndarray, usable: np.ndarray, count: int) -> np.ndarray:
     """int64 (F, count): for each point on scene `triangle`, the `count` nearest of the
     `usable` (bool (S,)) surfels standing for that triangle, nearest first, the last repeated
-    where it has fewer (the nearest of all usable ones where none does: surfels merged from
-    small triangles keep one triangle's index). Emitters' backward twins are never chosen."""
+    where it has fewer; where none does (surfels merged from small triangles keep one
+    triangle's index), the nearest usable ones on the triangle's plane (`plane_normal`
+    (F, 3): facing the same way, within their radius of it), else of all. Emitters' backward
+    twins are never chosen."""
     usable = usable if surfels.twin is None else usable & ~surfels.twin
     own = np.flatnonzero(usable)
     if own.size == 0:
@@ -222,11 +224,17 @@ def surfels_under(surfels: Surfels, triangle: np.ndarray, point: np.ndarray,
         cand = order[lo[i]:hi[i]]
         out[i] = nearest(cand, ((pos[cand] - point[i]) ** 2).sum(axis=1))
     rest = np.flatnonzero(out[:, 0] < 0)
+    normal = surfels.normal[own].astype(np.float64)
+    radius = surfels.radius[own].astype(np.float64)
     for s in range(0, rest.size, 256):
         rows = rest[s:s + 256]
-        d2 = ((point[rows, None].astype(np.float64) - pos[None, own]) ** 2).sum(axis=2)
-        for i, row in zip(rows, d2):
-            out[i] = nearest(own, row)
+        offset = pos[None, own] - point[rows, None].astype(np.float64)
+        n = plane_normal[rows].astype(np.float64)
+        on_plane = ((np.einsum("fsk,fk->fs", offset, n) ** 2 <= radius[None] ** 2)
+                    & (normal @ n.T > 0.9).T)
+        d2 = (offset ** 2).sum(axis=2)
+        for i, row, keep in zip(rows, d2, on_plane):
+            out[i] = nearest(own[keep], row[keep]) if keep.any() else nearest(own, row)
     return out
 
 
@@ -247,7 +255,7 @@ def foot_light(feet: Feet, surfels: Surfels, direct_at: Callable[[np.ndarray, np
     if feet.count == 0:
         return np.zeros((0, 3), np.float32)
     s = surfels_under(surfels, feet.triangle, feet.point[:, FOOT_ANGLES.size // 2],
-                      surfel_open >= OPEN_SURFEL, UNDER_SURFELS)
+                      feet.plane_normal, surfel_open >= OPEN_SURFEL, UNDER_SURFELS)
     k = FOOT_ANGLES.size
     direct = direct_at(feet.point.reshape(-1, 3), np.repeat(feet.plane_normal, k, axis=0)
                        ).reshape(-1, k, 3).mean(axis=1)
