@@ -48,8 +48,13 @@ from .emitters import emitter_lights, emitter_samples, emitters_only, traced_at_
 from .enclosure import StraddlingSurfels, open_scale
 from .errors import DeviceError, PbgiError, raise_if_cancelled
 from .gather import Gatherer
-from .gather_rules import GEO_SAME_COS
-from .receivers import INSET_RADII, ReceiverCorners, direct_light_points, inset_receivers
+from .receivers import (
+    INSET_RADII,
+    ReceiverCorners,
+    direct_light_points,
+    inset_receivers,
+    smooth_edges,
+)
 from .scene import Receivers, SceneArrays
 from .settings import BakeSettings
 from .surfels import Surfels, make_surfels, target_surfel_radius, with_back_emission
@@ -395,8 +400,7 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
         stages.start("direct at receivers")
         # At a smooth-shaded edge the direct light is traced at the gather's inset, unless
         # that lies inside another object (a box overlapping this one: receivers.py).
-        smooth = np.flatnonzero(np.einsum("ij,ij->i", receivers.geometric_normal,
-                                          receivers.normal) <= GEO_SAME_COS)
+        smooth = np.flatnonzero(smooth_edges(receivers))
         buried = np.zeros(receivers.count, bool)
         if smooth.size:  # the enclosure stage's weights where it ran (the same rays)
             buried[smooth] = (receiver_open[smooth] if receiver_open is not None

@@ -83,8 +83,7 @@ def candidate_corners(corners: ReceiverCorners, receiver_count: int) -> np.ndarr
     cr = corners.corner_receiver.astype(np.int64)
     direction = corners.corner_inset.astype(np.float64)
     direction /= np.maximum(np.linalg.norm(direction, axis=1, keepdims=True), 1e-30)
-    first = np.full(receiver_count, -1, np.int64)
-    first[cr[::-1]] = np.arange(cr.shape[0])[::-1]  # the first corner of each receiver
+    first = corners.first_corners(receiver_count)
     apart = np.einsum("ij,ij->i", direction, direction[first[cr]]) < 1.0 - 1e-6
     several = np.zeros(receiver_count, bool)
     several[cr[apart]] = True

@@ -39,7 +39,7 @@ from .bvh import TriangleBVH
 from .cl_runtime import Runtime
 from .contact import corner_points
 from .direct import shadow_epsilon, touching_triangle
-from .frame import tangent_frame
+from .frame import tangent_frame, unit_vectors
 from .gather_rules import GEO_SAME_COS
 from .raster_cube import pixel_directions, pixel_weights
 from .receivers import ReceiverCorners
@@ -105,8 +105,11 @@ class Feet:
                    np.zeros(0, np.float32))
 
 
-def _unit(v: np.ndarray) -> np.ndarray:
-    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-30)
+def _planes(scene: SceneArrays, triangle: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The planes of scene triangles (int (N,), -1 as 0): unit normals (e1 x e2, the side a
+    front hit comes from) and a point on each, float64 (N, 3) both."""
+    v = scene.triangle_vertices[np.maximum(triangle, 0)].astype(np.float64)
+    return unit_vectors(np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])), v[:, 0]
 
 
 def find_feet(rt: Runtime, scene: SceneArrays, receivers: Receivers, corners: ReceiverCorners,
@@ -129,16 +132,14 @@ def find_feet(rt: Runtime, scene: SceneArrays, receivers: Receivers, corners: Re
     tri = np.full(corners.count, -1, np.int64)
     tri[usable] = hit
     ok = tri >= 0
-    v = scene.triangle_vertices[np.maximum(tri, 0)].astype(np.float64)
-    plane_n = _unit(np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]))
+    plane_n, plane_p = _planes(scene, tri)
     vertex = receivers.position[cr].astype(np.float64)
-    offset = np.einsum("ij,ij->i", plane_n, vertex - v[:, 0])
+    offset = np.einsum("ij,ij->i", plane_n, vertex - plane_p)
     facing = np.einsum("ij,ij->i", plane_n, face_normal)
     # On the plane, and neither the face's own plane nor one facing it (contact.py's case).
     ok &= (np.abs(offset) <= FOOT_PLANE_TOL * radius) & (np.abs(facing) < SAME_PLANE_COS)
     # A receiver stands on a plane when every corner of it does, on the same one.
-    first = np.full(receivers.count, -1, np.int64)
-    first[cr[::-1]] = np.arange(cr.shape[0])[::-1]
+    first = corners.first_corners(receivers.count)
     lead = first[cr]
     agree = ok & ok[lead] & (np.einsum("ij,ij->i", plane_n, plane_n[lead]) > SAME_PLANE_COS)
     total = np.bincount(cr, minlength=receivers.count)
@@ -149,7 +150,7 @@ def find_feet(rt: Runtime, scene: SceneArrays, receivers: Receivers, corners: Re
     corner = first[standing]
     n_s = plane_n[corner]
     g = receivers.geometric_normal[standing].astype(np.float64)
-    out = _unit(g - np.einsum("ij,ij->i", g, n_s)[:, None] * n_s)
+    out = unit_vectors(g - np.einsum("ij,ij->i", g, n_s)[:, None] * n_s)
     side = np.cross(n_s, out)
     turned = (np.cos(FOOT_ANGLES)[None, :, None] * out[:, None]
               + np.sin(FOOT_ANGLES)[None, :, None] * side[:, None])
@@ -165,11 +166,10 @@ def find_feet(rt: Runtime, scene: SceneArrays, receivers: Receivers, corners: Re
     probe_n = np.repeat(-n_s, k, axis=0)
     hit, _ = touching_triangle(rt, scene, probe.reshape(-1, 3), probe_n, samples=FOOT_SAMPLES,
                                reach=2 * lift + PROBE_REACH * radius, bvh=bvh, cancel=cancel)
-    pv = scene.triangle_vertices[np.maximum(hit, 0)].astype(np.float64)
-    pn = _unit(np.cross(pv[:, 1] - pv[:, 0], pv[:, 2] - pv[:, 0]))
+    pn, pp = _planes(scene, hit)
     same = ((hit >= 0) & (np.einsum("ij,ij->i", pn, -probe_n) > SAME_PLANE_COS)
             & (np.abs(np.einsum("ij,ij->i", pn, vertex.repeat(k, axis=0).reshape(-1, 3)
-                                - pv[:, 0])) <= FOOT_PLANE_TOL * radius))
+                                - pp)) <= FOOT_PLANE_TOL * radius))
     around = same.reshape(-1, k).all(axis=1)
     standing, corner, n_s, g, turned = (a[around] for a in (standing, corner, n_s, g, turned))
     point = (receivers.position[standing].astype(np.float64)[:, None]
@@ -184,7 +184,7 @@ def dropped_share(normal: np.ndarray, geometric: np.ndarray, plane_normal: np.nd
     shading `normal`s) whose centers lie below the planes of `plane_normal` but above those of
     `geometric` where that differs from the shading normal: the pixels a gather masked by the
     plane drops that the face's own mask keeps (raster.h raster_integrate's test, in float32)."""
-    n = _unit(np.asarray(normal, np.float32)).astype(np.float32)
+    n = unit_vectors(np.asarray(normal, np.float32)).astype(np.float32)
     t, b = tangent_frame(n)
     local = pixel_directions(res).astype(np.float32)
     world = (local[None, :, 0, None] * t[:, None] + local[None, :, 1, None] * b[:, None]

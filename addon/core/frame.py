@@ -19,3 +19,8 @@ def tangent_frame(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     t = np.stack([1.0 + s * n[..., 0] * n[..., 0] * a, s * c, -s * n[..., 0]], axis=-1)
     b = np.stack([c, s + n[..., 1] * n[..., 1] * a, -n[..., 1]], axis=-1)
     return t.astype(n.dtype), b.astype(n.dtype)
+
+
+def unit_vectors(v: np.ndarray) -> np.ndarray:
+    """`v` (..., 3) scaled to unit length (zero vectors stay zero)."""
+    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-30)

@@ -58,6 +58,13 @@ class ReceiverCorners:
     def count(self) -> int:
         return int(self.corner_receiver.shape[0])
 
+    def first_corners(self, receiver_count: int) -> np.ndarray:
+        """int64 (receiver_count,): each receiver's first corner (-1 for one without)."""
+        cr = self.corner_receiver.astype(np.int64)
+        first = np.full(receiver_count, -1, np.int64)
+        first[cr[::-1]] = np.arange(cr.shape[0])[::-1]
+        return first
+
     @classmethod
     def concatenate(cls, parts: list[ReceiverCorners], receiver_counts: list[int]
                     ) -> ReceiverCorners:
@@ -166,14 +173,19 @@ and 0.17). Unless the longer inset lies inside another object (a box overlapping
 then near the vertex too (clutter_direct 10.86% -> 9.85%)."""
 
 
+def smooth_edges(receivers: Receivers) -> np.ndarray:
+    """bool (R,): receivers with a geometric normal of their own (a smooth-shaded edge), as
+    the gather's pixel mask tests it (raster.h raster_integrate)."""
+    return np.einsum("ij,ij->i", receivers.geometric_normal, receivers.normal) <= GEO_SAME_COS
+
+
 def direct_light_points(receivers: Receivers, inset_position: np.ndarray, radius: float,
                         buried: np.ndarray | None = None) -> np.ndarray:
     """Where the receivers' direct light is traced (DIRECT_INSET_RADII): float32 (R, 3), near
     the vertex where the shading normal is the face's or where the gather's inset position
     lies `buried` (bool (R,), inside another object), `inset_position` elsewhere. `radius`:
     the surfel radius."""
-    near_vertex = np.einsum("ij,ij->i", receivers.geometric_normal,
-                            receivers.normal) > GEO_SAME_COS
+    near_vertex = ~smooth_edges(receivers)
     if buried is not None:
         near_vertex |= buried
     near = inset_receivers(receivers, DIRECT_INSET_RADII * radius)

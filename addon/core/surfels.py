@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import PbgiError
+from .frame import unit_vectors
 from .kdtree import morton_code
 from .scene import SceneArrays
 from .settings import BakeSettings
@@ -120,11 +121,6 @@ def _subdivision(k: int) -> np.ndarray:
     return np.concatenate([upright, inverted]).astype(np.float64) / k
 
 
-def _normalize(v: np.ndarray) -> np.ndarray:
-    length = np.linalg.norm(v, axis=-1, keepdims=True)
-    return v / np.maximum(length, 1e-30)
-
-
 MAX_SURFELS = 50_000_000  # the Surfel Budget's maximum
 BYTES_PER_SURFEL = 600  # host peak per surfel: records, pieces, the tree, bounce arrays
 
@@ -204,7 +200,7 @@ def make_surfels(scene: SceneArrays, settings: BakeSettings) -> Surfels:
         return Surfels(z3, z3, np.zeros(0, np.float32), z3, z3, np.zeros(0, np.int32),
                        np.zeros((0, 3, 3), np.float32))
     position = np.concatenate(pos_parts)
-    normal = _normalize(np.concatenate(nrm_parts))
+    normal = unit_vectors(np.concatenate(nrm_parts))
     triangle = np.concatenate(tri_parts).astype(np.int32)
     material = scene.triangle_material[triangle]
     albedo = (np.concatenate(albedo_parts).astype(np.float32) if textured
@@ -257,7 +253,7 @@ def _merge_small(scene: SceneArrays, tris: np.ndarray, area: np.ndarray, tv: np.
     in a sliver does not leave sliver-sized surfels behind.
     """
     centroid = tv.mean(axis=1)
-    normal = _normalize(tn.mean(axis=1))
+    normal = unit_vectors(tn.mean(axis=1))
     cell = np.floor(centroid / (2.0 * np.sqrt(a0))).astype(np.int64)
     ndir = np.round(normal * 1.5).astype(np.int64)  # about 45-degree normal buckets
     key = np.column_stack([cell, ndir, scene.triangle_object[tris],
