@@ -192,7 +192,14 @@ def make_surfels(scene: SceneArrays, settings: BakeSettings) -> Surfels:
         nrm_parts += [n]
         area_parts += [a]
         tri_parts += [t]
-        piece_parts += [np.full((len(a), 3, 3), np.nan)]
+        # A group of one triangle is that triangle: its surfel keeps it as its piece, so the
+        # gather draws it exactly up close. As a disk it reached past the triangle's edges
+        # (a table leg's 4 cm top, under the table, hid 12% of the sky from the table's side
+        # face right above it: Cycles 0.91, pbgi 0.78).
+        alone = np.bincount(group, minlength=len(a)) == 1
+        piece = np.full((len(a), 3, 3), np.nan)
+        piece[group[alone[group]]] = tv[small][alone[group]]
+        piece_parts += [piece]
         if textured:
             albedo_parts.append(_group_albedo(scene, small, area[small], group, len(a)))
     if not pos_parts:
