@@ -4,7 +4,8 @@ Pipeline (docs/design.md sections 1-7), every quantity expressed as E / pi, the 
 Lambertian surface would reflect (Cycles' Diffuse bake convention):
 
 1. surfels cover the scene (emissive ones twice, once facing backward: Cycles' emission shines
-   from both sides of a face); the cluster tree is built over them once.
+   from both sides of a face); the cluster tree is built over them (again without the
+   surfels found closed in step 5).
 2. direct light D at every surfel: lamps and world with shadow rays, plus emission seen directly:
    emissive triangles as lamps too (emitters.py) where there are few, else a gather of the
    emitted radiance, once per flat leaf of the tree as the bounces below.
@@ -18,7 +19,8 @@ Lambertian surface would reflect (Cycles' Diffuse bake convention):
 5. closed shells (enclosure.py): surfels inside one (the floor under a box, the inside of a
    box with a lamp in it) emit nothing out of it, and receivers inside one see no light;
    the raster cube would let the outside leak in (and out) through small coverage gaps.
-   Surfels straddling a shell's boundary show their open part.
+   Surfels straddling a shell's boundary show their open part; surfels closed at every point
+   (buried in another object) are left out of the tree.
 6. contact (vertex receivers, `corners`): receivers whose corners lie partly in contact are
    split (contact.py); a receiver whose vertex stands on another surface (a box's bottom edge
    on the floor) drops the raster pixels below that surface's plane and adds the surface's
@@ -246,15 +248,22 @@ def _surfels_and_gatherer(rt: Runtime, scene: SceneArrays, settings: BakeSetting
     if surfels.count == 0:
         raise PbgiError("Nothing to bake: the scene has no faces with area. Add mesh objects "
                         "with faces (objects hidden from render do not count).")
-    stages.start("tree")
-    tree = build_cluster_tree(surfels)
     radius0 = target_surfel_radius(scene, settings)
+    tree, gatherer = _tree_and_gatherer(rt, surfels, settings, stages, radius0, occlusion)
+    return surfels, tree, gatherer, radius0
+
+
+def _tree_and_gatherer(rt: Runtime, surfels, settings: BakeSettings, stages: _Stages,
+                       radius0: float, occlusion: bool, stage: str = "tree"):
+    """The cluster tree over `surfels` and its Gatherer (stage `stage`)."""
+    stages.start(stage)
+    tree = build_cluster_tree(surfels)
     gatherer = Gatherer(rt, tree, res=settings.raster_resolution,
                         max_solid_angle=settings.max_solid_angle, offset=0.01 * radius0,
                         traversal=settings.traversal, reorder=settings.reorder,
                         occlusion=occlusion)
     stages.finish()
-    return surfels, tree, gatherer, radius0
+    return tree, gatherer
 
 
 def direct_at_points(rt: Runtime, scene: SceneArrays, settings: BakeSettings,
@@ -305,8 +314,17 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
     # A surfel straddling a shell's boundary shows its open part (enclosure.py).
     stages.start("enclosed surfels")
     straddling = StraddlingSurfels.find(rt, scene, surfels, bvh, cancel)
-    surfel_open = straddling.open[:, None]
     stages.finish()
+    # Surfels closed at every point are left out: silenced, they still covered, and at a
+    # concave junction of overlapping objects they darkened the front layer (enclosure.py).
+    # The tree is built again without them; the first one was checked against the device.
+    buried = straddling.buried
+    if buried.any():
+        surfels, straddling = surfels.subset(~buried), straddling.subset(~buried)
+        del tree, gatherer
+        tree, gatherer = _tree_and_gatherer(rt, surfels, settings, stages, radius0,
+                                            occlusion=False, stage="tree without buried")
+    surfel_open = straddling.open[:, None]
 
     gather_seconds = {"receiver order": 0.0, "gather batches": 0.0}
 

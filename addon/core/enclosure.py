@@ -23,6 +23,14 @@ direct light of its open points and the emission seen at their centroid (`Stradd
 `open_centroids`). Seen from outside, only the outside part of such a piece is visible, and
 it is lit: a box's bottom edge then sees a lit floor beside it, as in Cycles, instead of dark
 pieces whose centers happen to lie under the box.
+
+Surfels closed at every point (`StraddlingSurfels.buried`: a wall's end inside the next wall,
+the floor under a cupboard, a slab's edge inside the outer wall) are left out of the light
+bake's tree altogether. Silenced, they still covered: where two overlapping objects meet in a
+concave junction, the buried pieces of each lie just behind the other's visible face, join its
+front layer in the raster cube and add dark coverage there. Only points inside the same
+object could see them, and the light bake zeroes those (the enclosure stage). The AO bake
+keeps them: it has no enclosure stage, and its receivers under a box are occluded by them.
 """
 
 from __future__ import annotations
@@ -151,6 +159,19 @@ class StraddlingSurfels:
             point_open[np.ix_(edge, STRADDLE_INNER)] = openness(edge, STRADDLE_INNER)
         center[rows] = np.maximum(center[rows], point_open.max(axis=1))
         return cls(center, rows, points, point_open)
+
+    @property
+    def buried(self) -> np.ndarray:
+        """bool (S,): surfels closed at every point tested (openness 0): wholly inside a
+        closed object, where only points inside it could see them."""
+        return self.open <= 0.0
+
+    def subset(self, keep: np.ndarray) -> StraddlingSurfels:
+        """The same for `surfels.subset(keep)` (bool (S,))."""
+        index = np.cumsum(keep) - 1
+        kept = keep[self.rows]
+        return StraddlingSurfels(self.open[keep], index[self.rows[kept]], self.points[kept],
+                                 self.point_open[kept])
 
     def center_open(self) -> np.ndarray:
         """float32 (S,): each surfel's openness at its center (0 for the straddling ones, whose

@@ -70,6 +70,12 @@ class Surfels:
     def radius(self) -> np.ndarray:
         return np.sqrt(self.area / np.float32(np.pi)).astype(np.float32)
 
+    def subset(self, keep: np.ndarray) -> Surfels:
+        """The surfels where `keep` (bool (S,)) is set, in their order."""
+        return Surfels(*(None if getattr(self, f) is None else getattr(self, f)[keep]
+                         for f in ("position", "normal", "area", "albedo", "emission",
+                                   "triangle", "piece", "twin")))
+
 
 def with_back_emission(surfels: Surfels) -> Surfels:
     """`surfels` plus, for every emissive one, a twin facing the other way that only emits

@@ -51,7 +51,8 @@ GUARD = {
                                     # 4.47% with the panel's light gathered; 5.40%
                                     # before the wall behind the light panel was silenced;
                                     # 6.03%; 6.62%; 9.23% before slivers)
-    "interior_indirect_b8": 0.084,  # 7.68% (7.89% before the feet; 8.14% before receivers
+    "interior_indirect_b8": 0.072,  # 6.56% (7.66% with buried surfels in the tree;
+                                    # 7.89% before the feet; 8.14% before receivers
                                     # split at contact;
                                     # 8.56% with square splats; 9.30% before
                                     # OPEN_BEHIND and FRONT_FILLS;

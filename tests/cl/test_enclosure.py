@@ -136,3 +136,43 @@ def test_the_wall_behind_a_light_panel_does_not_shine_through_it(runtime):
     print(f"direct {direct:.4f} indirect {indirect:.4f} ratio {indirect / direct:.4f}")
     assert direct > 0.05
     assert indirect <= 0.15 * direct
+
+
+def test_surfels_buried_in_another_object_are_left_out_of_the_tree(runtime):
+    """A wall box sunk 15 cm into a floor slab: the wall's sides below the slab's top and the
+    slab's top under the wall are closed at every point (buried) and the light bake's tree
+    holds every other surfel; at the junction those dark buried pieces had joined the
+    visible faces' front layers (enclosure.py)."""
+    from addon.core.bvh import TriangleBVH
+    from addon.core.enclosure import StraddlingSurfels
+    from addon.core.surfels import make_surfels
+
+    slab_lo, slab_hi = np.array([-1.0, -1.0, -0.3]), np.array([1.0, 1.0, 0.0])
+    wall_lo, wall_hi = np.array([-0.1, -0.6, -0.15]), np.array([0.1, 0.6, 0.8])
+    slab = (inward_box(1.0, 8)[:, ::-1] + 1.0) * 0.5 * (slab_hi - slab_lo) + slab_lo
+    wall = (inward_box(1.0, 6)[:, ::-1] + 1.0) * 0.5 * (wall_hi - wall_lo) + wall_lo
+    scene = make_scene([(slab, (0.5,) * 3, (0,) * 3), (wall, (0.5,) * 3, (0,) * 3)])
+    settings = BakeSettings(surfel_budget=6000, bounces=1, use_direct=False)
+    surfels = make_surfels(scene, settings)
+    straddling = StraddlingSurfels.find(runtime, scene, surfels, TriangleBVH.build(scene))
+
+    def inside(p, lo, hi, eps=1e-4):
+        return np.all((p >= lo - eps) & (p <= hi + eps), axis=1)
+
+    p = surfels.position.astype(np.float64)
+    in_wall, in_slab = inside(p, wall_lo, wall_hi), inside(p, slab_lo, slab_hi)
+    # The pieces wholly inside the other box, corners and all, 1 cm off its faces (a piece
+    # with a corner above the slab's top straddles it: its open part is seen).
+    corners = np.where(surfels.is_piece[:, None, None], surfels.piece, p[:, None, :])
+
+    def deep_in(lo, hi):
+        return np.all((corners > lo + 0.01) & (corners < hi - 0.01), axis=(1, 2))
+
+    deep = deep_in(wall_lo, wall_hi) | deep_in(slab_lo, slab_hi)
+    assert deep.sum() > 20
+    assert straddling.buried[deep].all()
+    assert not straddling.buried[~(in_wall & in_slab)].any()  # open faces are never buried
+    rec = Receivers(np.float32([[0.5, 0.0, 0.0], [0.1, 0.0, 0.4]]),
+                    np.float32([[0, 0, 1], [1, 0, 0]]), np.full((2, 3), 0.5, np.float32))
+    result = bake(scene, rec, settings, runtime=runtime)
+    assert result.stats["surfels"] == surfels.count - int(straddling.buried.sum())
