@@ -86,6 +86,8 @@ class Feet:
     - `triangle`: int64 (F,), the scene triangle stood on.
     - `below`: float32 (F,), the cosine-weighted share (of pi) of the receiver's raster-cube
       pixels that lie below the plane (and above its face's own plane), which the gather drops.
+    - `out`: float32 (F, 3), the unit direction on that surface from the vertex out of the
+      receiver's face (the middle foot's): the side of the surface the feet stand on.
     """
 
     receiver: np.ndarray
@@ -93,6 +95,7 @@ class Feet:
     point: np.ndarray
     triangle: np.ndarray
     below: np.ndarray
+    out: np.ndarray
 
     @property
     def count(self) -> int:
@@ -102,7 +105,7 @@ class Feet:
     def none(cls) -> Feet:
         return cls(np.zeros(0, np.int64), np.zeros((0, 3), np.float32),
                    np.zeros((0, FOOT_ANGLES.size, 3), np.float32), np.zeros(0, np.int64),
-                   np.zeros(0, np.float32))
+                   np.zeros(0, np.float32), np.zeros((0, 3), np.float32))
 
 
 def _planes(scene: SceneArrays, triangle: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -171,11 +174,12 @@ def find_feet(rt: Runtime, scene: SceneArrays, receivers: Receivers, corners: Re
             & (np.abs(np.einsum("ij,ij->i", pn, vertex.repeat(k, axis=0).reshape(-1, 3)
                                 - pp)) <= FOOT_PLANE_TOL * radius))
     around = same.reshape(-1, k).all(axis=1)
-    standing, corner, n_s, g, turned = (a[around] for a in (standing, corner, n_s, g, turned))
+    standing, corner, n_s, g, turned, out = (a[around] for a in (standing, corner, n_s, g,
+                                                                   turned, out))
     point = (receivers.position[standing].astype(np.float64)[:, None]
              + FOOT_STEP * radius * turned)
     return Feet(standing, n_s.astype(np.float32), point.astype(np.float32), tri[corner],
-                dropped_share(receivers.normal[standing], g, n_s, res))
+                dropped_share(receivers.normal[standing], g, n_s, res), out.astype(np.float32))
 
 
 def dropped_share(normal: np.ndarray, geometric: np.ndarray, plane_normal: np.ndarray,
@@ -198,13 +202,17 @@ def dropped_share(normal: np.ndarray, geometric: np.ndarray, plane_normal: np.nd
 
 
 def surfels_under(surfels: Surfels, triangle: np.ndarray, point: np.ndarray,
-                  plane_normal: np.ndarray, usable: np.ndarray, count: int) -> np.ndarray:
+                  plane_normal: np.ndarray, usable: np.ndarray, count: int,
+                  out: np.ndarray | None = None) -> np.ndarray:
     """int64 (F, count): for each point on scene `triangle`, the `count` nearest of the
     `usable` (bool (S,)) surfels standing for that triangle, nearest first, the last repeated
     where it has fewer; where none does (surfels merged from small triangles keep one
     triangle's index), the nearest usable ones on the triangle's plane (`plane_normal`
-    (F, 3): facing the same way, within their radius of it), else of all. Emitters' backward
-    twins are never chosen."""
+    (F, 3): facing the same way, within their radius of it), else of all. With `out` (F, 3),
+    only surfels on that side of the point, where there are any: a shelf 4 cm thick standing
+    against a wall has its foot on the wall just above it, and the nearest wall surfels were
+    those under the shelf, in its shade (its back edge read 0.98 where Cycles gives 1.39).
+    Emitters' backward twins are never chosen."""
     usable = usable if surfels.twin is None else usable & ~surfels.twin
     own = np.flatnonzero(usable)
     if own.size == 0:
@@ -213,17 +221,24 @@ def surfels_under(surfels: Surfels, triangle: np.ndarray, point: np.ndarray,
     sorted_tri = surfels.triangle[order]
     lo = np.searchsorted(sorted_tri, triangle, "left")
     hi = np.searchsorted(sorted_tri, triangle, "right")
-    out = np.full((triangle.shape[0], count), -1, np.int64)
     pos = surfels.position.astype(np.float64)
+
+    def ahead(i: int, cand: np.ndarray) -> np.ndarray:
+        if out is None:
+            return np.ones(cand.size, bool)
+        return (pos[cand] - point[i]) @ out[i].astype(np.float64) >= 0.0
 
     def nearest(cand: np.ndarray, d2: np.ndarray) -> np.ndarray:
         rank = cand[np.argsort(d2, kind="stable")[:count]]
         return np.concatenate([rank, np.repeat(rank[-1:], count - rank.size)])
 
+    chosen = np.full((triangle.shape[0], count), -1, np.int64)
     for i in np.flatnonzero(hi > lo):
         cand = order[lo[i]:hi[i]]
-        out[i] = nearest(cand, ((pos[cand] - point[i]) ** 2).sum(axis=1))
-    rest = np.flatnonzero(out[:, 0] < 0)
+        cand = cand[ahead(i, cand)]  # none there: the plane's, below
+        if cand.size:
+            chosen[i] = nearest(cand, ((pos[cand] - point[i]) ** 2).sum(axis=1))
+    rest = np.flatnonzero(chosen[:, 0] < 0)
     normal = surfels.normal[own].astype(np.float64)
     radius = surfels.radius[own].astype(np.float64)
     for s in range(0, rest.size, 256):
@@ -234,8 +249,10 @@ def surfels_under(surfels: Surfels, triangle: np.ndarray, point: np.ndarray,
                     & (normal @ n.T > 0.9).T)
         d2 = (offset ** 2).sum(axis=2)
         for i, row, keep in zip(rows, d2, on_plane):
-            out[i] = nearest(own[keep], row[keep]) if keep.any() else nearest(own, row)
-    return out
+            front = keep & ahead(i, own)
+            keep = front if front.any() else keep
+            chosen[i] = nearest(own[keep], row[keep]) if keep.any() else nearest(own, row)
+    return chosen
 
 
 def foot_light(feet: Feet, surfels: Surfels, direct_at: Callable[[np.ndarray, np.ndarray],
@@ -255,7 +272,7 @@ def foot_light(feet: Feet, surfels: Surfels, direct_at: Callable[[np.ndarray, np
     if feet.count == 0:
         return np.zeros((0, 3), np.float32)
     s = surfels_under(surfels, feet.triangle, feet.point[:, FOOT_ANGLES.size // 2],
-                      feet.plane_normal, surfel_open >= OPEN_SURFEL, UNDER_SURFELS)
+                      feet.plane_normal, surfel_open >= OPEN_SURFEL, UNDER_SURFELS, feet.out)
     k = FOOT_ANGLES.size
     direct = direct_at(feet.point.reshape(-1, 3), np.repeat(feet.plane_normal, k, axis=0)
                        ).reshape(-1, k, 3).mean(axis=1)

@@ -7,13 +7,13 @@ import numpy as np
 import pytest
 
 from addon.core.bake import bake
-from addon.core.contact_light import dropped_share, find_feet
+from addon.core.contact_light import dropped_share, find_feet, foot_light
 from addon.core.direct import direct_light, touching_triangle
 from addon.core.direct_reference import touching_triangle_reference
 from addon.core.receivers import vertex_receivers
 from addon.core.scene import LIGHT_SUN, make_light
 from addon.core.settings import BakeSettings
-from addon.core.surfels import target_surfel_radius
+from addon.core.surfels import make_surfels, target_surfel_radius
 from geometry import make_scene, outward_box, quad
 
 HALF, HEIGHT = 0.2, 0.1  # the box: [-HALF, HALF]^2 x [0, HEIGHT] on a floor at z = 0
@@ -148,3 +148,43 @@ def bottom_middle(vertices: np.ndarray, side: float) -> np.ndarray:
     corner_vertex = side_grid(side)[1]
     z, y = vertices[corner_vertex, 2], vertices[corner_vertex, 1]
     return (z == 0) & (np.abs(y) < HALF - 1e-6)
+
+
+def test_a_shelf_against_a_wall_borrows_the_light_of_the_wall_above_it(runtime):
+    """A 4 cm shelf against a wall: its top's back edge stands on the wall just above the
+    shelf, and the wall surfels whose later bounces and albedo stand for the foot's are those
+    above the shelf, not the nearer ones under it, in its shade (the suite's closed room read
+    0.98 there where Cycles gives 1.39). With later bounces of 1 above the shelf and 0 under
+    it, no direct light and nothing emitted, the foot sends exactly the dropped share."""
+    top = 1.04
+    wall = quad((0, 1, 1), (1, 0, 0), (0, 0, 1), 8)  # the plane y = 1, facing -y
+    shelf = outward_box((-0.5, 0.6, 1.0), (0.5, 1.0, top), 4)
+    scene = make_scene([(wall, (ALBEDO,) * 3, (0,) * 3), (shelf, (ALBEDO,) * 3, (0,) * 3)])
+    n = 4  # the shelf's top as n x n quads, its back row of vertices on the wall
+    x, y = np.linspace(-0.5, 0.5, n + 1), np.linspace(0.6, 1.0, n + 1)
+    xx, yy = np.meshgrid(x, y, indexing="ij")
+    vertices = np.column_stack([xx.reshape(-1), yy.reshape(-1), np.full(xx.size, top)])
+    corner_vertex, center = [], []
+    for i in range(n):
+        for j in range(n):
+            q = [i * (n + 1) + j, (i + 1) * (n + 1) + j, (i + 1) * (n + 1) + j + 1,
+                 i * (n + 1) + j + 1]
+            corner_vertex += q
+            center += [vertices[q].mean(axis=0)] * 4
+    normal = np.tile([0.0, 0.0, 1.0], (len(corner_vertex), 1))
+    vr = vertex_receivers(vertices.astype(np.float32), np.array(corner_vertex), normal,
+                          np.full(normal.shape, ALBEDO), corner_face_center=np.array(center),
+                          corner_face_normal=normal)
+    settings = BakeSettings(surfel_budget=20000)
+    radius = target_surfel_radius(scene, settings)
+    feet = find_feet(runtime, scene, vr.receivers, vr.corners, step=0.05 * radius,
+                     radius=radius, res=8)
+    on_wall = np.abs(vr.receivers.position[feet.receiver, 1] - 1.0) < 1e-6
+    assert on_wall.sum() == n + 1  # the back row stands on the wall
+    np.testing.assert_allclose(feet.out[on_wall], np.tile([0, 0, 1], (n + 1, 1)), atol=1e-6)
+    surfels = make_surfels(scene, settings)
+    later = np.where(surfels.position[:, 2:3] > top, 1.0, 0.0).astype(np.float32)
+    got = foot_light(feet, surfels, lambda p, nn: np.zeros((len(p), 3), np.float32),
+                     np.repeat(later, 3, axis=1), np.ones(surfels.count, np.float32),
+                     np.zeros((surfels.count, 3), np.float32))
+    np.testing.assert_allclose(got[on_wall, 0], feet.below[on_wall], rtol=1e-5)
