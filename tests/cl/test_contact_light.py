@@ -30,30 +30,39 @@ def box_on_floor_scene(sun=None):
                         (0,) * 3)], lights=sun)
 
 
-def side_grid(x: float, n: int = 4):
-    """The box's side face at x = +-HALF as a mesh of n x n quads (normal sign(x) * X): vertex
+def quad_grid(origin, u, v, normal, n: int = 4):
+    """A face origin + [0, 1] u + [0, 1] v as a mesh of n x n quads of one normal: vertex
     positions, each corner's vertex, its face's center and normal."""
-    sign = np.sign(x)
-    y, z = np.linspace(-HALF, HALF, n + 1), np.linspace(0, HEIGHT, n + 1)
-    yy, zz = np.meshgrid(y, z, indexing="ij")
-    vertices = np.column_stack([np.full(yy.size, x), yy.reshape(-1), zz.reshape(-1)])
+    i, j = np.meshgrid(np.arange(n + 1), np.arange(n + 1), indexing="ij")
+    vertices = (np.asarray(origin, np.float64) + (i.reshape(-1, 1) / n) * np.asarray(u)
+                + (j.reshape(-1, 1) / n) * np.asarray(v))
     corner_vertex, center = [], []
-    for i in range(n):
-        for j in range(n):
-            quad_vertices = [i * (n + 1) + j, (i + 1) * (n + 1) + j, (i + 1) * (n + 1) + j + 1,
-                             i * (n + 1) + j + 1]
+    for a in range(n):
+        for b in range(n):
+            quad_vertices = [a * (n + 1) + b, (a + 1) * (n + 1) + b, (a + 1) * (n + 1) + b + 1,
+                             a * (n + 1) + b + 1]
             corner_vertex += quad_vertices
             center += [vertices[quad_vertices].mean(axis=0)] * 4
-    normal = np.tile([sign, 0.0, 0.0], (len(corner_vertex), 1))
-    return vertices, np.array(corner_vertex), np.array(center), normal
+    return (vertices, np.array(corner_vertex), np.array(center),
+            np.tile(np.asarray(normal, np.float64), (len(corner_vertex), 1)))
 
 
-def side_receivers(x: float):
-    vertices, corner_vertex, center, normal = side_grid(x)
+def side_grid(x: float, n: int = 4):
+    """The box's side face at x = +-HALF (normal sign(x) * X) as quad_grid's mesh."""
+    return quad_grid((x, -HALF, 0.0), (0.0, 2 * HALF, 0.0), (0.0, 0.0, HEIGHT),
+                     (np.sign(x), 0.0, 0.0), n)
+
+
+def grid_receivers(grid):
+    vertices, corner_vertex, center, normal = grid
     vr = vertex_receivers(vertices.astype(np.float32), corner_vertex, normal,
                           np.full(normal.shape, ALBEDO), corner_face_center=center,
                           corner_face_normal=normal)
     return vertices, vr
+
+
+def side_receivers(x: float):
+    return grid_receivers(side_grid(x))
 
 
 def test_touching_rays_match_the_twin(runtime):
@@ -161,20 +170,8 @@ def test_a_shelf_against_a_wall_borrows_the_light_of_the_wall_above_it(runtime):
     shelf = outward_box((-0.5, 0.6, 1.0), (0.5, 1.0, top), 4)
     scene = make_scene([(wall, (ALBEDO,) * 3, (0,) * 3), (shelf, (ALBEDO,) * 3, (0,) * 3)])
     n = 4  # the shelf's top as n x n quads, its back row of vertices on the wall
-    x, y = np.linspace(-0.5, 0.5, n + 1), np.linspace(0.6, 1.0, n + 1)
-    xx, yy = np.meshgrid(x, y, indexing="ij")
-    vertices = np.column_stack([xx.reshape(-1), yy.reshape(-1), np.full(xx.size, top)])
-    corner_vertex, center = [], []
-    for i in range(n):
-        for j in range(n):
-            q = [i * (n + 1) + j, (i + 1) * (n + 1) + j, (i + 1) * (n + 1) + j + 1,
-                 i * (n + 1) + j + 1]
-            corner_vertex += q
-            center += [vertices[q].mean(axis=0)] * 4
-    normal = np.tile([0.0, 0.0, 1.0], (len(corner_vertex), 1))
-    vr = vertex_receivers(vertices.astype(np.float32), np.array(corner_vertex), normal,
-                          np.full(normal.shape, ALBEDO), corner_face_center=np.array(center),
-                          corner_face_normal=normal)
+    _, vr = grid_receivers(quad_grid((-0.5, 0.6, top), (1.0, 0.0, 0.0), (0.0, 0.4, 0.0),
+                                     (0.0, 0.0, 1.0), n))
     settings = BakeSettings(surfel_budget=20000)
     radius = target_surfel_radius(scene, settings)
     feet = find_feet(runtime, scene, vr.receivers, vr.corners, step=0.05 * radius,
