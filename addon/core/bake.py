@@ -319,7 +319,7 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
     # concave junction of overlapping objects they darkened the front layer (enclosure.py).
     # The tree is built again without them; the first one was checked against the device.
     buried = straddling.buried
-    if buried.any():
+    if buried.any() and not buried.all():  # (all of them: nothing is open to see anyway)
         surfels, straddling = surfels.subset(~buried), straddling.subset(~buried)
         del tree, gatherer
         tree, gatherer = _tree_and_gatherer(rt, surfels, settings, stages, radius0,
