@@ -37,6 +37,7 @@ from .gather_rules import (
     SLIVER_REACH,
     SPHERE_FACTOR,
     SUBS,
+    solid_angle_correction,
 )
 from .raster_cube import pixel_directions, pixel_of, pixel_solid_angles, pixel_weights
 from .records import SURFEL_TRIANGLE, SURFEL_TWO_SIDED
@@ -401,6 +402,7 @@ def render_cube(tree: ClusterTree, power: np.ndarray, radiance: np.ndarray, x0: 
                     span = float(np.sqrt((q + he) @ (q + he))) - near
                     omega *= min(max((max_distance - near) / span, 0.0), 1.0) \
                         if span > 0 else 1.0
+                omega *= solid_angle_correction(nd, w, he, dist)
                 u = frame @ (-w)
                 if u[2] <= 0:
                     continue

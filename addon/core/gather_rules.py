@@ -7,6 +7,8 @@ kernel and its twin cannot drift apart. docs/design.md section 4 says what each 
 
 from __future__ import annotations
 
+import numpy as np
+
 # Raster cube compositing (raster.h raster_add).
 DEPTH_TOL = 0.02        # relative depth within which a fragment joins the front layer
 BACK_TOL = 0.05         # relative depth past a full back layer's nearest that it hides
@@ -30,6 +32,7 @@ BACK_FACING_SHARE = 0.02  # a cluster faces away below this share of its two-sid
 SPHERE_FACTOR = 4.0     # a splatted node's bounding sphere: at most this many max_solid_angle
 OPEN_BEHIND = 1         # 1: a splat-sized cluster centered behind a full pixel's front plane,
                         # not wholly, is opened (gather.cl open_if_behind)
+SOLID_ANGLE_CORRECTION = 1  # 1: a flat cluster's solid angle corrected for its extent
 CONTACT_COS = 0.5       # AO contact: the other surface faces the receiver this squarely ...
 CONTACT_REACH = 1.5     # ... and the receiver is within this many of its radii
 
@@ -42,6 +45,7 @@ RULES: dict[str, float | int] = {
     "SLIVER_REACH": SLIVER_REACH, "FLAT_CLUSTER": FLAT_CLUSTER,
     "BACK_FACING_SHARE": BACK_FACING_SHARE, "SPHERE_FACTOR": SPHERE_FACTOR,
     "CONTACT_COS": CONTACT_COS, "CONTACT_REACH": CONTACT_REACH,
+    "SOLID_ANGLE_CORRECTION": SOLID_ANGLE_CORRECTION,
 }
 """Name in C -> value, for `kernel_defines`."""
 
@@ -50,3 +54,24 @@ def kernel_defines() -> dict[str, str]:
     """The -D options of every gather.cl build: floats as single-precision literals."""
     return {name: f"{value!r}f" if isinstance(value, float) else str(value)
             for name, value in RULES.items()}
+
+
+def solid_angle_correction(nd, w: np.ndarray, he: np.ndarray, dist: float) -> float:
+    """The factor gather.cl splat_counted applies to a splatted node's solid angle (for the
+    twin, gather_reference.py): for a flat cluster (node record `nd`, `w` the unit direction
+    from it to the receiver, `he` its box's half extents, `dist` the distance) 1 + (15 w^T C w
+    - 3 tr C) / (2 dist^2), C the surfels' spread (uniform over the box, projected onto the
+    plane), clamped to [0.5, 1.5]; 1 for other clusters or with the rule off."""
+    if not SOLID_ANGLE_CORRECTION:
+        return 1.0
+    v = nd["area_vector"].astype(np.float64)
+    vl = float(np.linalg.norm(v))
+    total = float(nd["sh_area"][0]) / (np.pi * 0.28209479177387814)
+    if vl < FLAT_CLUSTER * total:
+        return 1.0
+    n = v / vl
+    c = he * he / 3.0
+    pw = w - (w @ n) * n
+    tr = float(c.sum() - (n * n) @ c)
+    ratio = 1.0 + (15.0 * float((pw * pw) @ c) - 3.0 * tr) / (2.0 * dist * dist)
+    return min(max(ratio, 0.5), 1.5)

@@ -190,14 +190,19 @@ def test_furnace_direct():
 # Measured at default settings: b1..b4 -1.7%, -1.9%, -2.05%, -2.15% at commit 539b059 (114k
 # surfels); -2.03%, -2.25%, -2.41%, -2.51% at 9aa8d09 (52k surfels); -1.01%, -1.19%, -1.55%,
 # -1.84% at 6958440, -0.84%, -0.99%, -1.32%, -1.58% with PLANE_JOINS (off by default, see
-# docs/design.md section 4). Each gather loses about 1%
-# of a uniform field (more along the box's edges) and the losses add up over the bounces.
+# docs/design.md section 4); -1.00%, -1.16%, -1.48%, -1.74% at 4363300: each gather lost
+# about 1% of a uniform field and the losses added up over the bounces, until flat clusters'
+# solid angles were corrected for their extent (SOLID_ANGLE_CORRECTION): -0.42%, -0.49%,
+# -0.51%, -0.51%.
+FURNACE_TOLERANCE = 0.01  # issue 10: the furnace within 1% at every bounce count
+
+
 @pytest.mark.parametrize("bounces", [1, 2, 3, 4], ids=["b1", "b2", "b3", "b4"])
 def test_furnace_indirect(bounces):
-    """Indirect pass after n bounces: sum_{k=1..n} 0.5^k within 2% (area-weighted mean);
+    """Indirect pass after n bounces: sum_{k=1..n} 0.5^k within 1% (area-weighted mean);
     the ratio to the Cycles reference is printed."""
     expected, mean = _furnace_indirect(bounces)
-    assert abs(_rel(mean, expected)) <= MEAN_TOLERANCE
+    assert abs(_rel(mean, expected)) <= FURNACE_TOLERANCE
 
 
 _FURNACE: dict[int, tuple[float, float]] = {}
@@ -211,7 +216,7 @@ def _furnace_indirect(bounces):
         ref = refdata.load(f"furnace_b{bounces}")
         mean = _area_mean(values, ref)
         cycles = _area_mean({"Furnace": ref.mean("Furnace")}, ref)
-        _row(f"furnace indirect b{bounces}", f"{mean:.4f}", f"{expected:g} +- 2%", seconds,
+        _row(f"furnace indirect b{bounces}", f"{mean:.4f}", f"{expected:g} +- 1%", seconds,
              f"{_rel(mean, expected):+.2%}; / Cycles {mean / cycles:.4f}; "
              f"min {values['Furnace'].min():.4f}")
         _FURNACE[bounces] = (expected, mean)

@@ -311,6 +311,20 @@ def test_furnace_direct_and_bounces(runtime, furnace):
         assert got.min() > 0.9 * expected
 
 
+@pytest.mark.parametrize("bounces", [1, 4, 8])
+def test_furnace_within_one_percent_at_one_to_eight_bounces(runtime, furnace, bounces):
+    """Issue 10's limit: the closed furnace's indirect light L (rho + ... + rho^n) within 1%
+    at 1 to 8 bounces. Each gather lost about 1% of the uniform field before flat clusters'
+    solid angles were corrected for their extent (SOLID_ANGLE_CORRECTION: -0.65%, -1.23%,
+    -1.54% without it, -0.2% with)."""
+    rec = centroid_receivers(furnace)
+    settings = BakeSettings(use_direct=False, use_color=False, bounces=bounces,
+                            surfel_budget=30000)
+    got = bake(furnace, rec, settings, runtime=runtime).rgb
+    expected = sum(0.5**k for k in range(1, bounces + 1))
+    assert abs(got.mean() / expected - 1.0) < 0.01, (bounces, got.mean(), expected)
+
+
 def test_color_pass_and_cancel(runtime, furnace):
     rec = centroid_receivers(furnace)
     color = bake(furnace, rec, BakeSettings(use_direct=False, use_indirect=False, use_color=True),
