@@ -50,7 +50,7 @@
 #if !defined(DEPTH_TOL) || !defined(BACK_TOL) || !defined(PLANE_SAME_COS) || \
     !defined(PLANE_TOL) || !defined(PLANE_FILLS) || !defined(GEO_SAME_COS) || \
     !defined(SUBS) || !defined(DISK_SPREAD) || !defined(PLANE_JOINS) || !defined(FRONT_FILLS) || \
-    !defined(RECT_SPLATS) || !defined(RECT_MIN) || !defined(RECT_MAX)
+    !defined(RECT_SPLATS) || !defined(RECT_MIN) || !defined(RECT_MAX) || !defined(BLACK_HIDDEN)
 #error "raster.h: DEPTH_TOL, BACK_TOL, PLANE_*, FRONT_FILLS, GEO_SAME_COS, SUBS, DISK_SPREAD, RECT_*: gather_rules.py"
 #endif
 #ifndef CLAMP_FRONT
@@ -109,7 +109,8 @@ typedef struct {
     float back_z[PART_PIX];     /* nearest depth in the back layer */
     float front_plane[4 * PART_PIX]; /* the front layer's largest flat fragment: n (world), d */
     float front_plane_cov[PART_PIX]; /* its coverage; 0: no plane */
-    float front_facing[PART_PIX];    /* 1: the front layer holds a fragment facing the receiver */
+    float front_facing[PART_PIX];    /* > 0: the front layer holds a fragment facing the
+                                      * receiver; its black coverage: raster_add */
 #if CUBE_PARTS > 1
     int first; /* the cube pixel this part starts at */
 #endif
@@ -267,12 +268,30 @@ inline void raster_add(RASTER_SPACE raster_cube *rc,
         CUBE_ADD(rc->back_rgb, 3 * p + 2, cov * col.z);
 #endif
     } else if (overlaps || same_plane) {
+        float added = cov;
+#if BLACK_HIDDEN
+        /* front_facing > 0: a facing fragment is in the layer, and 1 + the black coverage
+         * left; <= 0: none yet, and minus the black coverage. A facing fragment joining
+         * hides as much of the layer's black as it covers: back faces drawn before the
+         * faces in front of them (a box's underside seen from above, drawn before its top)
+         * stay hidden as they would drawn after (BLACK_HIDDEN, gather_rules.py). */
+        float black = rc->front_facing[p] > 0.0f ? rc->front_facing[p] - 1.0f
+                                                 : -rc->front_facing[p];
+        if (facing) {
+            const float hide = fmin(cov, black);
+            added = cov - hide;
+            rc->front_facing[p] = 1.0f + black - hide;
+        } else {
+            rc->front_facing[p] = -(black + cov); /* no facing fragment yet (above) */
+        }
+#else
         if (facing)
             rc->front_facing[p] = 1.0f;
+#endif
         rc->front_z[p] = fmin(rc->front_z[p], zlo);
         rc->front_zmax[p] = fmax(rc->front_zmax[p], zhi);
         raster_keep_plane(rc, p, cov, plane, false);
-        CUBE_ADD(rc->front_cov, p, cov);
+        CUBE_ADD(rc->front_cov, p, added);
 #if CUBE_RGB
         CUBE_ADD(rc->front_rgb, 3 * p + 0, cov * col.x);
         CUBE_ADD(rc->front_rgb, 3 * p + 1, cov * col.y);
@@ -288,7 +307,7 @@ inline void raster_add(RASTER_SPACE raster_cube *rc,
 #endif
         rc->front_z[p] = zlo;
         rc->front_zmax[p] = zhi;
-        rc->front_facing[p] = facing ? 1.0f : 0.0f;
+        rc->front_facing[p] = facing ? 1.0f : (BLACK_HIDDEN ? -cov : 0.0f);
         raster_keep_plane(rc, p, cov, plane, true);
         CUBE_SET(rc->front_cov, p, cov);
 #if CUBE_RGB

@@ -18,6 +18,7 @@ from .frame import tangent_frame
 from .gather_rules import (
     BACK_FACING_SHARE,
     BACK_TOL,
+    BLACK_HIDDEN,
     CONTACT_COS,
     CONTACT_REACH,
     DEPTH_TOL,
@@ -99,6 +100,7 @@ class RasterCube:
         self.front_plane = np.zeros((self.npix, 4))
         self.front_plane_cov = np.zeros(self.npix)
         self.front_facing = np.zeros(self.npix, bool)  # the front holds a facing fragment
+        self.front_black = np.zeros(self.npix)  # its black coverage not hidden (BLACK_HIDDEN)
         self.solid_angle = pixel_solid_angles(res)
 
     def pixel(self, face: int, i: int, j: int) -> int:
@@ -168,11 +170,19 @@ class RasterCube:
             self.back_cov[p] += cov
             self.back_rgb[p] += cov * col
         elif overlaps or same_plane:
+            added = cov
+            if BLACK_HIDDEN:  # a facing fragment hides the layer's black, up to its coverage
+                if facing:
+                    hide = min(cov, self.front_black[p])
+                    added = cov - hide
+                    self.front_black[p] -= hide
+                else:
+                    self.front_black[p] += cov
             self.front_facing[p] |= facing
             self.front_z[p] = min(self.front_z[p], zlo)
             self.front_zmax[p] = max(self.front_zmax[p], zhi)
             self.keep_plane(p, cov, plane, False)
-            self.front_cov[p] += cov
+            self.front_cov[p] += added
             self.front_rgb[p] += cov * col
         else:
             self.back_z[p] = min(self.back_z[p], self.front_z[p])
@@ -180,6 +190,7 @@ class RasterCube:
             self.back_rgb[p] += self.front_rgb[p]
             self.front_z[p], self.front_zmax[p] = zlo, zhi
             self.front_facing[p] = facing
+            self.front_black[p] = 0.0 if facing or not BLACK_HIDDEN else cov
             self.keep_plane(p, cov, plane, True)
             self.front_cov[p] = cov
             self.front_rgb[p] = cov * col
@@ -206,6 +217,7 @@ class RasterCube:
         self.front_z[:] = 0.0
         self.front_zmax[:] = 0.0
         self.front_facing[:] = False
+        self.front_black[:] = 0.0
 
     def integrate_open(self, weights: np.ndarray, geometric: np.ndarray | None = None
                        ) -> np.ndarray:

@@ -17,6 +17,7 @@ PLANE_TOL = 0.02        # ... and this close (relative distance) lie on one plan
 PLANE_FILLS = 0.5       # a front plane covering this much of a full pixel hides what is behind
 FRONT_FILLS = 0.85      # a front layer covering this much of its pixel fills it (plane hiding)
 GEO_SAME_COS = 0.99999  # a geometric normal this close to the shading one: no mask
+BLACK_HIDDEN = 1        # 1: a facing fragment joining a front layer hides its black coverage
 PLANE_JOINS = 0         # 1: a fragment on the front layer's plane joins it whatever its depth
 
 # Drawing (raster.h splat_exact, gather.cl draw_surfel / node_test / node_splat).
@@ -39,7 +40,8 @@ CONTACT_REACH = 1.5     # ... and the receiver is within this many of its radii
 RULES: dict[str, float | int] = {
     "DEPTH_TOL": DEPTH_TOL, "BACK_TOL": BACK_TOL, "PLANE_SAME_COS": PLANE_SAME_COS,
     "PLANE_TOL": PLANE_TOL, "PLANE_FILLS": PLANE_FILLS, "FRONT_FILLS": FRONT_FILLS,
-    "GEO_SAME_COS": GEO_SAME_COS, "PLANE_JOINS": PLANE_JOINS, "OPEN_BEHIND": OPEN_BEHIND,
+    "GEO_SAME_COS": GEO_SAME_COS, "PLANE_JOINS": PLANE_JOINS, "BLACK_HIDDEN": BLACK_HIDDEN,
+    "OPEN_BEHIND": OPEN_BEHIND,
     "RECT_SPLATS": RECT_SPLATS, "RECT_MIN": RECT_MIN, "RECT_MAX": RECT_MAX,
     "SUBS": SUBS, "DISK_SPREAD": DISK_SPREAD, "NEAR_RADII": NEAR_RADII,
     "SLIVER_REACH": SLIVER_REACH, "FLAT_CLUSTER": FLAT_CLUSTER,

@@ -52,13 +52,27 @@ def test_a_back_face_in_front_of_the_front_layer_takes_its_place(cube):
     assert cube.pixel_values(np.ones(cube.npix))[0, 0] == pytest.approx(0.0)
 
 
-def test_back_faces_add_up_until_a_facing_surface_joins(cube):
+def test_back_faces_add_up_until_a_facing_surface_joins(cube, monkeypatch):
+    """Back faces drawn before the face in front of them: the facing pieces that join the
+    layer hide its black up to their own coverage (BLACK_HIDDEN), as they hide back faces
+    drawn after them; without the rule the black kept covering (a box's underside seen from
+    above, drawn before its top, blocked the floor's share: -1.7% in a furnace)."""
+    import addon.core.gather_reference as twin
+
     cube.add(0, 0.5, BLACK, 1.0, 0.05, facing=False)
     cube.add(0, 0.5, BLACK, 1.02, 0.05, facing=False)  # no facing surface yet: they add up
     assert layers(cube) == pytest.approx((1.0, 0.0, 0.0, 0.0))
-    cube.add(0, 0.2, LIT, 1.01, 0.05)                  # a facing piece joins the layer
+    cube.add(0, 0.2, LIT, 1.01, 0.05)                  # a facing piece joins the layer ...
+    assert layers(cube) == pytest.approx((1.0, 0.2, 0.0, 0.0))  # ... and hides 0.2 of black
     cube.add(0, 0.3, BLACK, 1.03, 0.05, facing=False)  # later back faces are hidden
-    assert layers(cube) == pytest.approx((1.2, 0.2, 0.0, 0.0))
+    assert layers(cube) == pytest.approx((1.0, 0.2, 0.0, 0.0))
+    cube.add(0, 0.9, LIT, 1.0, 0.05)                   # hides the 0.8 of black left
+    assert layers(cube) == pytest.approx((1.1, 1.1, 0.0, 0.0))
+    monkeypatch.setattr(twin, "BLACK_HIDDEN", 0)
+    old = twin.RasterCube(cube.res)
+    old.add(0, 1.0, BLACK, 1.0, 0.05, facing=False)
+    old.add(0, 0.2, LIT, 1.01, 0.05)
+    assert layers(old) == pytest.approx((1.2, 0.2, 0.0, 0.0))
 
 
 @pytest.mark.parametrize("joins", [0, 1])
