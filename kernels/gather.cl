@@ -242,6 +242,20 @@ inline void node_splat(RASTER_SPACE raster_cube *rc,
         float3 n = v / vl;
         pn = (float3)(dot(n, T), dot(n, B), dot(n, N));
         plane = oriented_plane(n, -dist * dot(n, w)); /* the area center -w dist is on it */
+#if SOLID_ANGLE_CORRECTION
+        /* area / dist^2 is the solid angle of a point at the area center; over a flat
+         * cluster cos / r^2 varies, and its mean differs at second order in the surfels'
+         * spread C (taken uniform over the box, projected onto the plane): the factor
+         * 1 + (15 w^T C w - 3 tr C) / (2 d^2), w the direction to the receiver (a square
+         * of side L seen head-on: 1 - L^2 / 4 d^2, as the exact solid angle; edge-on more).
+         * Without it every gather lost about 1% of a uniform closed field (docs/design.md
+         * section 4, SOLID_ANGLE_CORRECTION in gather_rules.py). */
+        const float3 c = he * he * (1.0f / 3.0f); /* diagonal spread */
+        const float3 pw = w - dot(w, n) * n;      /* P w, P = I - n n^T */
+        const float tr = c.x + c.y + c.z - dot(n * n, c); /* tr(P C P) */
+        const float ratio = 1.0f + (15.0f * dot(pw * pw, c) - 3.0f * tr) / (2.0f * dist * dist);
+        omega *= clamp(ratio, 0.5f, 1.5f);
+#endif
     }
     if (u.z > 0.0f)
         splat_square(rc, u, omega, fmax(pc, 0.0f) / area, dist, dot(fabs(w), he), pn,
@@ -262,31 +276,6 @@ inline void splat_counted(RASTER_SPACE raster_cube *rc, const pbgi_node *nd, con
     /* The box center relative to the receiver: the area center is at -w dist. */
     float3 box_c = 0.5f * (vload3(0, nd->lo) + vload3(0, nd->hi)) - vload3(0, nd->center)
                    - w * dist;
-#if SOLID_ANGLE_CORRECTION
-    {
-        /* area / dist^2 is the solid angle of a point at the area center; over a flat
-         * cluster cos / r^2 varies, and its mean differs at second order in the surfels'
-         * spread C (taken uniform over the box, projected onto the plane): the factor
-         * 1 + (15 w^T C w - 3 tr C) / (2 d^2), w the direction to the receiver (a square
-         * of side L seen head-on: 1 - L^2 / 4 d^2, as the exact solid angle; edge-on more).
-         * Without it every gather lost about 1% of a uniform closed field (docs/design.md
-         * section 4, SOLID_ANGLE_CORRECTION in gather_rules.py). */
-        const float3 v = vload3(0, nd->area_vector);
-        const float vl = length(v);
-        const float total = nd->sh_area[0] * (1.0f / (M_PI_F * 0.28209479177387814f));
-        if (vl >= FLAT_CLUSTER * total) {
-            const float3 n = v / vl;
-            const float3 c = he * he * (1.0f / 3.0f); /* diagonal spread */
-            /* P C P with P = I - n n^T: trace and w^T (P C P) w */
-            const float3 pw = w - dot(w, n) * n;
-            const float cn = dot(n * n, c);
-            const float tr = c.x + c.y + c.z - cn;
-            const float wcw = dot(pw * pw, c);
-            const float ratio = 1.0f + (15.0f * wcw - 3.0f * tr) / (2.0f * dist * dist);
-            omega *= clamp(ratio, 0.5f, 1.5f);
-        }
-    }
-#endif
     /* Back-facing (raster.h): its one-sided area toward the receiver is a sliver of the
      * two-sided one. */
     const bool facing = sh_eval_lobe(y, nd->sh_area, vload3(0, nd->area_vector), w)

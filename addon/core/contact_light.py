@@ -203,13 +203,13 @@ def dropped_share(normal: np.ndarray, geometric: np.ndarray, plane_normal: np.nd
 
 def surfels_under(surfels: Surfels, triangle: np.ndarray, point: np.ndarray,
                   plane_normal: np.ndarray, usable: np.ndarray, count: int,
-                  out: np.ndarray | None = None) -> np.ndarray:
+                  out: np.ndarray) -> np.ndarray:
     """int64 (F, count): for each point on scene `triangle`, the `count` nearest of the
     `usable` (bool (S,)) surfels standing for that triangle, nearest first, the last repeated
     where it has fewer; where none does (surfels merged from small triangles keep one
     triangle's index), the nearest usable ones on the triangle's plane (`plane_normal`
-    (F, 3): facing the same way, within their radius of it), else of all. With `out` (F, 3),
-    only surfels on that side of the point, where there are any: a shelf 4 cm thick standing
+    (F, 3): facing the same way, within their radius of it), else of all. Only surfels on the
+    side `out` (F, 3) of the point, where there are any: a shelf 4 cm thick standing
     against a wall has its foot on the wall just above it, and the nearest wall surfels were
     those under the shelf, in its shade (its back edge read 0.98 where Cycles gives 1.39).
     Emitters' backward twins are never chosen."""
@@ -224,8 +224,6 @@ def surfels_under(surfels: Surfels, triangle: np.ndarray, point: np.ndarray,
     pos = surfels.position.astype(np.float64)
 
     def ahead(i: int, cand: np.ndarray) -> np.ndarray:
-        if out is None:
-            return np.ones(cand.size, bool)
         return (pos[cand] - point[i]) @ out[i].astype(np.float64) >= 0.0
 
     def nearest(cand: np.ndarray, d2: np.ndarray) -> np.ndarray:

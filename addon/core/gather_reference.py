@@ -414,7 +414,6 @@ def render_cube(tree: ClusterTree, power: np.ndarray, radiance: np.ndarray, x0: 
                     span = float(np.sqrt((q + he) @ (q + he))) - near
                     omega *= min(max((max_distance - near) / span, 0.0), 1.0) \
                         if span > 0 else 1.0
-                omega *= solid_angle_correction(nd, w, he, dist)
                 u = frame @ (-w)
                 if u[2] <= 0:
                     continue
@@ -428,6 +427,8 @@ def render_cube(tree: ClusterTree, power: np.ndarray, radiance: np.ndarray, x0: 
                     vl = float(np.linalg.norm(v))
                     pn = frame @ v / vl if vl >= FLAT_CLUSTER * total else None
                     plane = _oriented_plane(v / vl, -w * dist) if pn is not None else None
+                    if pn is not None:
+                        omega *= solid_angle_correction(v / vl, w, he, dist)
                     facing = float(eval_lobe_corrected(nd["sh_area"], nd["area_vector"], w)) \
                         > BACK_FACING_SHARE * area
                     rc.splat_square(u, omega, col, dist, float(np.abs(w) @ he), pn,

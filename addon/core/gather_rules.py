@@ -58,20 +58,14 @@ def kernel_defines() -> dict[str, str]:
             for name, value in RULES.items()}
 
 
-def solid_angle_correction(nd, w: np.ndarray, he: np.ndarray, dist: float) -> float:
-    """The factor gather.cl splat_counted applies to a splatted node's solid angle (for the
-    twin, gather_reference.py): for a flat cluster (node record `nd`, `w` the unit direction
-    from it to the receiver, `he` its box's half extents, `dist` the distance) 1 + (15 w^T C w
-    - 3 tr C) / (2 dist^2), C the surfels' spread (uniform over the box, projected onto the
-    plane), clamped to [0.5, 1.5]; 1 for other clusters or with the rule off."""
+def solid_angle_correction(n: np.ndarray, w: np.ndarray, he: np.ndarray, dist: float) -> float:
+    """The factor gather.cl node_splat applies to a flat cluster's solid angle (for the twin,
+    gather_reference.py): `n` its plane's unit normal, `w` the unit direction from it to the
+    receiver, `he` its box's half extents, `dist` the distance: 1 + (15 w^T C w - 3 tr C) /
+    (2 dist^2), C the surfels' spread (uniform over the box, projected onto the plane),
+    clamped to [0.5, 1.5]; 1 with the rule off."""
     if not SOLID_ANGLE_CORRECTION:
         return 1.0
-    v = nd["area_vector"].astype(np.float64)
-    vl = float(np.linalg.norm(v))
-    total = float(nd["sh_area"][0]) / (np.pi * 0.28209479177387814)
-    if vl < FLAT_CLUSTER * total:
-        return 1.0
-    n = v / vl
     c = he * he / 3.0
     pw = w - (w @ n) * n
     tr = float(c.sum() - (n * n) @ c)

@@ -18,7 +18,7 @@ light it bounces has the color the surface has on average there.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -72,9 +72,8 @@ class Surfels:
 
     def subset(self, keep: np.ndarray) -> Surfels:
         """The surfels where `keep` (bool (S,)) is set, in their order."""
-        return Surfels(*(None if getattr(self, f) is None else getattr(self, f)[keep]
-                         for f in ("position", "normal", "area", "albedo", "emission",
-                                   "triangle", "piece", "twin")))
+        return Surfels(**{f.name: None if getattr(self, f.name) is None
+                          else getattr(self, f.name)[keep] for f in fields(self)})
 
 
 def with_back_emission(surfels: Surfels) -> Surfels:
@@ -193,7 +192,8 @@ def make_surfels(scene: SceneArrays, settings: BakeSettings) -> Surfels:
             if textured:
                 albedo_parts.append(_piece_albedo(scene, tris, wc))
     if small.size:
-        p, n, a, t, group = _merge_small(scene, small, area[small], tv[small], tn[small], a0)
+        small_tv = tv[small]
+        p, n, a, t, group = _merge_small(scene, small, area[small], small_tv, tn[small], a0)
         pos_parts += [p]
         nrm_parts += [n]
         area_parts += [a]
@@ -204,7 +204,7 @@ def make_surfels(scene: SceneArrays, settings: BakeSettings) -> Surfels:
         # face right above it: Cycles 0.91, pbgi 0.78).
         alone = np.bincount(group, minlength=len(a)) == 1
         piece = np.full((len(a), 3, 3), np.nan)
-        piece[group[alone[group]]] = tv[small][alone[group]]
+        piece[group[alone[group]]] = small_tv[alone[group]]
         piece_parts += [piece]
         if textured:
             albedo_parts.append(_group_albedo(scene, small, area[small], group, len(a)))
