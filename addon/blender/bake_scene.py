@@ -36,10 +36,13 @@ from ..core.texels import (
     TexelCoverage,
     UVTooLarge,
     available_host_memory,
-    extend_margin,
     image_bake_bytes,
-    rasterize_uv,
-    texel_receivers,
+)
+from ..core.texels_device import (
+    extend_margin_on,
+    rasterize_uv_on,
+    texel_receivers_on,
+    texel_runtime,
 )
 from . import devices, preferences, preflight, properties, writeback
 from .extract import BakeTarget, Extraction, extract_scene
@@ -301,8 +304,10 @@ def _image_plan(targets: list[BakeTarget], output: OutputSettings, messages: lis
 
 def _texel_slices(job: BakeJob, progress: ProgressFn | None, cancel: CancelFn | None
                   ) -> tuple[list[_TargetSlice], list[Receivers]]:
-    """One receiver per covered texel of each pending target's image (no bpy)."""
+    """One receiver per covered texel of each pending target's image (no bpy): on the bake's
+    OpenCL device, or in numpy where it has none or it fails."""
     size = job.output.image_size
+    rt = texel_runtime(job.device)
     messages = job.messages
     scene = job.extraction.scene
     # Texels keep half a surfel radius from their triangle's edges (texel_receivers).
@@ -319,7 +324,7 @@ def _texel_slices(job: BakeJob, progress: ProgressFn | None, cancel: CancelFn | 
                             f"(fix the UV map, e.g. UV > Unwrap)")
             continue
         try:
-            coverage = rasterize_uv(uv, size, cancel=cancel)
+            coverage = rasterize_uv_on(rt, uv, size, cancel=cancel)
         except UVTooLarge as exc:
             messages.append(f"{who}: {exc}; it is not baked")
             continue
@@ -338,10 +343,11 @@ def _texel_slices(job: BakeJob, progress: ProgressFn | None, cancel: CancelFn | 
                             f"baked")
             continue
         rows = target.triangle_start + coverage.triangle
-        receivers = texel_receivers(
-            coverage, scene.triangle_vertices[target.triangle_start:target.triangle_stop],
+        receivers = texel_receivers_on(
+            rt, coverage, scene.triangle_vertices[target.triangle_start:target.triangle_stop],
             scene.triangle_normals[target.triangle_start:target.triangle_stop],
-            albedo=scene.albedo_at(rows, coverage.bary), min_edge_distance=clearance)
+            albedo=scene.albedo_at(rows, coverage.bary), min_edge_distance=clearance,
+            cancel=cancel)
         slices.append(_TargetSlice(target, start, start + receivers.count, None, coverage,
                                    item.new_uv))
         parts.append(receivers)
@@ -422,12 +428,14 @@ def _finish_images(job: BakeJob, name: str) -> BakeReport:
                                        overwrite=overwrite, object_name=sl.target.object_name)
     folder = writeback.image_folder(job.image_folder)
     rgb = np.asarray(job.result.rgb, np.float32)
+    rt = texel_runtime(job.device)
     images = []
     for sl in job.slices:
         cov = sl.coverage
         pixels = np.zeros((cov.size * cov.size, 3), np.float32)
         pixels[cov.texel] = rgb[sl.start:sl.stop]
-        pixels = extend_margin(pixels.reshape(cov.size, cov.size, 3), cov.mask(), margin)
+        pixels = extend_margin_on(rt, pixels.reshape(cov.size, cov.size, 3), cov.mask(),
+                                  margin)
         images.append((writeback.image_name(sl.target.object_name, name),
                        sl.target.object_name, pixels))
     notes = writeback.write_images(images, folder, half=job.output.image_depth == "16")

@@ -198,6 +198,9 @@ geometric normal (a smooth-shaded box edge: the corners of the top and of the si
 in Cycles); closer ones use the shading normal, so curved smooth meshes still share one
 receiver per vertex."""
 GEO_TOLERANCE = 1e-3
+FACE_NORMAL_MIN_SQUARED = 0.25
+"""A face normal of squared length at most this is none (a degenerate face): the corner keeps
+its shading normal (`geometric_normals`)."""
 
 
 def geometric_normals(corner_normal: np.ndarray, corner_face_normal: np.ndarray) -> np.ndarray:
@@ -208,7 +211,7 @@ def geometric_normals(corner_normal: np.ndarray, corner_face_normal: np.ndarray)
     fn = np.asarray(corner_face_normal, np.float64)
     # A degenerate face (no normal) keeps the shading normal.
     apart = (np.einsum("ij,ij->i", cn, fn) < GEO_SPLIT_COS) & (
-        np.einsum("ij,ij->i", fn, fn) > 0.25)
+        np.einsum("ij,ij->i", fn, fn) > FACE_NORMAL_MIN_SQUARED)
     return np.where(apart[:, None], fn, cn).astype(np.float32)
 
 

@@ -19,6 +19,10 @@ corner normals (smooth or flat, as the mesh says) with those barycentrics. `exte
 grows the baked values outward from the covered texels, ring by ring (each new texel takes the
 mean of its already filled 8-neighbors, Cycles' "Extend" margin), touching no covered texel.
 Images are stored with rows bottom-up (row y: v = (y + 0.5) / size), Blender's layout.
+
+These three are the numpy twins of texels_device.py, which does the same on the OpenCL device
+(kernels/texels.cl) from the same `texel_boxes` and `box_order`; the bake uses the device and
+falls back to these.
 """
 
 from __future__ import annotations
@@ -38,6 +42,8 @@ OVERLAP_EPS = 1e-4            # barycentric margin for "strictly inside" (overla
 BORDER_INSET = 0.01           # touched texels sit this fraction toward the triangle's centroid
 TEST_BUDGET_PER_TEXEL = 16    # texel tests allowed per image texel (sum of triangle boxes)
 EDGE_CLEARANCE_RADII = 0.5    # texel receivers' distance from triangle edges, in surfel radii
+NORMAL_MIN_LENGTH = 1e-6      # interpolated normals shorter than this take the face's normal
+DIVISION_FLOOR = 1e-30        # divisors are at least this (zero-length sums, flat triangles)
 
 
 @dataclass(frozen=True)
@@ -85,10 +91,25 @@ def check_image_size(size: int, name: str = "image_size") -> None:
         raise ValueError(f"{name}: expected an integer in [1, 65536], got {size!r}")
 
 
-def rasterize_uv(uv, size: int, cancel: Callable[[], bool] | None = None) -> TexelCoverage:
-    """The texels of a `size` x `size` image covered or touched by the UV triangles `uv`
-    (float (T, 3, 2)); see the module docstring. `cancel()` is asked between blocks of
-    texel tests (BakeCancelled)."""
+@dataclass(frozen=True)
+class TexelBoxes:
+    """The UV triangles of `rasterize_uv` as its texel tests see them (one row per triangle):
+    `lo` int64 (T, 2), the first texel column and row of the triangle's box (unwrapped: may
+    lie outside the image); `nx`, `ny` int64 (T,), the box's width and height in texels (0 for
+    degenerate triangles); `coef` float32 (T, 4, 3), `_edge_coefficients` in the box's frame;
+    the degenerate and wrapped counts. The device path (texels_device.py) tests the same."""
+
+    lo: np.ndarray
+    nx: np.ndarray
+    ny: np.ndarray
+    coef: np.ndarray
+    degenerate: int
+    wrapped: int
+
+
+def texel_boxes(uv, size: int) -> TexelBoxes:
+    """Check `uv` (float (T, 3, 2)) and `size` and place the triangles on the texel grid
+    (see `TexelBoxes`); raises UVTooLarge when their boxes hold far more texels than the image."""
     check_image_size(size, "size")
     uv = _as("uv", uv, np.float64, (-1, 3, 2))
     if not np.all(np.isfinite(uv)):
@@ -115,17 +136,49 @@ def rasterize_uv(uv, size: int, cancel: Callable[[], bool] | None = None) -> Tex
                          f"Islands) or use another UV map")
     # (T, 4, 3): A, B, C, reach per corner, in each triangle's box frame (small numbers)
     coef32 = _edge_coefficients(q - lo[:, None, :]).astype(np.float32)
+    return TexelBoxes(lo, nx, ny, coef32, degenerate, wrapped)
 
+
+def box_order(nx: np.ndarray, ny: np.ndarray) -> np.ndarray:
+    """The triangles with a box, int64, in the order `rasterize_uv` tests them: by box width,
+    then height, then row. Where several cover a texel's center, the last one in this order
+    takes the texel."""
+    live = np.flatnonzero(nx * ny > 0)
+    return live[np.lexsort((live, ny[live], nx[live]))]
+
+
+def finish_bary(b12: np.ndarray, inside: np.ndarray) -> np.ndarray:
+    """float64 (R, 3) barycentrics from coordinates 1 and 2 at the texel centers (float (R, 2)):
+    as they are where the center is covered (`inside`), else the nearest point of the
+    triangle, nudged BORDER_INSET toward its centroid."""
+    bary = np.empty((b12.shape[0], 3))  # filled column by column: 14M texels, no temporaries
+    bary[:, 1:] = b12
+    np.subtract(1.0, bary[:, 1], out=bary[:, 0])
+    bary[:, 0] -= bary[:, 2]
+    outside = np.flatnonzero(~inside)
+    if outside.size:
+        clamped = np.clip(bary[outside], 0.0, None)
+        clamped /= np.maximum(clamped.sum(axis=1, keepdims=True), DIVISION_FLOOR)
+        bary[outside] = (1 - BORDER_INSET) * clamped + BORDER_INSET / 3.0
+    return bary
+
+
+def rasterize_uv(uv, size: int, cancel: Callable[[], bool] | None = None) -> TexelCoverage:
+    """The texels of a `size` x `size` image covered or touched by the UV triangles `uv`
+    (float (T, 3, 2)); see the module docstring. `cancel()` is asked between blocks of
+    texel tests (BakeCancelled). The numpy twin of texels_device.rasterize_uv_device."""
+    boxes = texel_boxes(uv, size)
+    lo, nx, ny, coef32 = boxes.lo, boxes.nx, boxes.ny, boxes.coef
     n_texels = size * size
     owner = np.full(n_texels, -1, np.int32)   # triangle whose center test passed (last wins)
     bary12 = np.zeros((n_texels, 2), np.float32)  # its barycentrics 1 and 2 at the center
     strict_seen = np.zeros(n_texels, bool)
     strict_hits = [0]
     border: list[tuple[np.ndarray, ...]] = []
-    key = nx * (int(ny.max(initial=0)) + 1) + ny
-    live = np.flatnonzero(nx * ny > 0)
-    for group_key in np.unique(key[live]):
-        tris = live[key[live] == group_key]
+    order = box_order(nx, ny)
+    # Runs of equal boxes, tested together (each run in ascending triangle order).
+    cut = np.flatnonzero((np.diff(nx[order]) != 0) | (np.diff(ny[order]) != 0)) + 1
+    for tris in np.split(order, cut) if order.size else []:
         bx, by = int(nx[tris[0]]), int(ny[tris[0]])
         rows = max(1, min(by, BATCH_CANDIDATES // bx))
         per_batch = max(1, BATCH_CANDIDATES // (bx * rows))
@@ -140,7 +193,7 @@ def rasterize_uv(uv, size: int, cancel: Callable[[], bool] | None = None) -> Tex
     del strict_seen
     texel = np.flatnonzero(owner >= 0)
     tri = owner[texel].astype(np.int64)
-    b12 = bary12[texel].astype(np.float64)
+    b12 = bary12[texel]
     del bary12
     inside = np.ones(texel.shape[0], bool)
     if border:
@@ -157,19 +210,12 @@ def rasterize_uv(uv, size: int, cancel: Callable[[], bool] | None = None) -> Tex
         pick = pick[first]
         texel = np.concatenate([texel, bt[pick]])
         tri = np.concatenate([tri, btri[pick].astype(np.int64)])
-        b12 = np.concatenate([b12, bb12[pick].astype(np.float64)])
+        b12 = np.concatenate([b12, bb12[pick]])
         inside = np.concatenate([inside, np.zeros(pick.shape[0], bool)])
         sort = np.argsort(texel, kind="stable")
         texel, tri, b12, inside = texel[sort], tri[sort], b12[sort], inside[sort]
-    bary = np.column_stack([1.0 - b12[:, 0] - b12[:, 1], b12[:, 0], b12[:, 1]])
-    # Touched-only texels: the nearest point of the triangle, nudged a little inside.
-    outside = ~inside
-    if np.any(outside):
-        clamped = np.clip(bary[outside], 0.0, None)
-        clamped /= np.maximum(clamped.sum(axis=1, keepdims=True), 1e-30)
-        bary[outside] = (1 - BORDER_INSET) * clamped + BORDER_INSET / 3.0
-    return TexelCoverage(size, texel.astype(np.int64), tri, bary, inside, overlap, degenerate,
-                         wrapped)
+    return TexelCoverage(size, texel.astype(np.int64), tri, finish_bary(b12, inside), inside,
+                         overlap, boxes.degenerate, boxes.wrapped)
 
 
 def _edge_coefficients(q: np.ndarray) -> np.ndarray:
@@ -234,11 +280,25 @@ def edge_clearance(bary: np.ndarray, altitude: np.ndarray, clearance: float) -> 
     w = np.asarray(bary)
     w = w if w.dtype == np.float32 else w.astype(np.float64)
     altitude = np.asarray(altitude, w.dtype)
-    t = np.minimum(clearance / np.maximum(altitude, 1e-30), 1.0 / 3.0)
+    t = np.minimum(clearance / np.maximum(altitude, DIVISION_FLOOR), 1.0 / 3.0)
     excess = np.maximum(w - t, 0.0)
     room = excess.sum(axis=1, keepdims=True)
-    scale = (1.0 - t.sum(axis=1, keepdims=True)) / np.maximum(room, 1e-30)
+    scale = (1.0 - t.sum(axis=1, keepdims=True)) / np.maximum(room, DIVISION_FLOOR)
     return np.where(room > 0, t + excess * scale, w.dtype.type(1.0 / 3.0))
+
+
+def triangle_frames(tp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per triangle (float32 (T, 3, 3), world space), once (a 4096^2 image has 14M texels on
+    200k triangles): its unit geometric normal and the altitude onto the edge opposite each
+    corner, float32 (T, 3) each (float64 inside)."""
+    edge = np.stack([tp[:, 2] - tp[:, 1], tp[:, 0] - tp[:, 2], tp[:, 1] - tp[:, 0]],
+                    axis=1).astype(np.float64)
+    cross = np.cross(edge[:, 1], edge[:, 2])
+    twice_area = np.linalg.norm(cross, axis=1)
+    geometric = (cross / np.maximum(twice_area, DIVISION_FLOOR)[:, None]).astype(np.float32)
+    altitude = (twice_area[:, None] / np.maximum(np.linalg.norm(edge, axis=2), DIVISION_FLOOR)
+                ).astype(np.float32)
+    return geometric, altitude
 
 
 def texel_receivers(coverage: TexelCoverage, triangle_position, triangle_normal,
@@ -257,16 +317,7 @@ def texel_receivers(coverage: TexelCoverage, triangle_position, triangle_normal,
     tn = _as("triangle_normal", triangle_normal, np.float32, (tp.shape[0], 3, 3))
     if coverage.count and coverage.triangle.max() >= tp.shape[0]:
         raise ValueError("coverage: triangle index outside triangle_position")
-    # Per triangle, once (a 4096^2 image has 14M texels on 200k triangles): geometric normal
-    # and the altitude onto the edge opposite each corner.
-    edge = np.stack([tp[:, 2] - tp[:, 1], tp[:, 0] - tp[:, 2], tp[:, 1] - tp[:, 0]],
-                    axis=1).astype(np.float64)
-    cross = np.cross(edge[:, 1], edge[:, 2])
-    twice_area = np.linalg.norm(cross, axis=1)
-    geometric = (cross / np.maximum(twice_area, 1e-30)[:, None]).astype(np.float32)
-    altitude = (twice_area[:, None] / np.maximum(np.linalg.norm(edge, axis=2), 1e-30)
-                ).astype(np.float32)
-    del edge, cross
+    geometric, altitude = triangle_frames(tp)
     position = np.empty((coverage.count, 3), np.float32)
     normal = np.empty((coverage.count, 3), np.float32)
     geometric_normal = np.empty((coverage.count, 3), np.float32)
@@ -281,7 +332,8 @@ def texel_receivers(coverage: TexelCoverage, triangle_position, triangle_normal,
         position[lo:hi] = np.einsum("ij,ijk->ik", w, corners)
         n = np.einsum("ij,ijk->ik", w, corner_normals)
         length = np.sqrt(np.einsum("ij,ij->i", n, n))[:, None]
-        n = np.where(length > 1e-6, n / np.maximum(length, 1e-30), geometric[tri])
+        n = np.where(length > NORMAL_MIN_LENGTH, n / np.maximum(length, DIVISION_FLOOR),
+                     geometric[tri])
         normal[lo:hi] = n
         # The plane that bounds the light a texel receives, as for vertex receivers: the
         # face's own where the shading normal leans away from it (a smooth-shaded edge).

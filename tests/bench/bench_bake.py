@@ -18,7 +18,8 @@ extraction), so this runs on the GPU machine too.
   `interior_ao` reference.
 - `torus`: a 200k-triangle torus on a floor, lit by a sun and a point lamp, baked into a
   `--image-size`^2 image (texel receivers: `rasterize_uv`, `texel_receivers`, `extend_margin`
-  are the "texels" stage), 1 bounce.
+  on the bake's device as the add-on runs them, `addon.core.texels_device`'s `*_on`, are the
+  "texels" stage), 1 bounce.
 
 Each scene is baked `--repeat` times; the fastest is reported (the first also builds the
 kernels). Host memory is the tracemalloc peak of one further bake (numpy reports its arrays to
@@ -61,11 +62,11 @@ from addon.core.scene import (  # noqa: E402
 )
 from addon.core.settings import BakeSettings  # noqa: E402
 from addon.core.surfels import target_surfel_radius  # noqa: E402
-from addon.core.texels import (  # noqa: E402
-    EDGE_CLEARANCE_RADII,
-    extend_margin,
-    rasterize_uv,
-    texel_receivers,
+from addon.core.texels import EDGE_CLEARANCE_RADII  # noqa: E402
+from addon.core.texels_device import (  # noqa: E402
+    extend_margin_on,
+    rasterize_uv_on,
+    texel_receivers_on,
 )
 from bench_texels import torus  # noqa: E402
 
@@ -156,18 +157,19 @@ class Job:
         """The same scene and receivers baked with other settings."""
         return Job(self.name, self.scene, settings, self.receivers, self.texels)
 
-    def make_receivers(self) -> tuple[Receivers, object]:
-        """The receivers (texel receivers are made here: the "texels" stage)."""
+    def make_receivers(self, rt: Runtime | None) -> tuple[Receivers, object]:
+        """The receivers (texel receivers are made here, on `rt` as the add-on makes them:
+        the "texels" stage)."""
         if self.texels is None:
             return self.receivers, None
         uv, t, size = self.texels
-        coverage = rasterize_uv(uv, size)
+        coverage = rasterize_uv_on(rt, uv, size)
         radius0 = target_surfel_radius(self.scene, self.settings)
-        rec = texel_receivers(coverage, self.scene.triangle_vertices[:t],
-                              self.scene.triangle_normals[:t],
-                              albedo=np.broadcast_to(self.scene.material_albedo[0],
-                                                     (coverage.count, 3)),
-                              min_edge_distance=EDGE_CLEARANCE_RADII * radius0)
+        rec = texel_receivers_on(rt, coverage, self.scene.triangle_vertices[:t],
+                                 self.scene.triangle_normals[:t],
+                                 albedo=np.broadcast_to(self.scene.material_albedo[0],
+                                                        (coverage.count, 3)),
+                                 min_edge_distance=EDGE_CLEARANCE_RADII * radius0)
         return rec, coverage
 
 
@@ -216,7 +218,7 @@ def run_once(job: Job, rt: Runtime) -> dict:
             current[0] = stage
 
     start = time.perf_counter()
-    receivers, coverage = job.make_receivers()
+    receivers, coverage = job.make_receivers(rt)
     t_texels = time.perf_counter() - start
     result = bake(job.scene, receivers, job.settings, runtime=rt, progress=progress)
     if coverage is not None:
@@ -225,8 +227,8 @@ def run_once(job: Job, rt: Runtime) -> dict:
         image[coverage.texel] = result.rgb
         filled = np.zeros(coverage.size * coverage.size, bool)
         filled[coverage.texel] = True
-        extend_margin(image.reshape(coverage.size, coverage.size, 3),
-                      filled.reshape(coverage.size, coverage.size), MARGIN)
+        extend_margin_on(rt, image.reshape(coverage.size, coverage.size, 3),
+                         filled.reshape(coverage.size, coverage.size), MARGIN)
         t_texels += time.perf_counter() - t0
     total = time.perf_counter() - start
     collect(current[0])
@@ -242,7 +244,7 @@ def host_peak(job: Job, rt: Runtime) -> int:
     """Peak bytes of host allocations (tracemalloc) during one more bake."""
     tracemalloc.start()
     try:
-        receivers, _ = job.make_receivers()
+        receivers, _ = job.make_receivers(rt)
         bake(job.scene, receivers, job.settings, runtime=rt)
         return tracemalloc.get_traced_memory()[1]
     finally:

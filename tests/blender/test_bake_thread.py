@@ -160,13 +160,13 @@ def test_uv_rasterization_runs_on_the_bake_thread(fresh_scene, monkeypatch, tmp_
 
     _uv_scene()
     calls = []
-    real = bake_scene.rasterize_uv
+    real = bake_scene.rasterize_uv_on
 
-    def spy(uv, size, cancel=None):
+    def spy(rt, uv, size, cancel=None):
         calls.append(threading.current_thread().name)
-        return real(uv, size, cancel=cancel)
+        return real(rt, uv, size, cancel=cancel)
 
-    monkeypatch.setattr(bake_scene, "rasterize_uv", spy)
+    monkeypatch.setattr(bake_scene, "rasterize_uv_on", spy)
     job = prepare_bake(bpy.context.scene, bpy.context.evaluated_depsgraph_get(),
                        image_folder=str(tmp_path))
     assert calls == [] and job.receivers is None
