@@ -614,6 +614,24 @@ __kernel void touching_triangle(const int point_begin, const int point_end,
     out[2 * i + 1] = best;
 }
 
+/* Whether some triangle (either side) blocks the segment from position[i] to end[i]
+ * (0 < t < 1 along it): 1.0 or 0.0. occluded_clusters.py asks it whether the two halves of a
+ * flat cluster see each other along its plane (a wall standing on a floor between them). */
+__kernel void segment_blocked(const int point_begin, const int point_end,
+                              __global const float *position, __global const float *end,
+                              __global const BvhNode *nodes, const int node_count,
+                              __global const float4 *tris, const float ray_eps,
+                              __global float *out, __global int *error)
+{
+    const int i = point_begin + (int)get_global_id(0);
+    if (i >= point_end)
+        return;
+    (void)ray_eps;
+    const float3 org = vload3(i, position);
+    out[i] = bvh_occluded(org, vload3(i, end) - org, 1.0f, nodes, node_count, tris, error)
+                 ? 1.0f : 0.0f;
+}
+
 /* Record layout, for the host's check against LIGHT_RECORD_DTYPE: sizeof, then offsets. */
 __kernel void direct_light_layout(__global int *out)
 {

@@ -184,7 +184,10 @@ inline int node_test(const pbgi_node *nd, float3 x, float3 N, float max_solid_an
     /* The bounding sphere must be small too: a thin node that mixes surfaces at different
      * depths has a small projected area but must not become one splat. */
     float sphere = M_PI_F * dot(*he, *he) / dist2;
-    if (*omega < max_solid_angle && sphere < SPHERE_FACTOR * max_solid_angle) {
+    /* An occluder separates its parts (occluded_clusters.py): never one splat (but skipped
+     * edge-on above, as its parts would be). */
+    if (*omega < max_solid_angle && sphere < SPHERE_FACTOR * max_solid_angle
+            && !(nd->flags & PBGI_NODE_SEPARATED)) {
         if (straddles) { /* AO: the share of the box's depth range within the distance */
             float near = sqrt(dot(gap, gap)), span = length(far) - near;
             *omega *= span > 0.0f ? clamp((max_distance - near) / span, 0.0f, 1.0f) : 1.0f;

@@ -17,8 +17,8 @@
  * becomes the new front. A pixel shows the front layer plus as much of the back layer as fits
  * in the coverage the front leaves free (coverages add; they are not multiplied, so pieces of
  * one surface that land in both layers still fill the pixel). A front layer that fills the
- * pixel (FRONT_FILLS of it), half of it or more by one plane, hides every fragment whose box
- * lies wholly behind that plane, whatever its depth range (and the traversal opens a cluster
+ * pixel (FRONT_FILLS of it), PLANE_FILLS of it or more by one plane, hides every fragment
+ * whose box lies wholly behind that plane, whatever its depth range (the traversal opens a cluster
  * centered behind it, gather.cl open_if_behind):
  * depth ranges alone let a lit room beyond a wall join the wall's layer. A fragment that faces
  * away from the receiver (black: the far side of a slab, a box's back) and does not lie in
@@ -204,7 +204,7 @@ inline void raster_keep_plane(RASTER_SPACE raster_cube *rc, int p, float cov, fl
     }
 }
 
-/* Whether pixel p's (part-local) front layer fills it, half of it by its plane: what lies
+/* Whether pixel p's (part-local) front layer fills it, PLANE_FILLS of it by its plane: what lies
  * wholly behind that plane is hidden (raster_add, raster_behind_front). */
 inline bool raster_front_fills(const RASTER_SPACE raster_cube *rc, int p)
 {

@@ -27,6 +27,7 @@ typedef struct {
     int surfel_count;
     float sh_area[PBGI_SH_COEFFS];
     float area_vector[3]; /* sum of A_i n_i: the dominant lobe, evaluated exactly */
+    int flags;            /* PBGI_NODE_SEPARATED (records.py) */
 } pbgi_node;
 
 /* node power: per node, per RGB channel, PBGI_POWER_TERMS floats: 9 SH coefficients then the

@@ -50,6 +50,7 @@ from .emitters import emitter_lights, emitter_samples, emitters_only, traced_at_
 from .enclosure import StraddlingSurfels, open_scale
 from .errors import DeviceError, PbgiError, raise_if_cancelled
 from .gather import Gatherer
+from .occluded_clusters import separated_nodes
 from .receivers import (
     INSET_RADII,
     ReceiverCorners,
@@ -57,6 +58,7 @@ from .receivers import (
     inset_receivers,
     smooth_edges,
 )
+from .records import NODE_SEPARATED
 from .scene import Receivers, SceneArrays
 from .settings import BakeSettings
 from .surfels import Surfels, make_surfels, target_surfel_radius, with_back_emission
@@ -258,12 +260,18 @@ def _tree_and_gatherer(rt: Runtime, surfels, settings: BakeSettings, stages: _St
     """The cluster tree over `surfels` and its Gatherer (stage `stage`)."""
     stages.start(stage)
     tree = build_cluster_tree(surfels)
-    gatherer = Gatherer(rt, tree, res=settings.raster_resolution,
-                        max_solid_angle=settings.max_solid_angle, offset=0.01 * radius0,
-                        traversal=settings.traversal, reorder=settings.reorder,
-                        occlusion=occlusion)
+    gatherer = _gatherer(rt, tree, settings, radius0, occlusion)
     stages.finish()
     return tree, gatherer
+
+
+def _gatherer(rt: Runtime, tree, settings: BakeSettings, radius0: float,
+              occlusion: bool) -> Gatherer:
+    """The Gatherer of `tree` at the bake's settings (its nodes go to the device now)."""
+    return Gatherer(rt, tree, res=settings.raster_resolution,
+                    max_solid_angle=settings.max_solid_angle, offset=0.01 * radius0,
+                    traversal=settings.traversal, reorder=settings.reorder,
+                    occlusion=occlusion)
 
 
 def direct_at_points(rt: Runtime, scene: SceneArrays, settings: BakeSettings,
@@ -322,8 +330,18 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
     if buried.any() and not buried.all():  # (all of them: nothing is open to see anyway)
         surfels, straddling = surfels.subset(~buried), straddling.subset(~buried)
         del tree, gatherer
-        tree, gatherer = _tree_and_gatherer(rt, surfels, settings, stages, radius0,
-                                            occlusion=False, stage="tree without buried")
+        stages.start("tree without buried")
+        tree, gatherer = build_cluster_tree(surfels), None
+        stages.finish()
+    # Clusters whose parts an occluder separates (a ceiling's along the top of a wall between
+    # a lit and a dim room) are opened, never splatted whole (occluded_clusters.py).
+    stages.start("separated clusters")
+    separated = separated_nodes(rt, scene, tree, radius0, bvh, cancel)
+    tree.nodes["flags"][separated] |= NODE_SEPARATED
+    stages.finish()
+    if gatherer is None or separated.any():
+        del gatherer  # its nodes lack the flags: the new one uploads them
+        gatherer = _gatherer(rt, tree, settings, radius0, occlusion=False)
     surfel_open = straddling.open[:, None]
 
     gather_seconds = {"receiver order": 0.0, "gather batches": 0.0}

@@ -325,3 +325,22 @@ def touching_triangle(rt, scene: SceneArrays, position, normal, *, samples: int,
     tree_index = np.ascontiguousarray(out[:, 0]).view(np.int32).astype(np.int64)
     index = np.where(tree_index >= 0, bvh.triangle_order[np.maximum(tree_index, 0)], -1)
     return index, out[:, 1].copy()
+
+
+def segment_blocked(rt, scene: SceneArrays, start, end, *, bvh: TriangleBVH | None = None,
+                    cancel: Callable[[], bool] | None = None) -> np.ndarray:
+    """bool (N,): some triangle of the scene (either side) lies on the segment from `start`
+    to `end` (float32 (N, 3) each; kernel `segment_blocked`)."""
+    p = np.ascontiguousarray(start, np.float32).reshape(-1, 3)
+    e = np.ascontiguousarray(end, np.float32).reshape(p.shape)
+    if not (np.all(np.isfinite(p)) and np.all(np.isfinite(e))):
+        raise ValueError("start, end: contain NaN or infinite values")
+    if p.shape[0] == 0:
+        return np.zeros(0, bool)
+
+    def middle(_extra, eps):
+        return (eps,)
+
+    out = _run_point_kernel(rt, "segment_blocked", scene, p, e, bvh, {}, 1,
+                            rays_per_launch(rt), middle, cancel, "The bake was cancelled.")
+    return out[:, 0] > 0.5

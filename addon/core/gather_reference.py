@@ -41,7 +41,7 @@ from .gather_rules import (
     solid_angle_correction,
 )
 from .raster_cube import pixel_directions, pixel_of, pixel_solid_angles, pixel_weights
-from .records import SURFEL_TRIANGLE, SURFEL_TWO_SIDED
+from .records import NODE_SEPARATED, SURFEL_TRIANGLE, SURFEL_TWO_SIDED
 from .sh import eval_lobe_corrected, eval_two_sided
 
 
@@ -408,7 +408,8 @@ def render_cube(tree: ClusterTree, power: np.ndarray, radiance: np.ndarray, x0: 
                 continue
             omega = area / dist2
             sphere = np.pi * (he @ he) / dist2
-            if omega < max_solid_angle and sphere < SPHERE_FACTOR * max_solid_angle:
+            if (omega < max_solid_angle and sphere < SPHERE_FACTOR * max_solid_angle
+                    and not nd["flags"] & NODE_SEPARATED):
                 if straddles:  # AO: the share of its depth range within the distance
                     near = float(np.sqrt(gap @ gap))
                     span = float(np.sqrt((q + he) @ (q + he))) - near

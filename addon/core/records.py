@@ -42,12 +42,18 @@ NODE_DTYPE = np.dtype([
     ("surfel_count", np.int32),
     ("sh_area", np.float32, SH_COEFFS),
     ("area_vector", np.float32, 3),
+    ("flags", np.int32),
 ])
 """One cluster-tree node: bounds of its disks, area-weighted center, left child (the right one
-follows; -1 for a leaf), its surfel range in tree order, the SH of its projected area and its
-area vector sum_i A_i n_i (the dominant lobe, drawn exactly: see sh.py). The power terms
+follows; -1 for a leaf), its surfel range in tree order, the SH of its projected area, its
+area vector sum_i A_i n_i (the dominant lobe, drawn exactly: see sh.py) and its `flags`
+(NODE_SEPARATED). The power terms
 (POWER_TERMS floats per RGB channel per node) live in a separate array because they change every
 bounce while these records do not."""
+
+NODE_SEPARATED = 1
+"""Node `flags` bit: an occluder separates parts of the node (a floor's cluster under a wall
+standing on it, occluded_clusters.py); the gather opens it instead of splatting it whole."""
 
 POWER_TERMS = SH_COEFFS + 3
 """Per RGB channel: 9 SH coefficients of emitted power, then its power vector sum B A n."""
@@ -109,6 +115,7 @@ C_STRUCTS = {"pbgi_surfel": SURFEL_DTYPE, "pbgi_node": NODE_DTYPE}
 def record_defines() -> dict[str, int]:
     """The -D options that give the kernels the flags, error bits and sizes defined here."""
     return {"PBGI_SURFEL_TRIANGLE": SURFEL_TRIANGLE, "PBGI_SURFEL_TWO_SIDED": SURFEL_TWO_SIDED,
+            "PBGI_NODE_SEPARATED": NODE_SEPARATED,
             "PBGI_SH_COEFFS": SH_COEFFS, "PBGI_POWER_TERMS": POWER_TERMS,
             "PBGI_ERROR_STACK_OVERFLOW": GATHER_ERROR_STACK_OVERFLOW,
             "PBGI_ERROR_PENDING_OVERFLOW": GATHER_ERROR_PENDING_OVERFLOW,

@@ -27,9 +27,11 @@ refdata = suite_eval.refdata  # tests/reference, put on sys.path by suite_eval
 GOAL = 0.05  # relative RMSE every suite scene should reach at default settings (issue 10)
 # Guards: measured relative RMSE (corner domain) at the commit that set them, plus a margin.
 GUARD = {
-    "hard_indirect_b1": 0.040,      # 3.35% (3.47% before black was hidden by facing pieces
-                                    # drawn after it; 3.54% before flat clusters' solid angle
-                                    # correction; 3.59% with buried surfels; 4.06% before vertices
+    "hard_indirect_b1": 0.040,      # 3.26% (3.35% before separated clusters were opened
+                                    # and the front plane hid from 0.05 of a pixel; 3.47%
+                                    # before black was hidden by facing pieces drawn after it;
+                                    # 3.54% before flat clusters' solid angle correction;
+                                    # 3.59% with buried surfels; 4.06% before vertices
                                     # standing on a surface saw
                                     # its light at their foot; 4.07% before
                                     # OPEN_BEHIND and FRONT_FILLS; 3.98% with
@@ -38,7 +40,8 @@ GUARD = {
                                     # piece reaching out beside a box was tested near its
                                     # corners; 5.71% before a facing surface hid back faces)
     "hard_direct": 0.025,           # 1.91%
-    "hard_combined_b8": 0.042,      # 3.58% (3.80% before black hidden; 3.99% before the solid
+    "hard_combined_b8": 0.042,      # 3.64% (3.58% before separated clusters were opened;
+                                    # 3.80% before black hidden; 3.99% before the solid
                                     # angle correction;
                                     # 3.79% with buried surfels; 3.90% before the feet;
                                     # 3.92% with square
@@ -50,7 +53,8 @@ GUARD = {
                                     # gather's inset; 0.90% before receivers split at
                                     # contact; 0.97%
                                     # with the panel's light gathered, not traced)
-    "interior_indirect_b1": 0.037,  # 3.20% (3.26% before black hidden; 3.28% before the solid
+    "interior_indirect_b1": 0.037,  # 3.11% (3.20% before separated clusters were opened;
+                                    # 3.26% before black hidden; 3.28% before the solid
                                     # angle correction;
                                     # 3.35% with buried surfels; 3.43% before the feet;
                                     # 4.09% before receivers
@@ -60,7 +64,9 @@ GUARD = {
                                     # 4.47% with the panel's light gathered; 5.40%
                                     # before the wall behind the light panel was silenced;
                                     # 6.03%; 6.62%; 9.23% before slivers)
-    "interior_indirect_b8": 0.060,  # 5.32% (5.57% before black hidden; 6.48% before the solid
+    "interior_indirect_b8": 0.055,  # 4.84% (5.32% before separated clusters were opened
+                                    # and the front plane hid from 0.05 of a pixel;
+                                    # 5.57% before black hidden; 6.48% before the solid
                                     # angle correction;
                                     # 7.66% with buried surfels in the tree;
                                     # 7.89% before the feet; 8.14% before receivers
@@ -69,7 +75,8 @@ GUARD = {
                                     # OPEN_BEHIND and FRONT_FILLS;
                                     # 9.25% with the later bounces gathered per leaf;
                                     # 10.29%; 12.05%; 12.70%; 15.91%)
-    "interior_combined_b8": 0.030,  # 2.51% (2.62% before black hidden; 3.08% before the solid
+    "interior_combined_b8": 0.027,  # 2.28% (2.51% before separated clusters were opened;
+                                    # 2.62% before black hidden; 3.08% before the solid
                                     # angle correction;
                                     # 3.65% with buried surfels; 3.79% before the feet;
                                     # 3.85% before receivers
@@ -77,7 +84,9 @@ GUARD = {
                                     # 4.05% with square splats; 4.42% before
                                     # OPEN_BEHIND and FRONT_FILLS;
                                     # 4.39%; 4.94%; 5.70%; 6.00%; 6.81%)
-    "enclosed_indirect_b8": 0.048,  # 4.38% (3.74% before black hidden), 1.04x of Cycles
+    "enclosed_indirect_b8": 0.038,  # 3.20% (4.38% before separated clusters were opened
+                                    # and the front plane hid from 0.05 of a pixel; 3.74%
+                                    # before black hidden), 1.03x of Cycles
                                     # everywhere: each gather's 1% loss
                                     # offset a gain in this room (a thin slab's double
                                     # coverage?); the furnace reads -0.2% (1.91% before
@@ -92,13 +101,15 @@ GUARD = {
     "outdoor_direct": 0.018,        # 1.29% (1.93% before each open corner at a contact got
                                     # its own receiver; 14.78% before a face resting on the
                                     # one-sided ground stopped seeing the sky under it)
-    "outdoor_indirect_b1": 0.050,   # 4.66% (4.27% before black hidden; 4.30% before the solid
+    "outdoor_indirect_b1": 0.049,   # 4.29% (4.66% before separated clusters were opened;
+                                    # 4.27% before black hidden; 4.30% before the solid
                                     # angle correction;
                                     # 4.36% with buried surfels; 5.17% before the ground at
                                     # the walls' feet saw
                                     # the walls' light there, 0.85-0.88x of Cycles; 5.65%
                                     # with one receiver for a contact's open corners)
-    "outdoor_combined_b8": 0.030,   # 2.67% (2.37% before black hidden; 2.33% before the solid
+    "outdoor_combined_b8": 0.027,   # 2.34% (2.67% before separated clusters were opened;
+                                    # 2.37% before black hidden; 2.33% before the solid
                                     # angle correction;
                                     # 2.56% with the feet's surfels from either side;
                                     # 2.55%, 2.48% with the direct light at the gather's
@@ -110,7 +121,8 @@ GUARD = {
                                     # smooth-shaded small
                                     # boxes' edge corners (a side corner at a lit top edge
                                     # reads 0 where Cycles gives the top's light)
-    "clutter_indirect_b1": 0.100,   # 9.32% (9.27% before black hidden; 9.20% before the solid
+    "clutter_indirect_b1": 0.095,   # 8.59% (9.32% before separated clusters were opened;
+                                    # 9.27% before black hidden; 9.20% before the solid
                                     # angle correction;
                                     # 9.10% with buried surfels; 21.21% before the boxes'
                                     # bottom corners saw the
