@@ -158,12 +158,14 @@ def inset_receivers(receivers: Receivers, max_distance: float) -> np.ndarray:
     return inset_points(receivers.position, receivers.inset, max_distance)
 
 
-DIRECT_INSET_RADII = 0.05
+DIRECT_INSET_RADII = 0.01
 """Where a receiver's shading normal is its face's, its direct light is traced this many
 surfel radii from its vertex, not at the gather's inset (INSET_RADII): Cycles traces it at the
 vertex, and the longer inset carried the top corners of boxes that overlap other boxes into
 them (the clutter room's flat boxes read 0 there where Cycles gives the top's full light;
-interior_direct 0.75% -> 0.37%, clutter_direct 11.52% -> 10.86%, 2026-12-24). At a smooth-shaded
+interior_direct 0.75% -> 0.37%, clutter_direct 11.52% -> 10.86%, 2026-12-24; 0.05 -> 0.01
+radii: a box's top corner 0.4 mm beside a taller box was still traced inside it,
+interior_direct 0.37% -> 0.17%, clutter_direct 9.85% -> 9.36%; 0.002: the same). At a smooth-shaded
 edge (a geometric normal of its own, `Receivers.geometric_normal`) the receiver keeps the
 longer inset: the shading normal leans over the edge, and a lamp behind the face lit the
 point near the vertex with it (the hard-surface room's smooth box: hard_direct 1.90% -> 3.83%

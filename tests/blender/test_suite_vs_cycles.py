@@ -49,7 +49,8 @@ GUARD = {
                                     # OPEN_BEHIND and FRONT_FILLS;
                                     # 3.82% with the later bounces gathered per leaf;
                                     # 4.33%; 5.15%)
-    "interior_direct": 0.006,       # 0.37% (0.75% with the direct light traced at the
+    "interior_direct": 0.004,       # 0.17% (0.37% with the direct light traced 0.05 radii
+                                    # from the vertex; 0.75% with the direct light traced at the
                                     # gather's inset; 0.90% before receivers split at
                                     # contact; 0.97%
                                     # with the panel's light gathered, not traced)
@@ -75,7 +76,7 @@ GUARD = {
                                     # OPEN_BEHIND and FRONT_FILLS;
                                     # 9.25% with the later bounces gathered per leaf;
                                     # 10.29%; 12.05%; 12.70%; 15.91%)
-    "interior_combined_b8": 0.027,  # 2.28% (2.51% before separated clusters were opened;
+    "interior_combined_b8": 0.027,  # 2.27% (2.51% before separated clusters were opened;
                                     # 2.62% before black hidden; 3.08% before the solid
                                     # angle correction;
                                     # 3.65% with buried surfels; 3.79% before the feet;
@@ -115,7 +116,8 @@ GUARD = {
                                     # 2.55%, 2.48% with the direct light at the gather's
                                     # inset; 2.33% before the feet; 2.49%; 14.66% before the
                                     # resting faces' fix)
-    "clutter_direct": 0.110,        # 9.85% (10.86% with smooth edges traced inside the
+    "clutter_direct": 0.105,        # 9.36% (9.85% traced 0.05 radii from the vertex;
+                                    # 10.86% with smooth edges traced inside the
                                     # boxes overlapping them; 11.52% with the direct light
                                     # traced at the gather's inset; 13.75% at 44d0a4b): the
                                     # smooth-shaded small
