@@ -4,8 +4,9 @@ Pipeline (docs/design.md sections 1-7), every quantity expressed as E / pi, the 
 Lambertian surface would reflect (Cycles' Diffuse bake convention):
 
 1. surfels cover the scene (emissive ones twice, once facing backward: Cycles' emission shines
-   from both sides of a face); the cluster tree is built over them (again without the
-   surfels found closed in step 5).
+   from both sides of a face); the cluster tree is built over them once the surfels closed
+   at every point are known (step 5) and left out (its fit on the device checked first, from
+   the surfel count), and its nodes that an occluder separates are flagged.
 2. direct light D at every surfel: lamps and world with shadow rays, plus emission seen directly:
    emissive triangles as lamps too (emitters.py) where there are few, else a gather of the
    emitted radiance, once per flat leaf of the tree as the bounces below.
@@ -49,7 +50,7 @@ from .direct import direct_light
 from .emitters import emitter_lights, emitter_samples, emitters_only, traced_at_receivers
 from .enclosure import StraddlingSurfels, open_scale
 from .errors import DeviceError, PbgiError, raise_if_cancelled
-from .gather import Gatherer
+from .gather import Gatherer, check_tree_fits
 from .occluded_clusters import separated_nodes
 from .receivers import (
     INSET_RADII,
@@ -237,11 +238,10 @@ def _split_and_run(run, rt: Runtime, scene: SceneArrays, receivers: Receivers,
                       result.rgb[split.corner_receiver])
 
 
-def _surfels_and_gatherer(rt: Runtime, scene: SceneArrays, settings: BakeSettings,
-                          stages: _Stages, *, occlusion: bool):
-    """The surfels, the cluster tree over them and its Gatherer (stages "surfels" and "tree"),
-    and the target surfel radius. Light bakes give emitters their backward twins; the AO bake
-    (`occlusion`) does not: both sides occlude anyway."""
+def _surfels(scene: SceneArrays, settings: BakeSettings, stages: _Stages, *,
+             occlusion: bool) -> tuple[Surfels, float]:
+    """The surfels (stage "surfels") and the target surfel radius. Light bakes give emitters
+    their backward twins; the AO bake (`occlusion`) does not: both sides occlude anyway."""
     stages.start("surfels")
     surfels = make_surfels(scene, settings)
     if not occlusion:
@@ -250,7 +250,14 @@ def _surfels_and_gatherer(rt: Runtime, scene: SceneArrays, settings: BakeSetting
     if surfels.count == 0:
         raise PbgiError("Nothing to bake: the scene has no faces with area. Add mesh objects "
                         "with faces (objects hidden from render do not count).")
-    radius0 = target_surfel_radius(scene, settings)
+    return surfels, target_surfel_radius(scene, settings)
+
+
+def _surfels_and_gatherer(rt: Runtime, scene: SceneArrays, settings: BakeSettings,
+                          stages: _Stages, *, occlusion: bool):
+    """The surfels, the cluster tree over them and its Gatherer (stages "surfels" and "tree"),
+    and the target surfel radius (`_surfels`)."""
+    surfels, radius0 = _surfels(scene, settings, stages, occlusion=occlusion)
     tree, gatherer = _tree_and_gatherer(rt, surfels, settings, stages, radius0, occlusion)
     return surfels, tree, gatherer, radius0
 
@@ -311,9 +318,10 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
              feet: Feet | None = None) -> BakeResult:
     """The bake on one device (see the module docstring); `bvh`: the scene's, if built;
     `feet`: the receivers that stand on another surface (contact_light.py)."""
-    # The tree first: a tree too big for the device is refused before any buffer is made.
-    surfels, tree, gatherer, radius0 = _surfels_and_gatherer(rt, scene, settings, stages,
-                                                             occlusion=False)
+    # A tree too big for the device is refused before any buffer is made (from the surfel
+    # count: the tree itself is built once, below, without the buried surfels).
+    surfels, radius0 = _surfels(scene, settings, stages, occlusion=False)
+    check_tree_fits(rt, surfels.count, settings.raster_resolution)
     if bvh is None and (settings.use_indirect or settings.use_direct):
         bvh = TriangleBVH.build(scene)
     # Surfels inside closed shells (the floor under a box, the inside of a box with a lamp in
@@ -325,23 +333,18 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
     stages.finish()
     # Surfels closed at every point are left out: silenced, they still covered, and at a
     # concave junction of overlapping objects they darkened the front layer (enclosure.py).
-    # The tree is built again without them; the first one was checked against the device.
     buried = straddling.buried
     if buried.any() and not buried.all():  # (all of them: nothing is open to see anyway)
         surfels, straddling = surfels.subset(~buried), straddling.subset(~buried)
-        del tree, gatherer
-        stages.start("tree without buried")
-        tree, gatherer = build_cluster_tree(surfels), None
-        stages.finish()
+    stages.start("tree")
+    tree = build_cluster_tree(surfels)
+    stages.finish()
     # Clusters whose parts an occluder separates (a ceiling's along the top of a wall between
     # a lit and a dim room) are opened, never splatted whole (occluded_clusters.py).
     stages.start("separated clusters")
-    separated = separated_nodes(rt, scene, tree, radius0, bvh, cancel)
-    tree.nodes["flags"][separated] |= NODE_SEPARATED
+    tree.nodes["flags"][separated_nodes(rt, scene, tree, radius0, bvh, cancel)] |= NODE_SEPARATED
     stages.finish()
-    if gatherer is None or separated.any():
-        del gatherer  # its nodes lack the flags: the new one uploads them
-        gatherer = _gatherer(rt, tree, settings, radius0, occlusion=False)
+    gatherer = _gatherer(rt, tree, settings, radius0, occlusion=False)
     surfel_open = straddling.open[:, None]
 
     gather_seconds = {"receiver order": 0.0, "gather batches": 0.0}

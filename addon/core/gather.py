@@ -25,12 +25,13 @@ import numpy as np
 
 from .chunks import chunk_layout
 from .cl_runtime import Runtime, cl
-from .cluster_tree import ClusterTree
+from .cluster_tree import LEAF_SIZE, ClusterTree
 from .errors import DeviceError, raise_if_cancelled
 from .gather_constant import ConstantChunks
 from .gather_rules import kernel_defines
+from .kdtree import kd_node_total
 from .raster_cube import pixel_table
-from .records import COUNTER_NAMES, POWER_FLOATS, receiver_normals
+from .records import COUNTER_NAMES, NODE_DTYPE, POWER_FLOATS, SURFEL_DTYPE, receiver_normals
 from .records import GATHER_ERROR_PENDING_OVERFLOW as ERROR_PENDING_OVERFLOW
 from .records import GATHER_ERROR_STACK_OVERFLOW as ERROR_STACK_OVERFLOW
 from .reorder import METHODS, receiver_order
@@ -111,9 +112,7 @@ class Gatherer(ConstantChunks):
         if pending_size is None:
             pending_size = 1024 if traversal == "chunked_constant" else 384
         self.pending_size = int(pending_size)
-        # Work-group sizes measured fastest (BENCHMARKS.md): 128 chunked / 64 stack on GPUs.
-        gpu_local = 128 if traversal == "chunked_local" else 64
-        self.local_size = int(local_size or (gpu_local if rt.info.is_gpu else 8))
+        self.local_size = int(local_size or default_local_size(traversal, rt.info.is_gpu))
         # Per-receiver state is bounded (raster cube, stack, pending list); a batch is as many
         # receivers as keep the outputs small next to the device's allocation limit, and at
         # most what fits the device's memory next to the tree (`_batch_capacity`, per gather).
@@ -150,7 +149,7 @@ class Gatherer(ConstantChunks):
             self._init_constant(defines, chunk_size, batch_size, resident)
             nodes = self.layout.nodes
         else:
-            resident.update(nodes=nodes.nbytes, **{"node power": nodes.shape[0] * 4 * POWER_FLOATS})
+            resident.update(tree_bytes(nodes.shape[0]))
             if self.layout is not None:
                 resident.update(**{"chunk map": self.layout.node_chunk.nbytes,
                                    "chunk ranges": self.layout.chunk_begin.nbytes})
@@ -187,9 +186,7 @@ class Gatherer(ConstantChunks):
 
     def _resident_bytes(self, weights_bytes: int) -> dict[str, int]:
         """Bytes of what stays on the device for every gather, common to all traversals."""
-        surfels = self.tree.surfels
-        return {"surfels": surfels.nbytes, "surfel radiance": surfels.shape[0] * 12,
-                "pixel weights": weights_bytes}
+        return surfel_bytes(self.tree.surfels.shape[0], weights_bytes)
 
     def kernel_for(self, parts: int):
         """The traversal's kernel with the raster cube in `parts` parts (built once each)."""
@@ -207,14 +204,13 @@ class Gatherer(ConstantChunks):
     def _receiver_bytes(self, parts: int = 1) -> list[int]:
         """Device bytes per receiver of a batch, per buffer (stack and chunked_local): its
         position, normals, and a result (and counters) row per cube part."""
-        return [12, 24, 12 * parts] + ([4 * len(COUNTER_NAMES) * parts] if self.counters else [])
+        return receiver_bytes(parts, self.counters)
 
     def _check_fits(self, resident: dict[str, int], headroom: int) -> None:
         """DeviceError (a PbgiError) before anything is allocated when the tree's records do
         not fit the device next to one smallest batch of receivers."""
-        self.rt.check_fits(f"The cluster tree ({self.tree.surfels.shape[0]:,} surfels, "
-                           f"{self.tree.node_count:,} nodes)", resident, TOO_BIG_FIX,
-                           headroom=headroom)
+        _refuse_unless_fits(self.rt, self.tree.surfels.shape[0], self.tree.node_count,
+                            resident, headroom)
 
     def _batch_capacity(self, n: int, per_receiver: list[int]) -> int:
         """Receivers per batch for `n` receivers: `batch_size`, less where the device's
@@ -349,6 +345,48 @@ class Gatherer(ConstantChunks):
             self.last_counters = np.empty_like(counters)
             self.last_counters[order] = counters
         return out
+
+
+def surfel_bytes(surfel_count: int, weights_bytes: int) -> dict[str, int]:
+    """Device bytes every traversal keeps for the gathers: surfels, their radiance, the pixel
+    table."""
+    return {"surfels": surfel_count * SURFEL_DTYPE.itemsize, "surfel radiance": surfel_count * 12,
+            "pixel weights": weights_bytes}
+
+
+def tree_bytes(node_count: int) -> dict[str, int]:
+    """Device bytes of the node records and their power terms (the stack and chunked_local
+    traversals)."""
+    return {"nodes": node_count * NODE_DTYPE.itemsize,
+            "node power": node_count * 4 * POWER_FLOATS}
+
+
+def _refuse_unless_fits(rt: Runtime, surfel_count: int, node_count: int,
+                        resident: dict[str, int], headroom: int) -> None:
+    rt.check_fits(f"The cluster tree ({surfel_count:,} surfels, {node_count:,} nodes)",
+                  resident, TOO_BIG_FIX, headroom=headroom)
+
+
+def check_tree_fits(rt: Runtime, surfel_count: int, res: int) -> None:
+    """What a stack-traversal `Gatherer` of the tree over `surfel_count` surfels checks when it
+    is made, from the count alone (`kd_node_total`): the light bake asks it before its first
+    buffer and builds its tree once, after the rays that find the buried surfels."""
+    node_count = kd_node_total(surfel_count, LEAF_SIZE)
+    resident = {**surfel_bytes(surfel_count, pixel_table(res).nbytes), **tree_bytes(node_count)}
+    headroom = sum(receiver_bytes(MAX_AUTO_PARTS)) * default_local_size("stack", rt.info.is_gpu)
+    _refuse_unless_fits(rt, surfel_count, node_count, resident, headroom)
+
+
+def default_local_size(traversal: str, is_gpu: bool) -> int:
+    """Work-items a group, measured fastest (BENCHMARKS.md): on GPUs 128 chunked_local, 64
+    otherwise; 8 on CPUs."""
+    return (128 if traversal == "chunked_local" else 64) if is_gpu else 8
+
+
+def receiver_bytes(parts: int = 1, counters: bool = False) -> list[int]:
+    """Device bytes per receiver of a batch, per buffer (stack and chunked_local): its
+    position, normals, and a result (and counters) row per cube part."""
+    return [12, 24, 12 * parts] + ([4 * len(COUNTER_NAMES) * parts] if counters else [])
 
 
 MAX_AUTO_PARTS = 12

@@ -49,6 +49,25 @@ class KdTopology:
         return self.node_first_child < 0
 
 
+def kd_node_total(n: int, leaf_size: int = 8) -> int:
+    """The node count `build_kd_topology` gives `n` points (it depends on the count alone:
+    every node of more than `leaf_size` points splits into (c + 1) // 2 and c // 2)."""
+    if leaf_size < 1:
+        raise ValueError(f"leaf_size: expected >= 1, got {leaf_size}")
+    level = {int(n): 1}  # point count -> nodes of that count on the level
+    total = 1
+    while True:
+        nxt: dict[int, int] = {}
+        for count, many in level.items():
+            if count > leaf_size:
+                for half in ((count + 1) // 2, count // 2):
+                    nxt[half] = nxt.get(half, 0) + many
+        if not nxt:
+            return total
+        total += sum(nxt.values())
+        level = nxt
+
+
 def build_kd_topology(points: np.ndarray, leaf_size: int = 8) -> KdTopology:
     """Median-split kd-tree over `points` (float (N, D)), leaves of at most `leaf_size`."""
     pts = np.asarray(points, np.float64)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from addon.core.kdtree import build_kd_topology, node_bounds, reduce_to_nodes
+from addon.core.kdtree import build_kd_topology, kd_node_total, node_bounds, reduce_to_nodes
 
 
 def _point_sets():
@@ -138,3 +138,13 @@ def test_rejects_bad_arguments():
         build_kd_topology(np.zeros(5))
     with pytest.raises(ValueError, match="leaf_size"):
         build_kd_topology(np.zeros((5, 3)), 0)
+
+
+@pytest.mark.parametrize("leaf_size", [1, 3, 8])
+def test_node_total_from_the_count_alone(leaf_size):
+    """kd_node_total(n) is the node count of the tree over any n points (the light bake's
+    device fit check uses it before the tree is built)."""
+    rng = np.random.default_rng(leaf_size)
+    for n in [1, 2, 7, 8, 9, 100, 1023, 4097]:
+        points = rng.uniform(size=(n, 3))
+        assert kd_node_total(n, leaf_size) == build_kd_topology(points, leaf_size).node_total
