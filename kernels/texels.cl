@@ -107,6 +107,18 @@ inline bool item_texels(__global const ulong *start, uint ranks, ulong g,
     return *row >= 0 && *row < band_rows;
 }
 
+/* The center test of texel center (px, py) against one triangle's coefficients c: the least of
+ * its three edge weights (>= 0: the center is covered); *touched: every edge weight within the
+ * edge's reach (the conservative test: the texel's square meets the triangle). */
+inline float texel_score(__global const float *c, float px, float py, bool *touched)
+{
+    const float w0 = texel_weight(c, 0, px, py);
+    const float w1 = texel_weight(c, 1, px, py);
+    const float w2 = texel_weight(c, 2, px, py);
+    *touched = w0 >= -c[9] && w1 >= -c[10] && w2 >= -c[11];
+    return fmin(fmin(w0, w1), w2);
+}
+
 __kernel void texel_cover(__global const ulong *start, uint ranks, ulong first, ulong end,
                           __global const int4 *box, __global const float *coef, int size,
                           int band_lo, int band_rows, __global int *owner,
@@ -124,17 +136,14 @@ __kernel void texel_cover(__global const ulong *start, uint ranks, ulong first, 
     float py = (float)y + 0.5f;
     size_t base = (size_t)row * (size_t)size;
     for (int x = x0; x < x1; ++x) {
-        float px = (float)x + 0.5f;
-        float w0 = texel_weight(c, 0, px, py);
-        float w1 = texel_weight(c, 1, px, py);
-        float w2 = texel_weight(c, 2, px, py);
-        float score = fmin(fmin(w0, w1), w2);
+        bool touched;
+        const float score = texel_score(c, (float)x + 0.5f, py, &touched);
         size_t t = base + (size_t)col;
         if (score >= 0.0f) {
             atomic_max(owner + t, (int)rank);
             if (score > OVERLAP_EPS)
                 atomic_inc(strict + t);
-        } else if (w0 >= -c[9] && w1 >= -c[10] && w2 >= -c[11]) {
+        } else if (touched) {
             atomic_max(best + t, score_key(score));
         }
         if (++col == size)
@@ -166,13 +175,9 @@ __kernel void texel_border(__global const ulong *start, uint ranks, ulong first,
             col = 0;
         if (owner[t] != TEXEL_NONE || best[t] == SCORE_NONE)
             continue;
-        float px = (float)x + 0.5f;
-        float w0 = texel_weight(c, 0, px, py);
-        float w1 = texel_weight(c, 1, px, py);
-        float w2 = texel_weight(c, 2, px, py);
-        float score = fmin(fmin(w0, w1), w2);
-        if (score < 0.0f && w0 >= -c[9] && w1 >= -c[10] && w2 >= -c[11]
-            && score_key(score) == best[t])
+        bool touched;
+        const float score = texel_score(c, (float)x + 0.5f, py, &touched);
+        if (score < 0.0f && touched && score_key(score) == best[t])
             atomic_min(border + t, triangle);
     }
 }

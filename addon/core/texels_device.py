@@ -296,37 +296,39 @@ def texel_runtime(device: str | None) -> Runtime | None:
         return None
 
 
+def _on_device(rt: Runtime | None, device: Callable[[], object], twin: Callable[[], object]):
+    """`device()` where `rt` is a runtime and it succeeds, else `twin()` (numpy)."""
+    if rt is not None:
+        try:
+            return device()
+        except DeviceError:
+            pass
+    return twin()
+
+
 def rasterize_uv_on(rt: Runtime | None, uv, size: int,
                     cancel: Callable[[], bool] | None = None) -> TexelCoverage:
     """`rasterize_uv_device` on `rt`; `rasterize_uv` where `rt` is None or its device fails."""
-    if rt is not None:
-        try:
-            return rasterize_uv_device(rt, uv, size, cancel)
-        except DeviceError:
-            pass
-    return rasterize_uv(uv, size, cancel)
+    return _on_device(rt, lambda: rasterize_uv_device(rt, uv, size, cancel),
+                      lambda: rasterize_uv(uv, size, cancel))
 
 
 def texel_receivers_on(rt: Runtime | None, coverage: TexelCoverage, triangle_position,
                        triangle_normal, albedo=None, min_edge_distance: float = 0.0,
                        cancel: Callable[[], bool] | None = None) -> Receivers:
     """`texel_receivers_device` on `rt`; `texel_receivers` where `rt` is None or fails."""
-    if rt is not None:
-        try:
-            return texel_receivers_device(rt, coverage, triangle_position, triangle_normal,
-                                          albedo, min_edge_distance, cancel)
-        except DeviceError:
-            pass
-    raise_if_cancelled(cancel)
-    return texel_receivers(coverage, triangle_position, triangle_normal, albedo,
-                           min_edge_distance)
+
+    def twin() -> Receivers:
+        raise_if_cancelled(cancel)
+        return texel_receivers(coverage, triangle_position, triangle_normal, albedo,
+                               min_edge_distance)
+
+    return _on_device(rt, lambda: texel_receivers_device(
+        rt, coverage, triangle_position, triangle_normal, albedo, min_edge_distance, cancel),
+        twin)
 
 
 def extend_margin_on(rt: Runtime | None, values, filled, margin: int) -> np.ndarray:
     """`extend_margin_device` on `rt`; `extend_margin` where `rt` is None or fails."""
-    if rt is not None:
-        try:
-            return extend_margin_device(rt, values, filled, margin)
-        except DeviceError:
-            pass
-    return extend_margin(values, filled, margin)
+    return _on_device(rt, lambda: extend_margin_device(rt, values, filled, margin),
+                      lambda: extend_margin(values, filled, margin))
