@@ -25,7 +25,11 @@ surface's radiance at the foot times the cosine-weighted share of the dropped pi
 albedo of the nearest surfels with open centers times the direct light traced at three feet
 (points a fiftieth of a radius from the vertex on the surface, out of the receiver's face and
 turned 60 degrees either way), plus those surfels' mean light of the later bounces and their
-gathered emission (`foot_light`). docs/design.md section 8 has the measurements.
+gathered emission (`foot_light`). A vertex hovering up to HOVER_RADII (a surfel radius) over
+a surface's front (a bevelled box's bottom ring, 7 mm over the floor) is treated alike, its
+feet on the plane where directions about its normal meet it: it looks into the shade under
+the bevel, which one floor surfel, lit at its center, stood for. docs/design.md section 8
+has the measurements.
 """
 
 from __future__ import annotations
@@ -48,10 +52,19 @@ from .surfels import Surfels
 
 FOOT_SAMPLES = 8
 """Rays per corner looking for the surface its vertex stands on."""
-FOOT_REACH = 0.5
-"""... within this many surfel radii of the corner's test point."""
+FOOT_REACH = 1.0
+"""... within this many surfel radii of the corner's test point (HOVER_RADII's reach)."""
 FOOT_PLANE_TOL = 0.01
 """The surface's plane passes this close (surfel radii) to the vertex: it stands on it."""
+HOVER_RADII = 1.0
+"""A vertex up to this many surfel radii over a surface's front hovers over it: it sees that
+surface below its plane too, over a disk a few heights wide (a bevelled box's bottom ring,
+7 mm over the floor, looking down into the shade under the bevel; half a radius missed it
+with the High preset's smaller surfels) ..."""
+HOVER_SPREAD = np.radians([-30.0, 0.0, 30.0])
+HOVER_MAX = np.radians(78.0)
+"""... its feet: where directions HOVER_SPREAD about its normal's tilt from straight down (at
+most HOVER_MAX) meet the plane, out of its face."""
 FOOT_STEP = 0.02
 """The feet: this many surfel radii from the vertex, on the surface, ..."""
 FOOT_ANGLES = np.radians([-60.0, 0.0, 60.0])
@@ -82,7 +95,8 @@ class Feet:
     - `receiver`: int64 (F,), the receivers.
     - `plane_normal`: float32 (F, 3), unit normal of the surface stood on, facing the receiver.
     - `point`: float32 (F, K, 3), the feet: on that surface, just out of the receiver's face,
-      K = len(FOOT_ANGLES) of them around the vertex.
+      K = len(FOOT_ANGLES) of them around the vertex (a hovering vertex's: out along its
+      view, HOVER_SPREAD).
     - `triangle`: int64 (F,), the scene triangle stood on.
     - `below`: float32 (F,), the cosine-weighted share (of pi) of the receiver's raster-cube
       pixels that lie below the plane (and above its face's own plane), which the gather drops.
@@ -139,8 +153,11 @@ def find_feet(rt: Runtime, scene: SceneArrays, receivers: Receivers, corners: Re
     vertex = receivers.position[cr].astype(np.float64)
     offset = np.einsum("ij,ij->i", plane_n, vertex - plane_p)
     facing = np.einsum("ij,ij->i", plane_n, face_normal)
-    # On the plane, and neither the face's own plane nor one facing it (contact.py's case).
-    ok &= (np.abs(offset) <= FOOT_PLANE_TOL * radius) & (np.abs(facing) < SAME_PLANE_COS)
+    # On the plane, or hovering a little over its front (HOVER_RADII); neither the face's
+    # own plane nor one facing it (contact.py's case).
+    near = (np.abs(offset) <= FOOT_PLANE_TOL * radius) | (
+        (offset > 0) & (offset <= HOVER_RADII * radius))
+    ok &= near & (np.abs(facing) < SAME_PLANE_COS)
     # A receiver stands on a plane when every corner of it does, on the same one.
     first = corners.first_corners(receivers.count)
     lead = first[cr]
@@ -157,7 +174,11 @@ def find_feet(rt: Runtime, scene: SceneArrays, receivers: Receivers, corners: Re
     side = np.cross(n_s, out)
     turned = (np.cos(FOOT_ANGLES)[None, :, None] * out[:, None]
               + np.sin(FOOT_ANGLES)[None, :, None] * side[:, None])
-    vertex = receivers.position[standing].astype(np.float64)[:, None]
+    # The vertex's foot on the plane, and its height over it (0 when it stands on it).
+    height = np.maximum(offset[corner], 0.0)
+    height = np.where(height <= FOOT_PLANE_TOL * radius, 0.0, height)
+    vertex = (receivers.position[standing].astype(np.float64)
+              - height[:, None] * n_s)[:, None]
     # The surface must go on around the vertex where the dropped pixels look: at a house's
     # corner the ground's vertex lies on the plane of a wall, but half of the directions
     # below that plane pass the corner, not the wall.
@@ -174,10 +195,19 @@ def find_feet(rt: Runtime, scene: SceneArrays, receivers: Receivers, corners: Re
             & (np.abs(np.einsum("ij,ij->i", pn, vertex.repeat(k, axis=0).reshape(-1, 3)
                                 - pp)) <= FOOT_PLANE_TOL * radius))
     around = same.reshape(-1, k).all(axis=1)
-    standing, corner, n_s, g, turned, out = (a[around] for a in (standing, corner, n_s, g,
-                                                                   turned, out))
-    point = (receivers.position[standing].astype(np.float64)[:, None]
-             + FOOT_STEP * radius * turned)
+    standing, corner, n_s, g, turned, out, vertex, height = (
+        a[around] for a in (standing, corner, n_s, g, turned, out, vertex, height))
+    point = vertex + FOOT_STEP * radius * turned
+    # A hovering vertex sees the surface over a disk a few heights wide: its feet go out
+    # along the view, where directions about its normal meet the plane.
+    hover = height > 0
+    if np.any(hover):
+        nrm = unit_vectors(receivers.normal[standing[hover]].astype(np.float64))
+        tilt = np.arccos(np.clip(-np.einsum("ij,ij->i", nrm, n_s[hover]), -1.0, 1.0))
+        theta = np.clip(tilt[:, None] + HOVER_SPREAD[None, :], 0.0, HOVER_MAX)
+        reach = height[hover, None] * np.tan(theta)
+        point[hover] = (vertex[hover]
+                        + (FOOT_STEP * radius + reach[:, :, None]) * out[hover, None])
     return Feet(standing, n_s.astype(np.float32), point.astype(np.float32), tri[corner],
                 dropped_share(receivers.normal[standing], g, n_s, res), out.astype(np.float32))
 

@@ -27,7 +27,8 @@ refdata = suite_eval.refdata  # tests/reference, put on sys.path by suite_eval
 GOAL = 0.05  # relative RMSE every suite scene should reach at default settings (issue 10)
 # Guards: measured relative RMSE (corner domain) at the commit that set them, plus a margin.
 GUARD = {
-    "hard_indirect_b1": 0.040,      # 3.26% (3.35% before separated clusters were opened
+    "hard_indirect_b1": 0.030,      # 2.27% (3.26% before hovering vertices got feet;
+                                    # 3.35% before separated clusters were opened
                                     # and the front plane hid from 0.05 of a pixel; 3.47%
                                     # before black was hidden by facing pieces drawn after it;
                                     # 3.54% before flat clusters' solid angle correction;
@@ -40,7 +41,8 @@ GUARD = {
                                     # piece reaching out beside a box was tested near its
                                     # corners; 5.71% before a facing surface hid back faces)
     "hard_direct": 0.025,           # 1.91%
-    "hard_combined_b8": 0.042,      # 3.64% (3.58% before separated clusters were opened;
+    "hard_combined_b8": 0.042,      # 3.61% (3.64% before hovering vertices got feet;
+                                    # 3.58% before separated clusters were opened;
                                     # 3.80% before black hidden; 3.99% before the solid
                                     # angle correction;
                                     # 3.79% with buried surfels; 3.90% before the feet;
@@ -102,7 +104,8 @@ GUARD = {
     "outdoor_direct": 0.018,        # 1.29% (1.93% before each open corner at a contact got
                                     # its own receiver; 14.78% before a face resting on the
                                     # one-sided ground stopped seeing the sky under it)
-    "outdoor_indirect_b1": 0.049,   # 4.29% (4.66% before separated clusters were opened;
+    "outdoor_indirect_b1": 0.050,   # 4.47% (4.29% before hovering vertices got feet;
+                                    # 4.66% before separated clusters were opened;
                                     # 4.27% before black hidden; 4.30% before the solid
                                     # angle correction;
                                     # 4.36% with buried surfels; 5.17% before the ground at
@@ -123,7 +126,8 @@ GUARD = {
                                     # smooth-shaded small
                                     # boxes' edge corners (a side corner at a lit top edge
                                     # reads 0 where Cycles gives the top's light)
-    "clutter_indirect_b1": 0.095,   # 8.59% (9.32% before separated clusters were opened;
+    "clutter_indirect_b1": 0.095,   # 8.77% (8.59% before hovering vertices got feet;
+                                    # 9.32% before separated clusters were opened;
                                     # 9.27% before black hidden; 9.20% before the solid
                                     # angle correction;
                                     # 9.10% with buried surfels; 21.21% before the boxes'
@@ -184,7 +188,8 @@ def _room_with_box(lamp_inside: bool):
     return walls
 
 
-HIGH_GUARD = 0.04  # hard_indirect_b1 with the High preset: 3.43% measured (3.49%; 3.75%)
+HIGH_GUARD = 0.025  # hard_indirect_b1 with the High preset: 1.65% measured (3.11% before
+# hovering vertices got feet; 3.43%; 3.49%; 3.75%)
 
 
 def test_high_preset_is_closer(pbgi_registered):

@@ -185,3 +185,39 @@ def test_a_shelf_against_a_wall_borrows_the_light_of_the_wall_above_it(runtime):
                      np.repeat(later, 3, axis=1), np.ones(surfels.count, np.float32),
                      np.zeros((surfels.count, 3), np.float32))
     np.testing.assert_allclose(got[on_wall, 0], feet.below[on_wall], rtol=1e-5)
+
+
+@pytest.mark.parametrize("lift", [0.3, 1.3])
+def test_a_box_hovering_just_over_the_floor_has_feet_spread_out_along_its_view(runtime, lift):
+    """A box `lift` surfel radii over the floor: within HOVER_RADII its sides' bottom vertices
+    hover over the floor and their feet lie on it, out of the face where directions about the
+    normal meet the plane (the farthest at most tan(HOVER_MAX) heights out), on the sunlit side
+    reading the floor's light as a standing box's do; higher up they have no feet."""
+    from addon.core.contact_light import FOOT_STEP, HOVER_MAX, HOVER_RADII
+
+    radius = target_surfel_radius(box_on_floor_scene(), BakeSettings())
+    h = lift * radius
+    scene = make_scene([(quad((0, 0, 0), (2, 0, 0), (0, 2, 0), 16), (ALBEDO,) * 3, (0,) * 3),
+                        (outward_box((-HALF, -HALF, h), (HALF, HALF, h + HEIGHT), 4),
+                         (ALBEDO,) * 3, (0,) * 3)],
+                       lights=make_light(LIGHT_SUN, direction=-SUN, power=3.0))
+    vertices, corner_vertex, center, normal = side_grid(HALF)
+    vertices = vertices + (0.0, 0.0, h)
+    _, vr = grid_receivers((vertices, corner_vertex, center + (0.0, 0.0, h), normal))
+    feet = find_feet(runtime, scene, vr.receivers, vr.corners, step=0.05 * radius,
+                     radius=radius, res=8)
+    if lift > HOVER_RADII:
+        assert feet.count == 0
+        return
+    assert feet.count >= 3  # the bottom row (its 8 rays a corner may miss the floor at 0.3 r)
+    assert np.all(np.abs(vr.receivers.position[feet.receiver, 2] - h) < 1e-6)
+    assert np.all(np.abs(feet.point[..., 2]) < 1e-6)  # on the floor
+    out = feet.point[..., 0] - HALF
+    assert np.all(out > 0) and np.all(np.diff(out, axis=1) >= -1e-7)  # spread out, in order
+    assert out.max() <= FOOT_STEP * radius + h * np.tan(HOVER_MAX) + 1e-6
+    result = bake(scene, vr.receivers, ONE_BOUNCE, runtime=runtime, corners=vr.corners)
+    hovering = np.isin(vr.corner_receiver, feet.receiver)
+    middle = bottom_middle(vertices - (0.0, 0.0, h), HALF) & hovering
+    assert middle.any()
+    floor_light = ALBEDO * 3.0 * SUN[2] / np.pi
+    np.testing.assert_allclose(result.corner_rgb[middle, 0], floor_light / 2, rtol=0.05)
