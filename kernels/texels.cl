@@ -88,23 +88,40 @@ inline uint item_rank(__global const ulong *start, uint ranks, ulong g)
     return lo;
 }
 
-/* Item `g`'s texels: its rank, the box row y, the box columns [x0, x1), the image column of
- * x0 and the band-relative texel row; false when the row lies outside the band. */
-inline bool item_texels(__global const ulong *start, uint ranks, ulong g,
-                        __global const int4 *box, int size, int band_lo, int band_rows,
-                        uint *rank, int *y, int *x0, int *x1, int *col, int *row)
+/* One work-item's run of texels: its rank, the box columns [x0, x1), the image column of x0,
+ * its triangle's coefficients, the texel centers' y and the band-relative index of the row's
+ * first texel. */
+typedef struct {
+    uint rank;
+    int x0, x1, col;
+    __global const float *c;
+    float py;
+    size_t base;
+} texel_run;
+
+/* This launch's work-item's run (items first .. end - 1); false when there is no such item or
+ * its row lies outside the band. */
+inline bool item_texels(__global const ulong *start, uint ranks, ulong first, ulong end,
+                        __global const int4 *box, __global const float *coef, int size,
+                        int band_lo, int band_rows, texel_run *it)
 {
+    const ulong g = first + get_global_id(0);
+    if (g >= end)
+        return false;
     uint r = item_rank(start, ranks, g);
     int4 b = box[r]; /* image column and row of the box's corner, width, height */
     int chunks = (b.z + TEXEL_CHUNK - 1) / TEXEL_CHUNK;
     ulong item = g - start[r];
-    *rank = r;
-    *y = (int)(item / (ulong)chunks);
-    *x0 = (int)(item % (ulong)chunks) * TEXEL_CHUNK;
-    *x1 = min(*x0 + TEXEL_CHUNK, b.z);
-    *col = (b.x + *x0) % size;
-    *row = (b.y + *y) % size - band_lo;
-    return *row >= 0 && *row < band_rows;
+    const int y = (int)(item / (ulong)chunks);
+    it->rank = r;
+    it->x0 = (int)(item % (ulong)chunks) * TEXEL_CHUNK;
+    it->x1 = min(it->x0 + TEXEL_CHUNK, b.z);
+    it->col = (b.x + it->x0) % size;
+    const int row = (b.y + y) % size - band_lo;
+    it->c = coef + 12 * (size_t)r;
+    it->py = (float)y + 0.5f;
+    it->base = (size_t)row * (size_t)size;
+    return row >= 0 && row < band_rows;
 }
 
 /* The center test of texel center (px, py) against one triangle's coefficients c: the least of
@@ -124,30 +141,22 @@ __kernel void texel_cover(__global const ulong *start, uint ranks, ulong first, 
                           int band_lo, int band_rows, __global int *owner,
                           __global uint *strict, __global int *best)
 {
-    ulong g = first + get_global_id(0); /* this launch: items first .. end - 1 */
-    if (g >= end)
+    texel_run it;
+    if (!item_texels(start, ranks, first, end, box, coef, size, band_lo, band_rows, &it))
         return;
-    uint rank;
-    int y, x0, x1, col, row;
-    if (!item_texels(start, ranks, g, box, size, band_lo, band_rows, &rank, &y, &x0, &x1,
-                     &col, &row))
-        return;
-    __global const float *c = coef + 12 * (size_t)rank;
-    float py = (float)y + 0.5f;
-    size_t base = (size_t)row * (size_t)size;
-    for (int x = x0; x < x1; ++x) {
+    for (int x = it.x0; x < it.x1; ++x) {
         bool touched;
-        const float score = texel_score(c, (float)x + 0.5f, py, &touched);
-        size_t t = base + (size_t)col;
+        const float score = texel_score(it.c, (float)x + 0.5f, it.py, &touched);
+        size_t t = it.base + (size_t)it.col;
         if (score >= 0.0f) {
-            atomic_max(owner + t, (int)rank);
+            atomic_max(owner + t, (int)it.rank);
             if (score > OVERLAP_EPS)
                 atomic_inc(strict + t);
         } else if (touched) {
             atomic_max(best + t, score_key(score));
         }
-        if (++col == size)
-            col = 0;
+        if (++it.col == size)
+            it.col = 0;
     }
 }
 
@@ -157,26 +166,18 @@ __kernel void texel_border(__global const ulong *start, uint ranks, ulong first,
                            int band_rows, __global const int *owner, __global const int *best,
                            __global int *border)
 {
-    ulong g = first + get_global_id(0); /* this launch: items first .. end - 1 */
-    if (g >= end)
+    texel_run it;
+    if (!item_texels(start, ranks, first, end, box, coef, size, band_lo, band_rows, &it))
         return;
-    uint rank;
-    int y, x0, x1, col, row;
-    if (!item_texels(start, ranks, g, box, size, band_lo, band_rows, &rank, &y, &x0, &x1,
-                     &col, &row))
-        return;
-    __global const float *c = coef + 12 * (size_t)rank;
-    int triangle = triangle_of_rank[rank];
-    float py = (float)y + 0.5f;
-    size_t base = (size_t)row * (size_t)size;
-    for (int x = x0; x < x1; ++x) {
-        size_t t = base + (size_t)col;
-        if (++col == size)
-            col = 0;
+    int triangle = triangle_of_rank[it.rank];
+    for (int x = it.x0; x < it.x1; ++x) {
+        size_t t = it.base + (size_t)it.col;
+        if (++it.col == size)
+            it.col = 0;
         if (owner[t] != TEXEL_NONE || best[t] == SCORE_NONE)
             continue;
         bool touched;
-        const float score = texel_score(c, (float)x + 0.5f, py, &touched);
+        const float score = texel_score(it.c, (float)x + 0.5f, it.py, &touched);
         if (score < 0.0f && touched && score_key(score) == best[t])
             atomic_min(border + t, triangle);
     }
