@@ -183,15 +183,22 @@ __kernel void texel_border(__global const ulong *start, uint ranks, ulong first,
     }
 }
 
+/* This work-item's segment s of the band's texels: texels [t0, t1); false past the end. */
+inline bool segment_texels(uint texels, size_t *s, size_t *t0, size_t *t1)
+{
+    *s = get_global_id(0);
+    *t0 = *s * TEXEL_SEGMENT;
+    *t1 = min(*t0 + TEXEL_SEGMENT, (size_t)texels);
+    return *t0 < texels;
+}
+
 __kernel void texel_count(uint texels, __global const int *owner, __global const int *border,
                           __global const uint *strict, __global uint *count,
                           __global uint *extra)
 {
-    size_t s = get_global_id(0);
-    size_t t0 = s * TEXEL_SEGMENT;
-    if (t0 >= texels)
+    size_t s, t0, t1;
+    if (!segment_texels(texels, &s, &t0, &t1))
         return;
-    size_t t1 = min(t0 + TEXEL_SEGMENT, (size_t)texels);
     uint n = 0, over = 0;
     for (size_t t = t0; t < t1; ++t) {
         n += owner[t] != TEXEL_NONE || border[t] != BORDER_NONE;
@@ -241,11 +248,9 @@ __kernel void texel_compact(uint texels, __global const uint *offset,
                             __global uint *out_texel, __global int *out_triangle,
                             __global float2 *out_bary)
 {
-    size_t s = get_global_id(0);
-    size_t t0 = s * TEXEL_SEGMENT;
-    if (t0 >= texels)
+    size_t s, t0, t1;
+    if (!segment_texels(texels, &s, &t0, &t1))
         return;
-    size_t t1 = min(t0 + TEXEL_SEGMENT, (size_t)texels);
     uint k = offset[s];
     for (size_t t = t0; t < t1; ++t) {
         int rank = owner[t];

@@ -263,9 +263,9 @@ def _surfels_and_gatherer(rt: Runtime, scene: SceneArrays, settings: BakeSetting
 
 
 def _tree_and_gatherer(rt: Runtime, surfels, settings: BakeSettings, stages: _Stages,
-                       radius0: float, occlusion: bool, stage: str = "tree"):
-    """The cluster tree over `surfels` and its Gatherer (stage `stage`)."""
-    stages.start(stage)
+                       radius0: float, occlusion: bool):
+    """The cluster tree over `surfels` and its Gatherer (stage "tree")."""
+    stages.start("tree")
     tree = build_cluster_tree(surfels)
     gatherer = _gatherer(rt, tree, settings, radius0, occlusion)
     stages.finish()

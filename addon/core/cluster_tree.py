@@ -208,6 +208,12 @@ def bounce_points(tree: ClusterTree, surfel_open: np.ndarray | None = None,
     return position, normal, surfel_point
 
 
+def node_area(nodes: np.ndarray, which=slice(None)):
+    """The surfel area of the nodes `which` (NODE_DTYPE records) in float64, from the band-0
+    term of their projected-area SH (sh_area[0] = pi Y00 A)."""
+    return np.asarray(nodes["sh_area"][which, 0], np.float64) / (np.pi * 0.28209479177387814)
+
+
 def _flat(nodes: np.ndarray, which: np.ndarray) -> np.ndarray:
     """Whether each node of `which` faces one way (area vector >= COHERENT_LEAF x area)."""
     area = nodes["sh_area"][which, 0] / (np.pi * 0.28209479177387814)

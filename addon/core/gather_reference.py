@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .cluster_tree import ClusterTree
+from .cluster_tree import ClusterTree, node_area
 from .frame import tangent_frame
 from .gather_rules import (
     BACK_FACING_SHARE,
@@ -424,7 +424,7 @@ def render_cube(tree: ClusterTree, power: np.ndarray, radiance: np.ndarray, x0: 
                     col = np.maximum(eval_lobe_corrected(power[ni, :, :9], power[ni, :, 9:], w),
                                      0) / area
                     v = nd["area_vector"].astype(np.float64)
-                    total = float(nd["sh_area"][0]) / (np.pi * 0.28209479177387814)
+                    total = float(node_area(nodes, ni))
                     vl = float(np.linalg.norm(v))
                     pn = frame @ v / vl if vl >= FLAT_CLUSTER * total else None
                     plane = _oriented_plane(v / vl, -w * dist) if pn is not None else None

@@ -18,9 +18,10 @@ from collections.abc import Callable
 import numpy as np
 
 from .bvh import TriangleBVH
-from .cluster_tree import ClusterTree
+from .cluster_tree import ClusterTree, node_area
 from .direct import segment_blocked
 from .gather_rules import FLAT_CLUSTER
+from .kdtree import node_parents
 from .scene import SceneArrays
 
 FLAT_SHARE = FLAT_CLUSTER
@@ -50,7 +51,7 @@ def separated_nodes(rt, scene: SceneArrays, tree: ClusterTree, radius: float,
     nodes = tree.nodes
     fc = nodes["first_child"].astype(np.int64)
     inner = np.flatnonzero(fc >= 0)
-    area = nodes["sh_area"][:, 0].astype(np.float64) / (np.pi * 0.28209479177387814)
+    area = node_area(nodes)
     vec = nodes["area_vector"].astype(np.float64)
     vlen = np.linalg.norm(vec, axis=1)
     flat = vlen >= FLAT_SHARE * np.maximum(area, 1e-30)
@@ -77,12 +78,9 @@ def separated_nodes(rt, scene: SceneArrays, tree: ClusterTree, radius: float,
     separated = np.zeros(tree.node_count, bool)
     separated[which[blocked]] = True
     # Bottom up (level order: children after parents): a node holding a separated one is.
-    parent = np.full(tree.node_count, -1, np.int64)
-    parent[fc[inner]] = inner
-    parent[fc[inner] + 1] = inner
+    parent = node_parents(fc)
     for level in range(int(tree.topology.node_level.max()), 0, -1):
         at = np.flatnonzero((tree.topology.node_level == level) & separated)
         separated[parent[at]] = True
     # Small nodes stay splattable (MIN_RADII).
-    half_diagonal = np.linalg.norm(0.5 * (nodes["hi"] - nodes["lo"]).astype(np.float64), axis=1)
-    return separated & (half_diagonal >= MIN_RADII * radius)
+    return separated & (np.linalg.norm(half, axis=1) >= MIN_RADII * radius)

@@ -313,10 +313,7 @@ def texel_receivers(coverage: TexelCoverage, triangle_position, triangle_normal,
     sees the floor's surfels, which stand for pieces a centimeter wide, as a black wall; a few
     millimeters up it sees the lit floor, as Cycles does at the edge.
     """
-    tp = _as("triangle_position", triangle_position, np.float32, (-1, 3, 3))
-    tn = _as("triangle_normal", triangle_normal, np.float32, (tp.shape[0], 3, 3))
-    if coverage.count and coverage.triangle.max() >= tp.shape[0]:
-        raise ValueError("coverage: triangle index outside triangle_position")
+    tp, tn = texel_triangles(coverage, triangle_position, triangle_normal)
     geometric, altitude = triangle_frames(tp)
     position = np.empty((coverage.count, 3), np.float32)
     normal = np.empty((coverage.count, 3), np.float32)
@@ -338,11 +335,28 @@ def texel_receivers(coverage: TexelCoverage, triangle_position, triangle_normal,
         # The plane that bounds the light a texel receives, as for vertex receivers: the
         # face's own where the shading normal leans away from it (a smooth-shaded edge).
         geometric_normal[lo:hi] = geometric_normals(n, geometric[tri])
+    return texel_receivers_of(position, normal, geometric_normal, albedo)
+
+
+def texel_triangles(coverage: TexelCoverage, triangle_position, triangle_normal
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """`texel_receivers`' triangles, checked against `coverage`: float32 (T, 3, 3) corner
+    positions and corner normals (its device twin takes the same)."""
+    tp = _as("triangle_position", triangle_position, np.float32, (-1, 3, 3))
+    tn = _as("triangle_normal", triangle_normal, np.float32, (tp.shape[0], 3, 3))
+    if coverage.count and coverage.triangle.max() >= tp.shape[0]:
+        raise ValueError("coverage: triangle index outside triangle_position")
+    return tp, tn
+
+
+def texel_receivers_of(position: np.ndarray, normal: np.ndarray,
+                       geometric_normal: np.ndarray, albedo=None) -> Receivers:
+    """The texel receivers (float32 (R, 3) each) with `albedo` (default white) and no inset."""
+    count = position.shape[0]
     if albedo is None:
-        albedo = np.ones((coverage.count, 3), np.float32)
+        albedo = np.ones((count, 3), np.float32)
     return Receivers(position=position, normal=normal, albedo=albedo,
-                     inset=np.zeros((coverage.count, 3), np.float32),
-                     geometric_normal=geometric_normal)
+                     inset=np.zeros((count, 3), np.float32), geometric_normal=geometric_normal)
 
 
 _NEIGHBORS = ((-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1))

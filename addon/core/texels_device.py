@@ -46,9 +46,10 @@ from .texels import (
     rasterize_uv,
     texel_boxes,
     texel_receivers,
+    texel_receivers_of,
+    texel_triangles,
     triangle_frames,
 )
-from .validate import as_array as _as
 
 TEXEL_CHUNK = 64        # box columns one work-item tests
 TEXEL_SEGMENT = 32      # texels one work-item counts and compacts
@@ -217,11 +218,8 @@ def texel_receivers_device(rt: Runtime, coverage: TexelCoverage, triangle_positi
                            cancel: Callable[[], bool] | None = None) -> Receivers:
     """`texels.texel_receivers` on `rt`'s device (the same receivers within float32
     rounding). `cancel()` is asked between batches (BakeCancelled)."""
-    tp = _as("triangle_position", triangle_position, np.float32, (-1, 3, 3))
-    tn = _as("triangle_normal", triangle_normal, np.float32, (tp.shape[0], 3, 3))
+    tp, tn = texel_triangles(coverage, triangle_position, triangle_normal)
     count = coverage.count
-    if count and coverage.triangle.max() >= tp.shape[0]:
-        raise ValueError("coverage: triangle index outside triangle_position")
     geometric, altitude = triangle_frames(tp)
     position = np.empty((count, 3), np.float32)
     normal = np.empty((count, 3), np.float32)
@@ -249,10 +247,7 @@ def texel_receivers_device(rt: Runtime, coverage: TexelCoverage, triangle_positi
                 rt.read_into(position[lo:hi], d_pos)
                 rt.read_into(normal[lo:hi], d_nrm)
                 rt.read_into(bound[lo:hi], d_bound)
-    if albedo is None:
-        albedo = np.ones((count, 3), np.float32)
-    return Receivers(position=position, normal=normal, albedo=albedo,
-                     inset=np.zeros((count, 3), np.float32), geometric_normal=bound)
+    return texel_receivers_of(position, normal, bound, albedo)
 
 
 def extend_margin_device(rt: Runtime, values, filled, margin: int) -> np.ndarray:
