@@ -57,6 +57,7 @@ from .receivers import (
     ReceiverCorners,
     direct_light_points,
     inset_receivers,
+    mean_direct_light,
     smooth_edges,
 )
 from .records import NODE_SEPARATED
@@ -437,8 +438,8 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
         stages.finish()
     if settings.use_direct:
         stages.start("direct at receivers")
-        # At a smooth-shaded edge the direct light is traced at the gather's inset, unless
-        # that lies inside another object (a box overlapping this one: receivers.py).
+        # At a smooth-shaded edge the direct light is the mean of the vertex's and the
+        # gather's inset's, unless that lies inside another object (receivers.py).
         smooth = np.flatnonzero(smooth_edges(receivers))
         buried = np.zeros(receivers.count, bool)
         if smooth.size:  # the enclosure stage's weights where it ran (the same rays)
@@ -446,12 +447,13 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
                               else open_scale(rt, scene, position[smooth],
                                               receivers.geometric_normal[smooth], bvh,
                                               cancel)) < 0.5
-        at = direct_light_points(receivers, position, radius0, buried)
-        value += direct_light(rt, scene, at, receivers.normal, settings, bvh=bvh,
-                              cancel=cancel)
+        at, edge = direct_light_points(receivers, position, radius0, buried)
+        normal = np.concatenate([receivers.normal, receivers.normal[edge]])
+        traced = direct_light(rt, scene, at, normal, settings, bvh=bvh, cancel=cancel)
         if trace_emitters_at_receivers:
-            value += direct_light(rt, lit_by_emitters, at, receivers.normal, settings,
-                                  bvh=bvh, cancel=cancel)
+            traced += direct_light(rt, lit_by_emitters, at, normal, settings, bvh=bvh,
+                                   cancel=cancel)
+        value += mean_direct_light(traced, edge)
         stages.finish()
     if settings.use_color:
         value = value * receivers.albedo

@@ -165,14 +165,19 @@ vertex, and the longer inset carried the top corners of boxes that overlap other
 them (the clutter room's flat boxes read 0 there where Cycles gives the top's full light;
 interior_direct 0.75% -> 0.37%, clutter_direct 11.52% -> 10.86%, 2026-12-24; 0.05 -> 0.01
 radii: a box's top corner 0.4 mm beside a taller box was still traced inside it,
-interior_direct 0.37% -> 0.17%, clutter_direct 9.85% -> 9.36%; 0.002: the same). At a smooth-shaded
-edge (a geometric normal of its own, `Receivers.geometric_normal`) the receiver keeps the
-longer inset: the shading normal leans over the edge, and a lamp behind the face lit the
-point near the vertex with it (the hard-surface room's smooth box: hard_direct 1.90% -> 3.83%
-with every receiver near its vertex). Cycles at such a vertex is shadowed or not by the
-neighbouring faces as its float rounding goes (two corners of one vertex, one normal: 0.97
-and 0.17). Unless the longer inset lies inside another object (a box overlapping this one):
-then near the vertex too (clutter_direct 10.86% -> 9.85%)."""
+interior_direct 0.37% -> 0.17%, clutter_direct 9.85% -> 9.36%; 0.002: the same).
+
+At a smooth-shaded edge (a geometric normal of its own, `Receivers.geometric_normal`) the vertex
+is where two limits meet. Traced at the vertex, a lamp behind the corner's face but in front of
+its leaning shading normal shines over the edge (the ray leaves above the neighbouring face);
+traced just inside the face (the gather's inset), the box's own mesh shadows it. Cycles at the
+vertex gives either as its float rounding goes (two corners of one vertex, one normal: 0.97
+and 0.17; the clutter room's top edges lit at 84% of such corners, the hard-surface room's
+box at one side of two), so such a receiver gets the mean of the two limits
+(`direct_light_points`): clutter_direct 9.36% -> 5.55%, hard_direct 1.90% -> 2.04%; near the
+vertex alone 5.76% / 3.83%, the inset alone 9.36% / 1.90% (2026-12-24). Where the inset lies
+inside another object (a box overlapping this one) only the vertex counts (clutter_direct
+10.86% -> 9.85%)."""
 
 
 def smooth_edges(receivers: Receivers) -> np.ndarray:
@@ -182,16 +187,29 @@ def smooth_edges(receivers: Receivers) -> np.ndarray:
 
 
 def direct_light_points(receivers: Receivers, inset_position: np.ndarray, radius: float,
-                        buried: np.ndarray | None = None) -> np.ndarray:
-    """Where the receivers' direct light is traced (DIRECT_INSET_RADII): float32 (R, 3), near
-    the vertex where the shading normal is the face's or where the gather's inset position
-    lies `buried` (bool (R,), inside another object), `inset_position` elsewhere. `radius`:
-    the surfel radius."""
-    near_vertex = ~smooth_edges(receivers)
-    if buried is not None:
-        near_vertex |= buried
+                        buried: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Where the receivers' direct light is traced (DIRECT_INSET_RADII): (points float32
+    (R + E, 3), edge int64 (E,)). Every receiver near its vertex first; then the E receivers
+    at smooth-shaded edges whose `inset_position` differs from that point and does not lie
+    `buried` (bool (R,), inside another object) once more at `inset_position`.
+    `mean_direct_light` folds the traced values back to one per receiver. `radius`: the surfel
+    radius."""
     near = inset_receivers(receivers, DIRECT_INSET_RADII * radius)
-    return np.where(near_vertex[:, None], near, inset_position).astype(np.float32)
+    inset_position = np.asarray(inset_position, np.float32)
+    twice = smooth_edges(receivers) & np.any(inset_position != near, axis=1)
+    if buried is not None:
+        twice &= ~buried
+    edge = np.flatnonzero(twice)
+    return np.concatenate([near, inset_position[edge]]).astype(np.float32), edge
+
+
+def mean_direct_light(traced: np.ndarray, edge: np.ndarray) -> np.ndarray:
+    """The direct light per receiver from `direct_light_points`' traces: `traced` float (R + E,
+    K), the E edge receivers' two values averaged. float32 (R, K)."""
+    count = traced.shape[0] - edge.shape[0]
+    value = np.array(traced[:count], np.float32)
+    value[edge] = 0.5 * (value[edge] + traced[count:])
+    return value
 
 
 GEO_SPLIT_COS = float(np.cos(np.radians(20.0)))

@@ -40,8 +40,9 @@ GUARD = {
                                     # section 4; 5.24% before a floor
                                     # piece reaching out beside a box was tested near its
                                     # corners; 5.71% before a facing surface hid back faces)
-    "hard_direct": 0.025,           # 1.91%
-    "hard_combined_b8": 0.042,      # 3.61% (3.64% before hovering vertices got feet;
+    "hard_direct": 0.025,           # 2.04% (1.91% before smooth edges got the mean
+                                    # of the vertex's light and the inset's)
+    "hard_combined_b8": 0.042,      # 3.64% (3.61% before the smooth edges' mean; 3.64% before hovering vertices got feet;
                                     # 3.58% before separated clusters were opened;
                                     # 3.80% before black hidden; 3.99% before the solid
                                     # angle correction;
@@ -119,13 +120,14 @@ GUARD = {
                                     # 2.55%, 2.48% with the direct light at the gather's
                                     # inset; 2.33% before the feet; 2.49%; 14.66% before the
                                     # resting faces' fix)
-    "clutter_direct": 0.105,        # 9.36% (9.85% traced 0.05 radii from the vertex;
+    "clutter_direct": 0.065,        # 5.55% (9.36% with smooth edges traced at the
+                                    # inset alone, 5.76% at the vertex alone; 9.85% traced 0.05 radii from the vertex;
                                     # 10.86% with smooth edges traced inside the
                                     # boxes overlapping them; 11.52% with the direct light
                                     # traced at the gather's inset; 13.75% at 44d0a4b): the
                                     # smooth-shaded small
-                                    # boxes' edge corners (a side corner at a lit top edge
-                                    # reads 0 where Cycles gives the top's light)
+                                    # boxes' edge corners (Cycles lights a side corner at a
+                                    # lit top edge or not as its float rounding goes)
     "clutter_indirect_b1": 0.095,   # 8.77% (8.59% before hovering vertices got feet;
                                     # 9.32% before separated clusters were opened;
                                     # 9.27% before black hidden; 9.20% before the solid

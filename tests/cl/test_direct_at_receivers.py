@@ -38,8 +38,9 @@ def overlapping_boxes_scene():
 
 def test_a_smooth_box_top_corner_beside_a_taller_box_is_lit_at_its_vertex(runtime):
     """The same corner smooth-shaded: its shading normal leans out over both edges, so its
-    direct light is traced at the gather's inset (the face's own edge shadows a lamp behind
-    it there) unless that point lies inside another object, as here inside B."""
+    direct light is the mean of the vertex's and the gather's inset's (the face's own edge
+    shadows a lamp behind it there) unless that point lies inside another object, as here
+    inside B: then the vertex's alone."""
     vr = top_face_receivers(0.0, 0.2, 0.1, smooth=True)
     assert np.all(vr.receivers.geometric_normal[:, 2] > 0.999)  # split off: the top's normal
     settings = BakeSettings(use_direct=True, use_indirect=False, use_color=False)
@@ -59,3 +60,30 @@ def test_a_box_top_corner_beside_a_taller_box_is_lit_at_its_vertex(runtime):
     value = bake(scene, vr.receivers, settings, runtime=runtime,
                  corners=vr.corners).corner_rgb[:, 0]
     np.testing.assert_allclose(value, 3.0 / np.pi, rtol=1e-4)
+
+
+def test_a_smooth_box_side_corner_under_a_lamp_behind_its_face_gets_the_mean_of_both_limits(
+        runtime):
+    """The top corners of a smooth box's side face (x = 0.2) lean out over the top edge. A sun
+    from behind that face (-x) but in front of the leaning normal shines over the edge at the
+    vertex and is shadowed by the box itself just inside the face: the vertex is where the two
+    limits meet (Cycles gives either, as its float rounding goes), so it gets their mean. The
+    bottom corners, shading normal the face's (+x), get nothing."""
+    light_from = np.array([-0.5, 0.0, 1.0]) / np.sqrt(1.25)
+    sun = make_light(LIGHT_SUN, direction=-light_from, power=3.0)
+    scene = make_scene([(outward_box((0, 0, 0), (0.2, 0.2, 0.1), 4), (0.5,) * 3, (0,) * 3)],
+                       lights=sun)
+    vertices = np.array([[0.2, 0.05, 0.05], [0.2, 0.15, 0.05], [0.2, 0.15, 0.1],
+                         [0.2, 0.05, 0.1]], np.float32)
+    side = np.tile([1.0, 0.0, 0.0], (4, 1))
+    normal = side.copy()
+    normal[2:] = np.array([1.0, 0.0, 1.0]) / np.sqrt(2.0)
+    vr = vertex_receivers(vertices, np.arange(4), normal, np.full((4, 3), 0.5),
+                          corner_face_center=np.tile([0.2, 0.1, 0.075], (4, 1)),
+                          corner_face_normal=side)
+    settings = BakeSettings(use_direct=True, use_indirect=False, use_color=False)
+    value = bake(scene, vr.receivers, settings, runtime=runtime,
+                 corners=vr.corners).corner_rgb[:, 0]
+    lit_at_vertex = 3.0 / np.pi * float(normal[2] @ light_from)
+    np.testing.assert_allclose(value[2:], 0.5 * lit_at_vertex, rtol=1e-3)
+    np.testing.assert_allclose(value[:2], 0.0, atol=1e-6)

@@ -13,7 +13,9 @@ import pytest
 
 from addon.core.receivers import (
     INSET_FRACTION,
+    direct_light_points,
     inset_receivers,
+    mean_direct_light,
     point_domain_mean,
     vertex_receivers,
 )
@@ -296,3 +298,27 @@ def test_geometric_normals_split_only_far_from_the_shading_normal():
     got = geometric_normals(cn, fn)
     np.testing.assert_allclose(got[0], cn[0])
     np.testing.assert_allclose(got[1], fn[1], rtol=1e-6)
+
+
+def test_direct_light_points_trace_smooth_edges_twice_and_fold_to_their_mean():
+    """Receivers 0 and 2 sit at smooth-shaded edges (geometric normal apart from the shading
+    normal): traced near the vertex and again at the inset position, unless buried (2);
+    receiver 1 (flat) once. The fold averages the two traces of an edge receiver."""
+    pos = np.zeros((3, 3), np.float32)
+    normal = np.tile([0.0, 0.0, 1.0], (3, 1)).astype(np.float32)
+    geo = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]], np.float32)
+    inset = np.tile([1.0, 0.0, 0.0], (3, 1)).astype(np.float32)
+    rec = Receivers(pos, normal, np.full((3, 3), 0.5), inset=inset, geometric_normal=geo)
+    far = np.tile([0.05, 0.0, 0.0], (3, 1)).astype(np.float32)
+    points, edge = direct_light_points(rec, far, radius=1.0,
+                                       buried=np.array([False, False, True]))
+    np.testing.assert_array_equal(edge, [0])
+    assert points.shape == (4, 3) and points.dtype == np.float32
+    np.testing.assert_allclose(points[:3, 0], 0.01 * 1.0, rtol=1e-5)  # DIRECT_INSET_RADII
+    np.testing.assert_allclose(points[3], far[0])
+    traced = np.array([[1.0], [2.0], [3.0], [0.0]], np.float32)
+    np.testing.assert_allclose(mean_direct_light(traced, edge)[:, 0], [0.5, 2.0, 3.0])
+    # No inset (texels): nothing traced twice.
+    flat = Receivers(pos, normal, np.full((3, 3), 0.5), geometric_normal=geo)
+    points, edge = direct_light_points(flat, pos, radius=1.0)
+    assert edge.size == 0 and points.shape == (3, 3)
