@@ -9,12 +9,16 @@
  * Include from any kernel file: the functions are `static inline` and use no globals. Options:
  *   BVH_STACK_SIZE  entries of the per-ray traversal stack (default 64; the host checks the tree
  *                   depth against it, and overflow sets PBGI_ERROR_BVH_STACK in `error`).
+ *   BVH_HIT_TIE     relative distance within which two closest hits tie (direct.py).
  */
 #ifndef PBGI_BVH_H
 #define PBGI_BVH_H
 
 #ifndef BVH_STACK_SIZE
 #define BVH_STACK_SIZE 64
+#endif
+#ifndef BVH_HIT_TIE
+#error "bvh.h: BVH_HIT_TIE comes from addon/core/direct.py"
 #endif
 
 
@@ -92,7 +96,9 @@ static inline int bvh_triangle_hit(float3 org, float3 dir, float tmax,
  * t is in its units). front_only: only triangles the ray meets on their front count. any_hit:
  * stop at the first triangle found and return 1. Otherwise the
  * closest hit: 1 when the ray meets its front, -1 its back, 0 for no hit; boxes beyond the
- * best hit so far are pruned. Children are visited near first, so the far one waits on the
+ * best hit so far are pruned. Hits within BVH_HIT_TIE (relative) of each other tie, and a
+ * back wins the tie: coincident faces (a box's bottom on the floor, met from inside the box)
+ * face each other, and the ray comes from inside the object whose back it meets. Children are visited near first, so the far one waits on the
  * stack: at most one entry per level. On overflow the traversal stops (as a miss, or with the
  * best hit so far) and `error` gets PBGI_ERROR_BVH_STACK, which the host turns into an
  * exception. A closest-hit query leaves the hit's distance in *hit_t and its triangle (tree
@@ -122,22 +128,34 @@ static inline int bvh_trace(float3 org, float3 dir, float tmax, int any_hit, int
             for (int k = 0; k < count; ++k) {
                 float det;
                 const float t = bvh_triangle_t(org, dir, tris + 3 * (first + k), &det);
-                if (t > 0.0f && t < best && (!front_only || det > 0.0f)) {
-                    if (any_hit)
+                if (!(t > 0.0f) || (front_only && det <= 0.0f))
+                    continue;
+                if (any_hit) {
+                    if (t < best)
                         return 1;
+                    continue;
+                }
+                /* v0.w: TWO_SIDED (bvh.py), a back that counts as a front when two_sided
+                 * is set */
+                const int side = (det > 0.0f || (two_sided && tris[3 * (first + k)].w > 0.0f))
+                    ? 1 : -1;
+                const int nearer = facing < 0 && side > 0
+                    ? t < best * (1.0f - BVH_HIT_TIE)       /* a front must beat a back */
+                    : t < best || (facing > 0 && side < 0 && t < tmax
+                                   && t <= best * (1.0f + BVH_HIT_TIE));
+                if (nearer) {
                     best = t;
                     *hit_t = t;
                     *hit_tri = first + k;
-                    /* v0.w: TWO_SIDED (bvh.py), a back that counts as a front when
-                     * two_sided is set */
-                    facing = (det > 0.0f || (two_sided && tris[3 * (first + k)].w > 0.0f))
-                        ? 1 : -1;
+                    facing = side;
                 }
             }
         } else {
             float t0, t1;
-            const int h0 = bvh_box_hit(nodes + first, org, inv_dir, best, &t0);
-            const int h1 = bvh_box_hit(nodes + first + 1, org, inv_dir, best, &t1);
+            /* a back just beyond a front hit may still win its tie */
+            const float reach = facing > 0 ? fmin(best * (1.0f + BVH_HIT_TIE), tmax) : best;
+            const int h0 = bvh_box_hit(nodes + first, org, inv_dir, reach, &t0);
+            const int h1 = bvh_box_hit(nodes + first + 1, org, inv_dir, reach, &t1);
             if (h0 && h1) {
                 if (sp >= BVH_STACK_SIZE) {
                     atomic_or(error, PBGI_ERROR_BVH_STACK);

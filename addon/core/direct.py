@@ -50,6 +50,13 @@ from .scene import (
 from .settings import BakeSettings
 
 BVH_STACK_SIZE = 64
+BVH_HIT_TIE = 1e-5
+"""Closest hits within this relative distance of each other tie, and a back wins (bvh.h):
+coincident faces that face each other (a box's bottom on the floor, a small box's bottom on a
+bigger box's top) are met from inside the object whose back the ray meets. Without it a ray
+from inside the lower of two stacked boxes met the floor as often as the box's bottom, and its
+point counted as open (the clutter room's stacked boxes: 0.81 of the rays on backs, under
+ENCLOSED_FROM)."""
 AREA_NGON = 32          # polygon standing in for an ellipse in the closed-form irradiance
 SPOT_RINGS = 16         # polar grid (rings x sectors) integrating a soft spot's cone, no rays
 SPOT_SECTORS = 16
@@ -108,6 +115,7 @@ def kernel_defines() -> dict[str, object]:
         "PBGI_LIGHT_AREA_DISK": LIGHT_AREA_DISK,
         "PBGI_LIGHT_TRIANGLE": LIGHT_TRIANGLE,
         "BVH_STACK_SIZE": BVH_STACK_SIZE,
+        "BVH_HIT_TIE": f"{BVH_HIT_TIE!r}f",
         "AREA_NGON": AREA_NGON,
         "SPOT_RINGS": SPOT_RINGS,
         "SPOT_SECTORS": SPOT_SECTORS,

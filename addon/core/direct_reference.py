@@ -25,6 +25,7 @@ from .direct import (
     soft_falloff_of,
 )
 from .frame import tangent_frame
+from .ray_reference import first_facing, front_hit, nearest_hits, occluded, triangle_edges
 from .scene import (
     LIGHT_AREA_RECT,
     LIGHT_POINT,
@@ -92,13 +93,6 @@ def _concentric_disk(u: np.ndarray) -> np.ndarray:
     return np.stack([r * np.cos(phi), r * np.sin(phi)], axis=-1)
 
 
-def triangle_edges(scene: SceneArrays) -> np.ndarray:
-    """The scene's triangles as float64 (T, 3, 3): v0, e1 = v1 - v0, e2 = v2 - v0 (what the
-    brute-force ray casts here take)."""
-    tv = scene.triangle_vertices.astype(np.float64)
-    return np.stack([tv[:, 0], tv[:, 1] - tv[:, 0], tv[:, 2] - tv[:, 0]], axis=1)
-
-
 def cosine_hemisphere(normal: np.ndarray, u: np.ndarray) -> np.ndarray:
     """Cosine-distributed unit directions about unit normals (N, 3) from points u (N, K, 2) of
     the unit square (concentric disk, lifted): float64 (N, K, 3)."""
@@ -129,82 +123,6 @@ def _cone_directions(axis: np.ndarray, omc: np.ndarray, d: np.ndarray) -> np.nda
     return _unit(w)
 
 
-def _ray_hits(org: np.ndarray, direction: np.ndarray, tris: np.ndarray):
-    """Per chunk of rays: (start, t, det) with t float (n, T) the distance along
-    org + t dir to each triangle (T, 3, 3: v0, e1, e2), inf for a miss or t <= 0, and det the
-    Moller-Trumbore determinant (> 0: the ray meets the front). The twin of bvh_triangle_t."""
-    v0, e1, e2 = (tris[None, :, k] for k in range(3))
-    step = max(1, 2_000_000 // max(tris.shape[0], 1))
-    for s in range(0, org.shape[0], step):
-        o = org[s:s + step, None]
-        d = direction[s:s + step, None]
-        pv = np.cross(d, e2)
-        det = _dot(e1, pv)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            inv = 1.0 / det
-            tv = o - v0
-            u = _dot(tv, pv) * inv
-            qv = np.cross(tv, e1)
-            v = _dot(d, qv) * inv
-            t = _dot(e2, qv) * inv
-        ok = (det != 0) & (u >= 0) & (u <= 1) & (v >= 0) & (u + v <= 1) & (t > 0)
-        yield s, np.where(ok, t, np.inf), det
-
-
-def _occluded(org: np.ndarray, direction: np.ndarray, tmax: np.ndarray,
-              tris: np.ndarray) -> np.ndarray:
-    """bool (R,): does any triangle (T, 3, 3: v0, e1, e2) block org + t dir, 0 < t < tmax?"""
-    hit = np.zeros(org.shape[0], bool)
-    if tris.shape[0] == 0:
-        return hit
-    for s, t, _det in _ray_hits(org, direction, tris):
-        hit[s:s + t.shape[0]] = (t < tmax[s:s + t.shape[0], None]).any(axis=1)
-    return hit
-
-
-def _front_hit(org: np.ndarray, direction: np.ndarray, tmax: float,
-               tris: np.ndarray) -> np.ndarray:
-    """bool (R,): does org + t dir, 0 < t < tmax, meet some triangle on its front? (the twin of
-    bvh_front_hit)"""
-    hit = np.zeros(org.shape[0], bool)
-    if tris.shape[0] == 0:
-        return hit
-    for s, t, det in _ray_hits(org, direction, tris):
-        hit[s:s + t.shape[0]] = ((t < tmax) & (det > 0)).any(axis=1)
-    return hit
-
-
-def nearest_hits(org: np.ndarray, direction: np.ndarray, tris: np.ndarray,
-                 far: float = RAY_FAR, front_only: bool = False
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The nearest triangle (T, 3, 3: v0, e1, e2) along each ray org + t dir, 0 < t < `far`
-    (brute force; `front_only`: of those met on their front): (index int64 (R,), -1 for no
-    hit; t float (R,), inf for no hit; front bool (R,): met on its front side)."""
-    n = org.shape[0]
-    index, dist, front = np.full(n, -1, np.int64), np.full(n, np.inf), np.zeros(n, bool)
-    if tris.shape[0] == 0:
-        return index, dist, front
-    for s, t, det in _ray_hits(org, direction, tris):
-        t = np.where((t < np.float32(far)) & ((det > 0) | (not front_only)), t, np.inf)
-        nearest = np.argmin(t, axis=1)
-        rows = np.arange(t.shape[0])
-        hit = np.isfinite(t[rows, nearest])
-        index[s:s + t.shape[0]] = np.where(hit, nearest, -1)
-        dist[s:s + t.shape[0]] = t[rows, nearest]
-        front[s:s + t.shape[0]] = hit & (det[rows, nearest] > 0)
-    return index, dist, front
-
-
-def _first_facing(org: np.ndarray, direction: np.ndarray, tris: np.ndarray,
-                  two_sided: np.ndarray, far: float = RAY_FAR) -> np.ndarray:
-    """int (R,): 1 / -1 when the nearest triangle along org + t dir, 0 < t < `far`, is met on
-    its front / back (a `two_sided` triangle, bool (T,), always on its front), 0 for no hit
-    (the twin of bvh_first_facing)."""
-    index, _, front = nearest_hits(org, direction, tris, far)
-    front = front | (two_sided[np.maximum(index, 0)] & (index >= 0))
-    return np.where(index >= 0, np.where(front, 1, -1), 0)
-
-
 def back_face_fraction_reference(scene: SceneArrays, position, normal,
                                  samples: int = BACK_FACE_SAMPLES,
                                  max_open: int | None = None,
@@ -219,11 +137,11 @@ def back_face_fraction_reference(scene: SceneArrays, position, normal,
     rot = _sample_rotation(_point_seed(p.astype(np.float32)), -1)
     w = cosine_hemisphere(n, _samples2(samples, rot))
     origins = np.repeat(org, samples, axis=0)
-    facing = _first_facing(origins, w.reshape(-1, 3), tris,
+    facing = first_facing(origins, w.reshape(-1, 3), tris,
                            two_sided_triangles(scene) & emitters_two_sided, far)
     back = facing.reshape(count, samples) < 0
     if near > 0:
-        close = _occluded(origins, w.reshape(-1, 3), np.full(origins.shape[0], np.float32(near)),
+        close = occluded(origins, w.reshape(-1, 3), np.full(origins.shape[0], np.float32(near)),
                           tris)
         back |= close.reshape(count, samples)
     fraction = back.mean(axis=1).astype(np.float32)
@@ -320,7 +238,7 @@ def _visible_weight(org, w, tmax, weight, tris) -> np.ndarray:
     idx = np.flatnonzero(weight.reshape(nk) > 0)
     vis = np.zeros(nk, bool)
     o = np.repeat(org, w.shape[1], axis=0)
-    vis[idx] = ~_occluded(o[idx], w.reshape(nk, 3)[idx], tmax.reshape(nk)[idx], tris)
+    vis[idx] = ~occluded(o[idx], w.reshape(nk, 3)[idx], tmax.reshape(nk)[idx], tris)
     return np.sum(weight * vis.reshape(weight.shape), axis=1)
 
 
@@ -388,7 +306,7 @@ def direct_light_reference(scene: SceneArrays, position, normal, settings: BakeS
     n = _unit(n32.astype(np.float64))
     org = ray_origins(p, n, float(np.float32(shadow_epsilon(scene, p32))))
     # A surface facing against the point within the offset covers it (direct_light's test).
-    covered = _front_hit(2.0 * p - org, org - p, 2.0, tris)
+    covered = front_hit(2.0 * p - org, org - p, 2.0, tris)
     seed = _point_seed(p32)
     ks = settings.light_samples
     far = np.full((count, 1), RAY_FAR)

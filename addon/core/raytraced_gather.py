@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .direct_reference import cosine_hemisphere, nearest_hits, triangle_edges
+from .direct_reference import cosine_hemisphere
+from .ray_reference import nearest_hits, triangle_edges
 from .scene import SceneArrays
 from .surfels import Surfels
 

@@ -42,7 +42,8 @@ GUARD = {
                                     # corners; 5.71% before a facing surface hid back faces)
     "hard_direct": 0.025,           # 2.04% (1.91% before smooth edges got the mean
                                     # of the vertex's light and the inset's)
-    "hard_combined_b8": 0.042,      # 3.64% (3.61% before the smooth edges' mean; 3.64% before hovering vertices got feet;
+    "hard_combined_b8": 0.042,      # 3.64% (3.61% before the smooth edges' mean;
+                                    # 3.64% before hovering vertices got feet;
                                     # 3.58% before separated clusters were opened;
                                     # 3.80% before black hidden; 3.99% before the solid
                                     # angle correction;
@@ -57,7 +58,8 @@ GUARD = {
                                     # gather's inset; 0.90% before receivers split at
                                     # contact; 0.97%
                                     # with the panel's light gathered, not traced)
-    "interior_indirect_b1": 0.037,  # 3.11% (3.20% before separated clusters were opened;
+    "interior_indirect_b1": 0.034,  # 2.81% (3.11% before coincident faces' ties went
+                                    # to the back; 3.20% before separated clusters were opened;
                                     # 3.26% before black hidden; 3.28% before the solid
                                     # angle correction;
                                     # 3.35% with buried surfels; 3.43% before the feet;
@@ -68,7 +70,8 @@ GUARD = {
                                     # 4.47% with the panel's light gathered; 5.40%
                                     # before the wall behind the light panel was silenced;
                                     # 6.03%; 6.62%; 9.23% before slivers)
-    "interior_indirect_b8": 0.055,  # 4.84% (5.32% before separated clusters were opened
+    "interior_indirect_b8": 0.048,  # 4.12% (4.84% before coincident faces' ties went
+                                    # to the back; 5.32% before separated clusters were opened
                                     # and the front plane hid from 0.05 of a pixel;
                                     # 5.57% before black hidden; 6.48% before the solid
                                     # angle correction;
@@ -79,7 +82,8 @@ GUARD = {
                                     # OPEN_BEHIND and FRONT_FILLS;
                                     # 9.25% with the later bounces gathered per leaf;
                                     # 10.29%; 12.05%; 12.70%; 15.91%)
-    "interior_combined_b8": 0.027,  # 2.27% (2.51% before separated clusters were opened;
+    "interior_combined_b8": 0.024,  # 1.91% (2.28% before coincident faces' ties went
+                                    # to the back; 2.51% before separated clusters were opened;
                                     # 2.62% before black hidden; 3.08% before the solid
                                     # angle correction;
                                     # 3.65% with buried surfels; 3.79% before the feet;
@@ -105,7 +109,8 @@ GUARD = {
     "outdoor_direct": 0.018,        # 1.29% (1.93% before each open corner at a contact got
                                     # its own receiver; 14.78% before a face resting on the
                                     # one-sided ground stopped seeing the sky under it)
-    "outdoor_indirect_b1": 0.050,   # 4.47% (4.29% before hovering vertices got feet;
+    "outdoor_indirect_b1": 0.050,   # 4.34% (4.47% before coincident faces' ties went
+                                    # to the back; 4.29% before hovering vertices got feet;
                                     # 4.66% before separated clusters were opened;
                                     # 4.27% before black hidden; 4.30% before the solid
                                     # angle correction;
@@ -121,14 +126,16 @@ GUARD = {
                                     # inset; 2.33% before the feet; 2.49%; 14.66% before the
                                     # resting faces' fix)
     "clutter_direct": 0.065,        # 5.55% (9.36% with smooth edges traced at the
-                                    # inset alone, 5.76% at the vertex alone; 9.85% traced 0.05 radii from the vertex;
+                                    # inset alone, 5.76% at the vertex alone;
+                                    # 9.85% traced 0.05 radii from the vertex;
                                     # 10.86% with smooth edges traced inside the
                                     # boxes overlapping them; 11.52% with the direct light
                                     # traced at the gather's inset; 13.75% at 44d0a4b): the
                                     # smooth-shaded small
                                     # boxes' edge corners (Cycles lights a side corner at a
                                     # lit top edge or not as its float rounding goes)
-    "clutter_indirect_b1": 0.095,   # 8.77% (8.59% before hovering vertices got feet;
+    "clutter_indirect_b1": 0.092,   # 8.50% (8.77% before coincident faces' ties went
+                                    # to the back; 8.59% before hovering vertices got feet;
                                     # 9.32% before separated clusters were opened;
                                     # 9.27% before black hidden; 9.20% before the solid
                                     # angle correction;

@@ -9,6 +9,7 @@ import pytest
 
 from addon.core.bvh import LEAF_SIZE, TriangleBVH
 from addon.core.cl_runtime import expand_includes
+from addon.core.direct import BVH_HIT_TIE
 from addon.core.records import BVH_ERROR_STACK as PBGI_ERROR_BVH_STACK
 from addon.core.records import BVH_NODE_DTYPE
 from addon.core.scene import SceneArrays
@@ -44,7 +45,8 @@ _PROGRAMS: dict = {}
 def _program(rt, stack_size: int = 64):
     key = (id(rt.context), stack_size)
     if key not in _PROGRAMS:
-        options = list(rt.build_options({"BVH_STACK_SIZE": stack_size}))
+        options = list(rt.build_options({"BVH_STACK_SIZE": stack_size,
+                                         "BVH_HIT_TIE": f"{BVH_HIT_TIE!r}f"}))
         _PROGRAMS[key] = cl.Program(rt.context, expand_includes(TEST_SOURCE)).build(
             options=options)
     return _PROGRAMS[key]

@@ -60,6 +60,23 @@ def test_closed_forms_inside_outside_and_behind_a_plane(runtime):
     assert abs(float(frac[0]) - 0.5) <= 0.125  # the plane faces +z: its back is below
 
 
+def test_a_point_in_a_box_standing_on_the_floor_meets_its_bottom_not_the_floor(runtime):
+    """A box's bottom lies on the floor: seen from inside the box the two faces coincide and
+    tie, and the back (the box's bottom, the object the ray is inside) wins; the kernel and
+    its twin agree. Before the tie rule about half of such rays met the floor's front and a
+    point inside the lower of two stacked boxes counted as open (bvh.h BVH_HIT_TIE)."""
+    floor = quad((0, 0, 0), (2, 0, 0), (0, 2, 0), 5)  # faces +z
+    box = _outward_box(0.25, center=(0.13, -0.07, 0.25))  # bottom at z = 0, on the floor
+    scene = make_scene([(floor, (0.5,) * 3, (0,) * 3), (box, (0.5,) * 3, (0,) * 3)])
+    rng = np.random.default_rng(5)
+    p = np.column_stack([rng.uniform(-0.1, 0.35, 40), rng.uniform(-0.3, 0.15, 40),
+                         rng.uniform(0.05, 0.45, 40)]).astype(np.float32)
+    down = np.tile(np.float32([0, 0, -1]), (40, 1))
+    got = back_face_fraction(runtime, scene, p, down)
+    np.testing.assert_array_equal(got, 1.0)
+    np.testing.assert_array_equal(back_face_fraction_reference(scene, p, down), 1.0)
+
+
 def test_enclosure_scale_shape():
     np.testing.assert_allclose(enclosure_scale([0.0, ENCLOSED_FROM, 0.95, 1.0]),
                                [1.0, 1.0, 0.5, 0.0], atol=1e-6)
