@@ -18,8 +18,10 @@ Lambertian surface would reflect (Cycles' Diffuse bake convention):
    plus B_1 + ... + B_n if the indirect pass is on: the gather is linear in radiance), plus the
    lamps and world at the receivers for the direct pass; the COLOR pass multiplies by albedo.
 5. closed shells (enclosure.py): surfels inside one (the floor under a box, the inside of a
-   box with a lamp in it) emit nothing out of it, and receivers inside one see no light;
-   the raster cube would let the outside leak in (and out) through small coverage gaps.
+   box with a lamp in it) emit nothing out of it, and receivers inside one see no light (a
+   receiver whose inset lies inside another object but whose vertex does not gathers at the
+   vertex); the raster cube would let the outside leak in (and out) through small coverage
+   gaps.
    Surfels straddling a shell's boundary show their open part; surfels closed at every point
    (buried in another object) are left out of the tree.
 6. contact (vertex receivers, `corners`): receivers whose corners lie partly in contact are
@@ -48,17 +50,17 @@ from .contact import split_at_contact
 from .contact_light import Feet, find_feet, foot_light
 from .direct import direct_light
 from .emitters import emitter_lights, emitter_samples, emitters_only, traced_at_receivers
-from .enclosure import StraddlingSurfels, open_scale
+from .enclosure import BURIED_BELOW, StraddlingSurfels, open_receivers
 from .errors import DeviceError, PbgiError, raise_if_cancelled
 from .gather import Gatherer, check_tree_fits
 from .occluded_clusters import separated_nodes
 from .receivers import (
+    DIRECT_INSET_RADII,
     INSET_RADII,
     ReceiverCorners,
     direct_light_points,
     inset_receivers,
     mean_direct_light,
-    smooth_edges,
 )
 from .records import NODE_SEPARATED
 from .scene import Receivers, SceneArrays
@@ -419,6 +421,11 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
         feet = Feet.none()
     receiver_open = None
     if np.any(final_radiance > 0):
+        stages.start("enclosure")
+        # An inset inside another object moves back to its vertex where that is open.
+        position, receiver_open = open_receivers(rt, scene, receivers, position,
+                                                 DIRECT_INSET_RADII * radius0, bvh, cancel)
+        stages.finish()
         stages.start("gather at receivers")
         # A receiver standing on a surface drops the pixels below that surface's plane: what
         # it sees there is the surface at its foot (contact_light.py).
@@ -430,24 +437,17 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
                 feet, surfels, direct_at_points(rt, scene, settings, bvh, cancel,
                                                 lit_by_emitters),
                 radiance_sum - first_bounce, straddling.center_open(), emission_seen)
-        stages.finish()
-        stages.start("enclosure")
-        receiver_open = open_scale(rt, scene, position, receivers.geometric_normal, bvh,
-                                   cancel)
         value += gathered * receiver_open[:, None]
         stages.finish()
     if settings.use_direct:
         stages.start("direct at receivers")
         # At a smooth-shaded edge the direct light is the mean of the vertex's and the
         # gather's inset's, unless that lies inside another object (receivers.py).
-        smooth = np.flatnonzero(smooth_edges(receivers))
-        buried = np.zeros(receivers.count, bool)
-        if smooth.size:  # the enclosure stage's weights where it ran (the same rays)
-            buried[smooth] = (receiver_open[smooth] if receiver_open is not None
-                              else open_scale(rt, scene, position[smooth],
-                                              receivers.geometric_normal[smooth], bvh,
-                                              cancel)) < 0.5
-        at, edge = direct_light_points(receivers, position, radius0, buried)
+        if receiver_open is None:  # no gather ran: the enclosure stage's test
+            position, receiver_open = open_receivers(rt, scene, receivers, position,
+                                                     DIRECT_INSET_RADII * radius0, bvh, cancel)
+        at, edge = direct_light_points(receivers, position, radius0,
+                                       receiver_open < BURIED_BELOW)
         normal = np.concatenate([receivers.normal, receivers.normal[edge]])
         traced = direct_light(rt, scene, at, normal, settings, bvh=bvh, cancel=cancel)
         if trace_emitters_at_receivers:

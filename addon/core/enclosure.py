@@ -43,7 +43,8 @@ import numpy as np
 from .bvh import TriangleBVH
 from .cl_runtime import Runtime
 from .direct import BACK_FACE_SAMPLES, back_face_fraction
-from .scene import SceneArrays
+from .receivers import inset_receivers
+from .scene import Receivers, SceneArrays
 from .surfels import Surfels
 
 ENCLOSED_FROM = 0.9
@@ -109,6 +110,31 @@ def open_scale(rt: Runtime, scene: SceneArrays, position, normal, bvh: TriangleB
                                   max_open=max_open_rays(enclosed_from),
                                   emitters_two_sided=emitters_two_sided)
     return enclosure_scale(fraction, enclosed_from, enclosed_at)
+
+
+BURIED_BELOW = 0.5
+"""A receiver's gather position less open than this is buried (`open_receivers`)."""
+
+
+def open_receivers(rt: Runtime, scene: SceneArrays, receivers: Receivers, position,
+                   near_distance: float, bvh: TriangleBVH | None,
+                   cancel: Callable[[], bool] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Where the receivers gather and how open that is: (position float32 (R, 3), open
+    float32 (R,), `open_scale`). A receiver whose `position` (its inset) is buried, inside
+    another object, while the point `near_distance` from its vertex is open gathers there:
+    Cycles evaluates the corner at its vertex, and a box's corner 0.9 mm beside the box
+    overlapping it had its inset inside that box, where it read 0 (Cycles 0.24-0.43)."""
+    position = np.array(position, np.float32)
+    normal = receivers.geometric_normal
+    opened = open_scale(rt, scene, position, normal, bvh, cancel)
+    buried = np.flatnonzero(opened < BURIED_BELOW)
+    if buried.size:
+        near = inset_receivers(receivers, near_distance)[buried]
+        near_open = open_scale(rt, scene, near, normal[buried], bvh, cancel)
+        moved = near_open >= BURIED_BELOW
+        position[buried[moved]] = near[moved]
+        opened[buried[moved]] = near_open[moved]
+    return position, opened
 
 
 @dataclass(frozen=True)

@@ -134,8 +134,9 @@ GUARD = {
                                     # smooth-shaded small
                                     # boxes' edge corners (Cycles lights a side corner at a
                                     # lit top edge or not as its float rounding goes)
-    "clutter_indirect_b1": 0.092,   # 8.50% (8.77% before coincident faces' ties went
-                                    # to the back; 8.59% before hovering vertices got feet;
+    "clutter_indirect_b1": 0.086,   # 7.85% (8.50% before a buried inset moved back to
+                                    # its open vertex; 8.77% before coincident faces' ties
+                                    # went to the back; 8.59% before hovering vertices got feet;
                                     # 9.32% before separated clusters were opened;
                                     # 9.27% before black hidden; 9.20% before the solid
                                     # angle correction;

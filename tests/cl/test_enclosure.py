@@ -9,16 +9,19 @@ from addon.core.bake import bake
 from addon.core.direct import back_face_fraction
 from addon.core.direct_reference import back_face_fraction_reference
 from addon.core.enclosure import (
+    BURIED_BELOW,
     ENCLOSED_FROM,
     ENCLOSURE_MAX_OPEN,
     LEAVING_ENCLOSED_AT,
     LEAVING_ENCLOSED_FROM,
     enclosure_scale,
     max_open_rays,
+    open_receivers,
 )
+from addon.core.receivers import inset_receivers
 from addon.core.scene import Receivers
 from addon.core.settings import BakeSettings
-from geometry import inward_box, make_scene, quad
+from geometry import inward_box, make_scene, outward_box, quad
 
 
 def _outward_box(half: float, center=(0.0, 0.0, 0.0)) -> np.ndarray:
@@ -75,6 +78,27 @@ def test_a_point_in_a_box_standing_on_the_floor_meets_its_bottom_not_the_floor(r
     got = back_face_fraction(runtime, scene, p, down)
     np.testing.assert_array_equal(got, 1.0)
     np.testing.assert_array_equal(back_face_fraction_reference(scene, p, down), 1.0)
+
+
+def test_a_receiver_whose_inset_lies_inside_another_box_gathers_at_its_open_vertex(runtime):
+    """Box A's corner at x = 0.2009 lies 0.9 mm beside box B (x <= 0.2), which overlaps A: the
+    corner's inset, a tenth of the way toward its face's center (-x), lies inside B, its
+    vertex does not; Cycles evaluates the corner at the vertex, so it gathers there, open. A
+    floor receiver under B is buried at both points and stays where it was, closed."""
+    floor = quad((0.1, 0.2, 0), (1, 0, 0), (0, 1, 0), 6)
+    box_b = outward_box((0, 0, 0), (0.2, 0.2, 0.1), 2)
+    box_a = outward_box((-0.1, 0.1, 0), (0.2009, 0.3, 0.1), 2)
+    scene = make_scene([(mesh, (0.5,) * 3, (0,) * 3) for mesh in (floor, box_b, box_a)])
+    rec = Receivers(position=np.float32([[0.2009, 0.1, 0.05], [0.1, 0.1, 0.0]]),
+                    normal=np.float32([[0, -1, 0], [0, 0, 1]]), albedo=np.full((2, 3), 0.5),
+                    inset=np.float32([[0.0504 - 0.2009, 0.0, 0.0], [0.02, 0.0, 0.0]]))
+    inset = inset_receivers(rec, 0.05)
+    assert inset[0, 0] < 0.19  # inside B
+    position, opened = open_receivers(runtime, scene, rec, inset, 1e-4, bvh=None)
+    np.testing.assert_allclose(position[0], inset_receivers(rec, 1e-4)[0])
+    assert opened[0] == 1.0
+    np.testing.assert_array_equal(position[1], inset[1])
+    assert opened[1] < BURIED_BELOW
 
 
 def test_enclosure_scale_shape():
