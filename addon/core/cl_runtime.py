@@ -187,7 +187,7 @@ _FAULTS = ""
 
 
 def set_fault_injection(spec: str | None) -> None:
-    """Fault injection for tests: "build", "alloc", "launch" or "launch-<kernel name>"
+    """Fault injection for tests: "build", "alloc", "copy", "launch" or "launch-<kernel name>"
     (optionally "kind:device-id-part", several comma-separated) makes that step fail on
     matching devices the way a real device fault does; None or "" turns it off."""
     global _FAULTS
@@ -422,17 +422,28 @@ class Runtime:
         self._note(name, event, 0)
 
     # Transfers: every copy between host and device goes through these, so a profiling
-    # runtime can account for them (`profile_report`). All block until the copy is done.
+    # runtime can account for them (`profile_report`) and a failing copy (an OpenCL error, or
+    # `PBGI_FAULT` naming `copy`) is a `DeviceError` naming it and the device, as a failing
+    # launch is. All block until the copy is done.
+    def _copy(self, what: str, nbytes: int, enqueue) -> None:
+        try:
+            if injected_fault("copy", self.info):
+                raise cl.Error("OUT_OF_RESOURCES (injected by PBGI_FAULT)")
+            self._note(what, enqueue(), nbytes)
+        except cl.Error as exc:
+            raise DeviceError(f"Copying {format_bytes(nbytes)} {what} failed on "
+                              f"{self.info.label}: {exc}") from exc
+
     def write(self, buffer, array: np.ndarray, **kwargs) -> None:
         """Copy the host `array` into the device `buffer` (`dst_offset=` bytes allowed)."""
-        self._note("host->device", cl.enqueue_copy(self.queue, buffer, array, **kwargs),
-                   array.nbytes)
+        self._copy("host->device", array.nbytes,
+                   lambda: cl.enqueue_copy(self.queue, buffer, array, **kwargs))
 
     def read_into(self, out: np.ndarray, buffer, **kwargs) -> np.ndarray:
         """Copy the device `buffer` (from `src_offset=` bytes) into the host array `out`."""
         if out.nbytes:
-            self._note("device->host", cl.enqueue_copy(self.queue, out, buffer, **kwargs),
-                       out.nbytes)
+            self._copy("device->host", out.nbytes,
+                       lambda: cl.enqueue_copy(self.queue, out, buffer, **kwargs))
         return out
 
     def read(self, buffer, dtype, shape) -> np.ndarray:
@@ -442,7 +453,16 @@ class Runtime:
     def fill(self, buffer, pattern: np.ndarray, nbytes: int | None = None) -> None:
         """Repeat the one-element `pattern` over the first `nbytes` (default all) of `buffer`."""
         size = buffer.size if nbytes is None else int(nbytes)
-        self._note("fill", cl.enqueue_fill_buffer(self.queue, buffer, pattern, 0, size), 0)
+        self._copy("fill", 0, lambda: cl.enqueue_fill_buffer(self.queue, buffer, pattern, 0,
+                                                             size))
+
+    def finish(self) -> None:
+        """Wait until everything enqueued is done; an OpenCL error (a kernel that faulted
+        after its launch returned) is a `DeviceError`."""
+        try:
+            self.queue.finish()
+        except cl.Error as exc:
+            raise DeviceError(f"The device {self.info.label} failed: {exc}") from exc
 
     # Profiling -------------------------------------------------------------------------------
     def _note(self, what: str, event, nbytes: int) -> None:
@@ -453,7 +473,7 @@ class Runtime:
         """Device time of what ran since the last report, per kernel name and transfer kind:
         {name: {"calls", "seconds", "bytes"}} from OpenCL profiling events (a runtime made
         with `profile=True`; empty otherwise). Waits for the queue; forgets the events."""
-        self.queue.finish()
+        self.finish()
         report: dict[str, dict[str, float]] = {}
         for what, event, nbytes in self._events:
             row = report.setdefault(what, {"calls": 0, "seconds": 0.0, "bytes": 0})

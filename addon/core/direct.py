@@ -34,7 +34,7 @@ import numpy as np
 
 from .bvh import TriangleBVH
 from .cl_runtime import cl
-from .errors import DeviceError, PbgiError, raise_if_cancelled
+from .errors import PbgiError, raise_if_cancelled
 from .records import BVH_ERROR_STACK, LIGHT_FLAG_SPHERE, LIGHT_FLAG_TWO_SIDED, LIGHT_RECORD_DTYPE
 from .scene import (
     LIGHT_AREA_DISK,
@@ -238,14 +238,11 @@ def _run_point_kernel(rt, name: str, scene: SceneArrays, p: np.ndarray, n: np.nd
         raise_if_cancelled(cancel, cancelled)
         end = min(begin + batch, count)
         size = -(-(end - begin) // local) * local
-        try:
-            rt.write(d_pos, p[begin:end])
-            rt.write(d_nrm, n[begin:end])
-            rt.launch(kernel, (size,), (local,), np.int32(0), np.int32(end - begin), d_pos,
-                      d_nrm, d_nodes, np.int32(bvh.node_count), d_tris, *args, d_out, d_err)
-            rt.read_into(out[begin:end], d_out)  # blocking: the batch is done
-        except cl.Error as exc:
-            raise DeviceError(f"The {name} kernel failed on {rt.info.label}: {exc}") from exc
+        rt.write(d_pos, p[begin:end])
+        rt.write(d_nrm, n[begin:end])
+        rt.launch(kernel, (size,), (local,), np.int32(0), np.int32(end - begin), d_pos,
+                  d_nrm, d_nodes, np.int32(bvh.node_count), d_tris, *args, d_out, d_err)
+        rt.read_into(out[begin:end], d_out)  # blocking: the batch is done
     err = rt.read(d_err, np.int32, (1,))[0]
     if err & BVH_ERROR_STACK:
         raise PbgiError("Shadow-ray BVH traversal overflowed its stack (BVH_STACK_SIZE "

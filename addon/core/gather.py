@@ -24,7 +24,7 @@ from collections.abc import Callable
 import numpy as np
 
 from .chunks import chunk_layout
-from .cl_runtime import Runtime, cl
+from .cl_runtime import Runtime
 from .cluster_tree import LEAF_SIZE, ClusterTree
 from .errors import DeviceError, raise_if_cancelled
 from .gather_constant import ConstantChunks
@@ -290,34 +290,31 @@ class Gatherer(ConstantChunks):
         self.device_bytes = (self.nodes_buf.size + self.surfels_buf.size + power_buf.size
                              + radiance_buf.size + pos_buf.size + nrm_buf.size + out_buf.size
                              + counters_buf.size)
-        rt.queue.finish()
+        rt.finish()
         t_kernel = time.perf_counter()
         done = 0
         while done < n:
             raise_if_cancelled(cancel)
             count = min(batch, n - done)
             global_size = -(-(count * parts) // self.local_size) * self.local_size
-            try:
-                rows = order[done:done + count]
-                rt.write(pos_buf, np.ascontiguousarray(pos32[rows]))
-                rt.write(nrm_buf, np.ascontiguousarray(nrm32[rows]))
-                rt.launch(kernel, (global_size,), (self.local_size,), np.int32(0),
-                          np.int32(count), pos_buf, nrm_buf, self.nodes_buf, power_buf,
-                          self.surfels_buf, radiance_buf, self.weights_buf,
-                          accept, np.float32(self.offset), reach, out_buf,
-                          counters_buf, error_buf, *extra)
-                if part_rows is None:
-                    rt.read_into(result[done:done + count], out_buf)
-                else:
-                    rt.read_into(part_rows[:count], out_buf)
-                    np.sum(part_rows[:count], axis=1, out=result[done:done + count])
-                if part_counters is not None:
-                    rt.read_into(part_counters[:count], counters_buf)
-                    counters[done:done + count] = part_counters[:count, 0]
-                elif counters is not None:
-                    rt.read_into(counters[done:done + count], counters_buf)
-            except cl.Error as exc:
-                raise DeviceError(f"Gather kernel failed on {rt.info.label}: {exc}") from exc
+            rows = order[done:done + count]
+            rt.write(pos_buf, np.ascontiguousarray(pos32[rows]))
+            rt.write(nrm_buf, np.ascontiguousarray(nrm32[rows]))
+            rt.launch(kernel, (global_size,), (self.local_size,), np.int32(0),
+                      np.int32(count), pos_buf, nrm_buf, self.nodes_buf, power_buf,
+                      self.surfels_buf, radiance_buf, self.weights_buf,
+                      accept, np.float32(self.offset), reach, out_buf,
+                      counters_buf, error_buf, *extra)
+            if part_rows is None:
+                rt.read_into(result[done:done + count], out_buf)
+            else:
+                rt.read_into(part_rows[:count], out_buf)
+                np.sum(part_rows[:count], axis=1, out=result[done:done + count])
+            if part_counters is not None:
+                rt.read_into(part_counters[:count], counters_buf)
+                counters[done:done + count] = part_counters[:count, 0]
+            elif counters is not None:
+                rt.read_into(counters[done:done + count], counters_buf)
             done += count
             if progress is not None:
                 progress(done / n)

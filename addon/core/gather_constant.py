@@ -18,7 +18,6 @@ import time
 import numpy as np
 
 from .chunks import chunk_layout, wave_layout
-from .cl_runtime import cl
 from .errors import DeviceError, raise_if_cancelled
 from .raster_cube import raster_cube_bytes
 from .records import (
@@ -153,63 +152,60 @@ class ConstantChunks:
         empty_range = np.array([INT_MAX, -1], np.int32)
         overflowed: list[np.ndarray] = []
         launches = loads = 0
-        rt.queue.finish()
+        rt.finish()
         t_kernel = time.perf_counter()
         done = 0
-        try:
-            while done < n:
-                raise_if_cancelled(cancel)
-                count = min(stride, n - done)
-                rounded = -(-count // ls) * ls
-                rows = order[done:done + count]
-                rt.write(st["pos"], np.ascontiguousarray(pos32[rows]))
-                rt.write(st["nrm"], np.ascontiguousarray(nrm32[rows]))
-                rt.launch(self._init_kernel, (rounded,), (ls,), np.int32(count), np.int32(stride),
-                          st["cube"], st["queue"], st["qlen"], st["next"], st["counters_state"])
-                rt.fill(self.chunk_range_buf, empty_range)
-                rt.write(self.chunk_range_buf, np.array([0, count - 1], np.int32))
-                if self.counters:
-                    rt.fill(st["union"], np.zeros(1, np.uint32))
-                k.set_arg(1, np.int32(count))
-                for w in range(len(waves) - 1):
-                    cb, ce = int(waves[w]), int(waves[w + 1])
-                    ranges = np.empty((ce - cb, 2), np.int32)
-                    # Blocks until the earlier waves are done: their deferrals are all in.
-                    rt.read_into(ranges, self.chunk_range_buf, src_offset=8 * cb)
-                    for j in np.flatnonzero(ranges[:, 0] <= ranges[:, 1]):
-                        c = cb + int(j)
-                        lo = int(ranges[j, 0]) // ls * ls
-                        size = -(-(int(ranges[j, 1]) + 1 - lo) // ls) * ls
-                        k.set_arg(2, np.int32(lo))
-                        k.set_arg(6, self._node_subs[c])
-                        k.set_arg(7, self._power_subs[c])
-                        k.set_arg(8, np.int32(c))
-                        k.set_arg(9, np.int32(begin[c]))
-                        k.set_arg(10, np.int32(begin[c + 1] - begin[c]))
-                        rt.launch(k, (size,), (ls,), set_args=False)
-                        launches += 1
-                rt.launch(self._finish_kernel, (rounded,), (ls,), np.int32(count),
-                          np.int32(stride), st["cube"], st["pos"], st["nrm"], self.weights_buf,
-                          st["out"], st["counters_state"], st["counters_out"])
-                rt.read_into(result[done:done + count], st["out"])
-                if counters is not None:
-                    rt.read_into(counters[done:done + count], st["counters_out"])
-                    self._group_union(counters[done:done + count], st, count)
-                    state = np.empty(stride * (ncounters + 1), np.int32)
-                    rt.read_into(state, st["counters_state"])
-                    state = (state.reshape(ncounters + 1, stride) if self._interleaved
-                             else state.reshape(stride, ncounters + 1).T)
-                    loads += int(state[ncounters, :count].sum())
-                rt.read_into(error, error_buf)
-                if error[0] & ERROR_PENDING_OVERFLOW:
-                    qlen = np.empty(count, np.int32)
-                    rt.read_into(qlen, st["qlen"])
-                    overflowed.append(done + np.flatnonzero(qlen < 0))
-                done += count
-                if progress is not None:
-                    progress(done / n)
-        except cl.Error as exc:
-            raise DeviceError(f"Gather kernel failed on {rt.info.label}: {exc}") from exc
+        while done < n:
+            raise_if_cancelled(cancel)
+            count = min(stride, n - done)
+            rounded = -(-count // ls) * ls
+            rows = order[done:done + count]
+            rt.write(st["pos"], np.ascontiguousarray(pos32[rows]))
+            rt.write(st["nrm"], np.ascontiguousarray(nrm32[rows]))
+            rt.launch(self._init_kernel, (rounded,), (ls,), np.int32(count), np.int32(stride),
+                      st["cube"], st["queue"], st["qlen"], st["next"], st["counters_state"])
+            rt.fill(self.chunk_range_buf, empty_range)
+            rt.write(self.chunk_range_buf, np.array([0, count - 1], np.int32))
+            if self.counters:
+                rt.fill(st["union"], np.zeros(1, np.uint32))
+            k.set_arg(1, np.int32(count))
+            for w in range(len(waves) - 1):
+                cb, ce = int(waves[w]), int(waves[w + 1])
+                ranges = np.empty((ce - cb, 2), np.int32)
+                # Blocks until the earlier waves are done: their deferrals are all in.
+                rt.read_into(ranges, self.chunk_range_buf, src_offset=8 * cb)
+                for j in np.flatnonzero(ranges[:, 0] <= ranges[:, 1]):
+                    c = cb + int(j)
+                    lo = int(ranges[j, 0]) // ls * ls
+                    size = -(-(int(ranges[j, 1]) + 1 - lo) // ls) * ls
+                    k.set_arg(2, np.int32(lo))
+                    k.set_arg(6, self._node_subs[c])
+                    k.set_arg(7, self._power_subs[c])
+                    k.set_arg(8, np.int32(c))
+                    k.set_arg(9, np.int32(begin[c]))
+                    k.set_arg(10, np.int32(begin[c + 1] - begin[c]))
+                    rt.launch(k, (size,), (ls,), set_args=False)
+                    launches += 1
+            rt.launch(self._finish_kernel, (rounded,), (ls,), np.int32(count),
+                      np.int32(stride), st["cube"], st["pos"], st["nrm"], self.weights_buf,
+                      st["out"], st["counters_state"], st["counters_out"])
+            rt.read_into(result[done:done + count], st["out"])
+            if counters is not None:
+                rt.read_into(counters[done:done + count], st["counters_out"])
+                self._group_union(counters[done:done + count], st, count)
+                state = np.empty(stride * (ncounters + 1), np.int32)
+                rt.read_into(state, st["counters_state"])
+                state = (state.reshape(ncounters + 1, stride) if self._interleaved
+                         else state.reshape(stride, ncounters + 1).T)
+                loads += int(state[ncounters, :count].sum())
+            rt.read_into(error, error_buf)
+            if error[0] & ERROR_PENDING_OVERFLOW:
+                qlen = np.empty(count, np.int32)
+                rt.read_into(qlen, st["qlen"])
+                overflowed.append(done + np.flatnonzero(qlen < 0))
+            done += count
+            if progress is not None:
+                progress(done / n)
         self.last_kernel_seconds = time.perf_counter() - t_kernel
         self.last_launches, self.last_draw_chunks = launches, loads
         if error[0] & ERROR_STACK_OVERFLOW:

@@ -26,12 +26,11 @@ runtime, and the numpy twins where there is none (`texel_runtime`) or it fails.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 
 import numpy as np
 
-from .cl_runtime import Runtime, cl, get_runtime
+from .cl_runtime import Runtime, get_runtime
 from .errors import DeviceError, raise_if_cancelled
 from .receivers import FACE_NORMAL_MIN_SQUARED, GEO_SPLIT_COS
 from .scene import Receivers
@@ -85,15 +84,6 @@ def kernel_defines(rt: Runtime) -> dict[str, object]:
         "FACE_NORMAL_MIN_SQUARED": FACE_NORMAL_MIN_SQUARED,
         "TEXEL_DOUBLE": int(double),
     }
-
-
-@contextmanager
-def _device_errors(rt: Runtime, what: str) -> Iterator[None]:
-    """OpenCL errors of transfers (launches already raise DeviceError) as DeviceError."""
-    try:
-        yield
-    except cl.Error as exc:
-        raise DeviceError(f"{what} failed on {rt.info.label}: {exc}") from exc
 
 
 def _groups(count: int) -> tuple[tuple[int], tuple[int]]:
@@ -151,14 +141,13 @@ def rasterize_uv_device(rt: Runtime, uv, size: int,
                   headroom=sum(per_row))
     kernels = {name: rt.kernel("texels.cl", name, kernel_defines(rt))
                for name in ("texel_cover", "texel_border", "texel_count", "texel_compact")}
-    with _device_errors(rt, "UV rasterization"):
-        d = {k: rt.to_device(v) for k, v in resident.items()}
-        band_rows = rt.batch_items(per_row, cap=min(size, MAX_BAND_TEXELS // size))
-        scratch = [rt.empty(4 * band_rows * size) for _ in range(4)]
-        scratch += [rt.empty(4 * -(-band_rows * size // TEXEL_SEGMENT)) for _ in range(3)]
-        parts = [_band(rt, kernels, d, scratch, order.size, total, size, band_lo,
-                       min(band_rows, size - band_lo), cancel)
-                 for band_lo in range(0, size, band_rows)]
+    d = {k: rt.to_device(v) for k, v in resident.items()}
+    band_rows = rt.batch_items(per_row, cap=min(size, MAX_BAND_TEXELS // size))
+    scratch = [rt.empty(4 * band_rows * size) for _ in range(4)]
+    scratch += [rt.empty(4 * -(-band_rows * size // TEXEL_SEGMENT)) for _ in range(3)]
+    parts = [_band(rt, kernels, d, scratch, order.size, total, size, band_lo,
+                   min(band_rows, size - band_lo), cancel)
+             for band_lo in range(0, size, band_rows)]
     found = [part for part in parts if part[0].size]
     if not found:
         return _coverage(size, [], [], np.zeros((0, 2), np.float32),
@@ -191,7 +180,7 @@ def _band(rt: Runtime, kernels: dict, d: dict, scratch: list, ranks: int, total:
             end = min(first + per_launch, total)
             rt.launch(kernels[name], *_groups(end - first), d["start"], np.uint32(ranks),
                       np.uint64(first), np.uint64(end), *args)
-            rt.queue.finish()  # one launch at a time: cancel() is asked between them
+            rt.finish()  # one launch at a time: cancel() is asked between them
     n_seg = -(-texels // TEXEL_SEGMENT)
     rt.launch(kernels["texel_count"], *_groups(n_seg), np.uint32(texels), d_owner, d_border,
               d_strict, d_count, d_extra)
@@ -232,21 +221,20 @@ def texel_receivers_device(rt: Runtime, coverage: TexelCoverage, triangle_positi
                       {k: v.nbytes for k, v in resident.items()}, TOO_BIG_FIX,
                       headroom=LOCAL_SIZE * sum(per_receiver))
         kernel = rt.kernel("texels.cl", "texel_receivers", kernel_defines(rt))
-        with _device_errors(rt, "Texel receivers"):
-            d = [rt.to_device(np.ascontiguousarray(v)) for v in resident.values()]
-            batch = rt.batch_items(per_receiver, reserved=0, multiple=LOCAL_SIZE,
-                                   cap=max(min(count, RECEIVERS_PER_LAUNCH), LOCAL_SIZE))
-            d_tri, d_bary, d_pos, d_nrm, d_bound = (rt.empty(batch * b) for b in per_receiver)
-            for lo in range(0, count, batch):
-                raise_if_cancelled(cancel)
-                hi = min(lo + batch, count)
-                rt.write(d_tri, coverage.triangle[lo:hi].astype(np.int32))
-                rt.write(d_bary, coverage.bary[lo:hi].astype(np.float32))
-                rt.launch(kernel, *_groups(hi - lo), np.uint32(hi - lo), d_tri, d_bary, *d,
-                          np.float32(min_edge_distance), d_pos, d_nrm, d_bound)
-                rt.read_into(position[lo:hi], d_pos)
-                rt.read_into(normal[lo:hi], d_nrm)
-                rt.read_into(bound[lo:hi], d_bound)
+        d = [rt.to_device(np.ascontiguousarray(v)) for v in resident.values()]
+        batch = rt.batch_items(per_receiver, reserved=0, multiple=LOCAL_SIZE,
+                               cap=max(min(count, RECEIVERS_PER_LAUNCH), LOCAL_SIZE))
+        d_tri, d_bary, d_pos, d_nrm, d_bound = (rt.empty(batch * b) for b in per_receiver)
+        for lo in range(0, count, batch):
+            raise_if_cancelled(cancel)
+            hi = min(lo + batch, count)
+            rt.write(d_tri, coverage.triangle[lo:hi].astype(np.int32))
+            rt.write(d_bary, coverage.bary[lo:hi].astype(np.float32))
+            rt.launch(kernel, *_groups(hi - lo), np.uint32(hi - lo), d_tri, d_bary, *d,
+                      np.float32(min_edge_distance), d_pos, d_nrm, d_bound)
+            rt.read_into(position[lo:hi], d_pos)
+            rt.read_into(normal[lo:hi], d_nrm)
+            rt.read_into(bound[lo:hi], d_bound)
     return texel_receivers_of(position, normal, bound, albedo)
 
 
@@ -264,19 +252,18 @@ def extend_margin_device(rt: Runtime, values, filled, margin: int) -> np.ndarray
                                                     "levels": level.nbytes}, TOO_BIG_FIX)
     kernel = rt.kernel("texels.cl", "margin_ring", kernel_defines(rt))
     flat = values.reshape(h * w * channels)
-    with _device_errors(rt, "The image margin"):
-        d_values, d_level, d_changed = rt.empty(flat.nbytes), rt.empty(level.nbytes), \
-            rt.empty(4)
-        rt.write(d_values, flat)
-        rt.write(d_level, level)
-        changed = np.zeros(1, np.int32)
-        for ring in range(1, int(margin) + 1):
-            _fill(rt, d_changed, 0, 1)
-            rt.launch(kernel, *_groups(h * w), np.int32(h), np.int32(w), np.int32(channels),
-                      np.int32(ring), d_values, d_level, d_changed)
-            if not rt.read_into(changed, d_changed)[0]:
-                break  # the image is full, or nothing is left within reach
-        rt.read_into(flat, d_values)
+    d_values, d_level, d_changed = rt.empty(flat.nbytes), rt.empty(level.nbytes), \
+        rt.empty(4)
+    rt.write(d_values, flat)
+    rt.write(d_level, level)
+    changed = np.zeros(1, np.int32)
+    for ring in range(1, int(margin) + 1):
+        _fill(rt, d_changed, 0, 1)
+        rt.launch(kernel, *_groups(h * w), np.int32(h), np.int32(w), np.int32(channels),
+                  np.int32(ring), d_values, d_level, d_changed)
+        if not rt.read_into(changed, d_changed)[0]:
+            break  # the image is full, or nothing is left within reach
+    rt.read_into(flat, d_values)
     return values
 
 

@@ -33,6 +33,7 @@ def box():
 
 @pytest.mark.parametrize("fault,message", [("build", "Building kernels/"),
                                            ("alloc", "Could not allocate"),
+                                           ("copy", "Copying .* host->device failed"),
                                            ("launch", "kernel failed")])
 def test_injected_faults_are_clear_errors(runtime, box, monkeypatch, fault, message):
     scene, rec = box
