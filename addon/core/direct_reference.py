@@ -25,7 +25,7 @@ from .direct import (
     soft_falloff_of,
 )
 from .frame import tangent_frame
-from .ray_reference import first_facing, front_hit, nearest_hits, occluded, triangle_edges
+from .ray_reference import any_hit, first_facing, front_hit, nearest_hits, triangle_edges
 from .scene import (
     LIGHT_AREA_RECT,
     LIGHT_POINT,
@@ -141,7 +141,7 @@ def back_face_fraction_reference(scene: SceneArrays, position, normal,
                            two_sided_triangles(scene) & emitters_two_sided, far)
     back = facing.reshape(count, samples) < 0
     if near > 0:
-        close = occluded(origins, w.reshape(-1, 3), np.full(origins.shape[0], np.float32(near)),
+        close = any_hit(origins, w.reshape(-1, 3), np.full(origins.shape[0], np.float32(near)),
                           tris)
         back |= close.reshape(count, samples)
     fraction = back.mean(axis=1).astype(np.float32)
@@ -238,7 +238,7 @@ def _visible_weight(org, w, tmax, weight, tris) -> np.ndarray:
     idx = np.flatnonzero(weight.reshape(nk) > 0)
     vis = np.zeros(nk, bool)
     o = np.repeat(org, w.shape[1], axis=0)
-    vis[idx] = ~occluded(o[idx], w.reshape(nk, 3)[idx], tmax.reshape(nk)[idx], tris)
+    vis[idx] = ~any_hit(o[idx], w.reshape(nk, 3)[idx], tmax.reshape(nk)[idx], tris)
     return np.sum(weight * vis.reshape(weight.shape), axis=1)
 
 

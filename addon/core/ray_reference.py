@@ -46,7 +46,7 @@ def ray_hits(org: np.ndarray, direction: np.ndarray, tris: np.ndarray):
         yield s, np.where(ok, t, np.inf), det
 
 
-def occluded(org: np.ndarray, direction: np.ndarray, tmax: np.ndarray,
+def any_hit(org: np.ndarray, direction: np.ndarray, tmax: np.ndarray,
               tris: np.ndarray) -> np.ndarray:
     """bool (R,): does any triangle (T, 3, 3: v0, e1, e2) block org + t dir, 0 < t < tmax?"""
     hit = np.zeros(org.shape[0], bool)

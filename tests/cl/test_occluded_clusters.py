@@ -8,9 +8,9 @@ import numpy as np
 import addon.core.occluded_clusters as occluded
 from addon.core.cluster_tree import build_cluster_tree
 from addon.core.direct import segment_blocked
-from addon.core.direct_reference import _occluded, triangle_edges
 from addon.core.gather import Gatherer
 from addon.core.gather_reference import gather_reference
+from addon.core.ray_reference import any_hit, triangle_edges
 from addon.core.records import NODE_SEPARATED
 from addon.core.settings import BakeSettings
 from addon.core.surfels import make_surfels, target_surfel_radius
@@ -48,7 +48,7 @@ def test_segment_blocked_matches_numpy(runtime):
     scene = make_scene([(tris, (0.5, 0.5, 0.5), (0, 0, 0))])
     start, end = rng.uniform(-1.2, 1.2, (400, 3)), rng.uniform(-1.2, 1.2, (400, 3))
     got = segment_blocked(runtime, scene, start, end)
-    want = _occluded(start, end - start, np.ones(400), triangle_edges(scene))
+    want = any_hit(start, end - start, np.ones(400), triangle_edges(scene))
     assert 50 < want.sum() < 350  # both answers occur
     assert np.array_equal(got, want)
 
