@@ -33,6 +33,13 @@ object name and corner order) and returns the mesh objects to bake, sorted by na
   spot light whose cone reaches the floor only: the walls and the ceiling get bounced light
   alone, seen past many small objects at grazing angles.
 
+- `lounge()`: a 4 x 3.5 x 2.6 m room of thin walls (a blue back wall, a wood floor) lit by a
+  point light 30 cm from the back wall (a hot spot) and a disk panel under the ceiling, with
+  shapes the others lack: a smooth torus lying on the floor (curved contact, a concave inside),
+  an ellipsoid (a smooth sphere under a non-uniform object scale) resting on the floor, a
+  cylinder with smooth sides and flat caps (sharp edges by angle), a rotated chair of 3 cm
+  legs and a near-black plinth (albedo 0.05).
+
 `SUITE` lists the references rendered from these scenes (render_cycles.py renders them).
 """
 
@@ -403,8 +410,77 @@ def clutter():
     return scenes.mesh_objects()
 
 
+def torus(name, major, minor, location, material, segments=40, sides=16):
+    """A smooth torus about the z axis from explicit vertices and faces (deterministic order)."""
+    verts = []
+    for i in range(segments):
+        a = 2 * math.pi * i / segments
+        for j in range(sides):
+            b = 2 * math.pi * j / sides
+            r = major + minor * math.cos(b)
+            verts.append((r * math.cos(a), r * math.sin(a), minor * math.sin(b)))
+    faces = [(i * sides + j, ((i + 1) % segments) * sides + j,
+              ((i + 1) % segments) * sides + (j + 1) % sides, i * sides + (j + 1) % sides)
+             for i in range(segments) for j in range(sides)]
+    mesh = bpy.data.meshes.new(name)
+    mesh.from_pydata(verts, [], faces)
+    mesh.shade_smooth()
+    return _link(name, mesh, material, location)
+
+
+def cylinder(name, radius, height, location, material, segments=32, rings=4):
+    """A closed cylinder standing on z = 0: smooth sides, flat caps (sharp edges from 30
+    degrees, as auto smooth gives), caps as triangle fans around a center vertex."""
+    verts = [(radius * math.cos(2 * math.pi * s / segments),
+              radius * math.sin(2 * math.pi * s / segments), height * k / rings)
+             for k in range(rings + 1) for s in range(segments)]
+    bottom, top = len(verts), len(verts) + 1
+    verts += [(0.0, 0.0, 0.0), (0.0, 0.0, height)]
+
+    def idx(k, s):
+        return k * segments + s % segments
+
+    faces = [(idx(k, s), idx(k, s + 1), idx(k + 1, s + 1), idx(k + 1, s))
+             for k in range(rings) for s in range(segments)]
+    faces += [(bottom, idx(0, s + 1), idx(0, s)) for s in range(segments)]
+    faces += [(top, idx(rings, s), idx(rings, s + 1)) for s in range(segments)]
+    mesh = bpy.data.meshes.new(name)
+    mesh.from_pydata(verts, [], faces)
+    mesh.shade_smooth()
+    mesh.set_sharp_from_angle(angle=math.radians(30.0))
+    return _link(name, mesh, material, location)
+
+
+def lounge():
+    """See the module docstring. Returns the mesh objects, sorted by name."""
+    scenes.reset_session()
+    white = scenes.diffuse_material("White", WHITE)
+    blue = scenes.diffuse_material("Blue", (0.15, 0.25, 0.55))
+    floor = scenes.diffuse_material("FloorWood", (0.42, 0.28, 0.16))
+    red = scenes.diffuse_material("Red", RED)
+    wood = scenes.diffuse_material("Wood", WOOD)
+    dark = scenes.diffuse_material("Dark", (0.05, 0.05, 0.05))
+    thin_walls_room((4.0, 3.5, 2.6), dict(Floor=floor, Ceiling=white, BackWall=blue,
+                                          FrontWall=white, LeftWall=white, RightWall=white),
+                    quads=16)
+    torus("Torus", 0.35, 0.1, (1.0, 1.0, 0.1), red)
+    blob = uv_sphere("Blob", 0.3, (2.9, 0.9, 0.18), white)
+    blob.scale = (1.6, 1.0, 0.6)  # non-uniform: an ellipsoid resting on the floor
+    cylinder("Cylinder", 0.25, 0.7, (3.2, 2.7, 0.0), white)
+    chair = [((0.0, 0.0, 0.41), (0.45, 0.45, 0.45)), ((0.0, 0.41, 0.45), (0.45, 0.45, 0.95))]
+    chair += [((x, y, 0.0), (x + 0.03, y + 0.03, 0.41)) for x in (0.0, 0.42) for y in (0.0, 0.42)]
+    boxes_object("Chair", chair, wood, 0.05, location=(1.4, 2.3, 0.0), rotation_z_deg=25.0)
+    boxes_object("Plinth", [((-0.2, -0.2, 0.0), (0.2, 0.2, 0.3))], dark, 0.1,
+                 location=(2.1, 1.9, 0.0))
+    scenes.add_light("POINT", name="Lamp", location=(0.45, 3.2, 1.5), energy=150.0,
+                     shadow_soft_size=0.05)
+    scenes.add_light("AREA", name="Panel", location=(2.2, 1.5, 2.59), energy=120.0,
+                     shape="DISK", size=0.5)
+    return scenes.mesh_objects()
+
+
 BUILDERS = {"hard_surface": hard_surface, "interior": interior, "enclosed_room": enclosed_room,
-            "outdoor": outdoor, "clutter": clutter}
+            "outdoor": outdoor, "clutter": clutter, "lounge": lounge}
 
 # Suite references: name -> (builder, pass filter, bounces, samples per half).
 COMBINED = ("DIRECT", "INDIRECT", "COLOR")
@@ -422,4 +498,6 @@ SUITE = {
     "outdoor_combined_b8": ("outdoor", COMBINED, 8, 2048),
     "clutter_direct": ("clutter", ("DIRECT",), 1, 1024),
     "clutter_indirect_b1": ("clutter", ("INDIRECT",), 1, 2048),
+    "lounge_indirect_b1": ("lounge", ("INDIRECT",), 1, 2048),
+    "lounge_combined_b4": ("lounge", COMBINED, 4, 2048),
 }

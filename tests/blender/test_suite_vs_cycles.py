@@ -145,6 +145,9 @@ GUARD = {
                                     # floor's light at their foot); walls 1.25-1.33x, the
                                     # front layer adds the floor and the boxes seen past
                                     # each other at grazing angles
+    "lounge_indirect_b1": 0.025,    # 1.65% (first measured 2026-12-24: a scene built
+                                    # after the engine's rules, to check they generalize)
+    "lounge_combined_b4": 0.020,    # 1.35% (the same day)
 }
 DARK_ROOM_GUARD = 0.01  # 0.55% measured (1.00% before OPEN_BEHIND and FRONT_FILLS; 0.99%;
 #                          1.02% with PLANE_JOINS; 0.74% while the
