@@ -11,9 +11,8 @@ Lambertian surface would reflect (Cycles' Diffuse bake convention):
    emissive triangles as lamps too (emitters.py) where there are few, else a gather of the
    emitted radiance, once per flat leaf of the tree as the bounces below.
 3. bounces: B_1 = albedo * D, B_{k+1} = albedo * gather(B_k) at the surfels (one gather per flat
-   leaf of the tree, shared by its surfels: bounced light is smooth; from B_3 on, per flat node
-   of up to SMOOTH_GROUP surfels); the tree's SH power sums are recomputed each time, the
-   topology is not.
+   leaf, shared by its surfels: bounced light is smooth; from B_3 on, per flat node of up to
+   SMOOTH_GROUP surfels; once negligible, the rest as a geometric tail: bounces.py).
 4. one final gather at the receivers of the summed radiance (emission if the direct pass is on,
    plus B_1 + ... + B_n if the indirect pass is on: the gather is linear in radiance), plus the
    lamps and world at the receivers for the direct pass; the COLOR pass multiplies by albedo.
@@ -43,6 +42,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from .bounces import later_bounces
 from .bvh import TriangleBVH
 from .cl_runtime import Runtime, get_runtime, list_devices
 from .cluster_tree import bounce_points, build_cluster_tree
@@ -151,12 +151,10 @@ def bake(scene: SceneArrays, receivers: Receivers, settings: BakeSettings | None
     """
     if settings is None:
         settings = BakeSettings()
-    if not isinstance(scene, SceneArrays):
-        raise ValueError(f"scene: expected SceneArrays, got {type(scene).__name__}")
-    if not isinstance(receivers, Receivers):
-        raise ValueError(f"receivers: expected Receivers, got {type(receivers).__name__}")
-    if not isinstance(settings, BakeSettings):
-        raise ValueError(f"settings: expected BakeSettings, got {type(settings).__name__}")
+    for name, value, kind in (("scene", scene, SceneArrays), ("receivers", receivers, Receivers),
+                              ("settings", settings, BakeSettings)):
+        if not isinstance(value, kind):
+            raise ValueError(f"{name}: expected {kind.__name__}, got {type(value).__name__}")
     light_passes = settings.use_direct or settings.use_indirect
     if receivers.count == 0:
         return BakeResult(np.zeros((0, 3), np.float32), {"receivers": 0, "surfels": 0},
@@ -361,8 +359,8 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
 
     emission = surfels.emission.astype(np.float32)
     has_emission = bool(np.any(emission > 0))
-    radiance_sum = np.zeros_like(emission)
-    first_bounce = np.zeros_like(emission)
+    radiance_sum, first_bounce = np.zeros_like(emission), np.zeros_like(emission)
+    bounces_gathered = 0
     emission_seen = np.zeros_like(emission)  # at the surfels, where emission is gathered
     # Few emissive triangles: lamps for the surfels and, in smaller bakes, the receivers, ray
     # traced (emitters.py).
@@ -396,21 +394,25 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
         radiance_sum += bounce
         first_bounce = bounce
         # Light bounced twice or more is smooth: coarser clusters (SMOOTH_SOLID_ANGLE times
-        # the setting) after the first bounce gather.
-        smooth = min(1.0, SMOOTH_SOLID_ANGLE * settings.max_solid_angle)
-        # ... and varies more slowly still across a surface: the later bounce gathers run once
+        # the setting) after the first bounce gather, and the later bounce gathers run once
         # per flat node of up to SMOOTH_GROUP surfels instead of once per leaf.
+        smooth = min(1.0, SMOOTH_SOLID_ANGLE * settings.max_solid_angle)
         if bounce_gathers > 1:
             smooth_pos, smooth_nrm, smooth_point = bounce_points(tree, straddling.open,
                                                                  SMOOTH_GROUP)
-        for k in range(bounce_gathers):
+
+        def gather_bounce(k: int, light: np.ndarray) -> np.ndarray:
             stages.start("bounces")
             pos, nrm, point_of = ((smooth_pos, smooth_nrm, smooth_point) if k
                                   else (point_pos, point_nrm, surfel_point))
-            at_points = run_gather(pos, nrm, bounce, accept=smooth if k else None)
-            bounce = surfels.albedo * at_points[point_of]
-            radiance_sum += bounce
+            at_points = run_gather(pos, nrm, light, accept=smooth if k else None)[point_of]
             stages.finish()
+            return at_points
+
+        # Once negligible, the bounces not yet gathered as a geometric tail (bounces.py).
+        later, bounces_gathered = later_bounces(gather_bounce, bounce, surfels.albedo,
+                                                surfels.area, bounce_gathers, radiance_sum)
+        radiance_sum += later
 
     final_radiance = radiance_sum if settings.use_indirect else np.zeros_like(emission)
     if settings.use_direct and not trace_emitters_at_receivers:
@@ -463,7 +465,7 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
         value = np.where(receivers.albedo > 0, value, 0.0)
     stats = {"surfels": surfels.count, "receivers": receivers.count, "nodes": tree.node_count,
              "device": rt.info.label, "seconds": dict(stages.seconds),
-             "gather_seconds": gather_seconds}
+             "gather_seconds": gather_seconds, "bounce_gathers": bounces_gathered}
     if progress is not None:
         progress("done", 1.0)
     return BakeResult(np.maximum(value, 0).astype(np.float32), stats)
