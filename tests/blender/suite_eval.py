@@ -105,6 +105,34 @@ def evaluate(name: str, **overrides) -> tuple[Comparison, Comparison, float, flo
     return corner, point, refdata.noise_floor(ref), seconds
 
 
+EDGE_TOLERANCE = 1e-3
+"""A corner whose shading normal is this far (1 - cos) from its face's lies on a smooth edge."""
+
+
+def edge_vertex_ratio(name: str, object_name: str) -> tuple[float, int]:
+    """Bake reference `name` (default settings) and compare, over the vertices of
+    `object_name` on its smooth-shaded edges (a corner's shading normal apart from its face's)
+    that the reference lights (POINT domain, above 2% of the object's mean), mean pbgi / mean
+    Cycles; returns (that ratio, the vertices compared)."""
+    ref = refdata.load(name)
+    objects = build(ref)
+    values, _ = pbgi_bake(objects, **reference_settings(ref))
+    mesh = bpy.data.objects[object_name].data
+    loop_face = np.zeros(len(mesh.loops), np.int64)
+    for poly in mesh.polygons:
+        loop_face[poly.loop_start:poly.loop_start + poly.loop_total] = poly.index
+    face_normal = np.array([p.normal[:] for p in mesh.polygons])[loop_face]
+    corner_normal = np.array([n.vector[:] for n in mesh.corner_normals])
+    edge = 1.0 - np.einsum("ij,ij->i", face_normal, corner_normal) > EDGE_TOLERANCE
+    vertex = np.array([loop.vertex_index for loop in mesh.loops])
+    count = len(mesh.vertices)
+    x = point_domain_mean(values[object_name], vertex, count).astype(np.float64)
+    r = point_domain_mean(ref.mean(object_name), vertex, count).astype(np.float64)
+    rows = np.unique(vertex[edge])
+    rows = rows[r[rows].mean(axis=1) > 0.02 * ref.mean(object_name).mean()]
+    return float(x[rows].mean() / r[rows].mean()), int(rows.size)
+
+
 def build(ref: refdata.Reference) -> list:
     """Build the reference's scene (a suite builder, or one of scenes.py's); for an AO
     reference, with its world AO distance."""

@@ -188,6 +188,21 @@ def test_suite_reference(name):
     assert point.rel_rmse <= GUARD[name], f"{name} (POINT domain):\n{point.table()}"
 
 
+EDGE_GOAL = 0.05  # issue 10: edge vertices of smooth-shaded boxes within 5% on average
+
+
+@pytest.mark.parametrize("name,object_name", [
+    ("hard_direct", "SmoothBox"), ("hard_indirect_b1", "SmoothBox"),
+    ("clutter_direct", "SmoothClutter")])
+def test_smooth_box_edge_vertices_match_cycles_on_average(name, object_name):
+    """Over the vertices on a smooth-shaded box's edges that Cycles lights, pbgi's mean is
+    within EDGE_GOAL of Cycles' (measured 2026-12-24: 1.033, 0.992, 0.961; the clutter room's
+    indirect pass 1.025 and the hard-surface room's 8 bounces 1.008, left to suite_eval)."""
+    ratio, count = suite_eval.edge_vertex_ratio(name, object_name)
+    ROWS.append(f"{name}: {object_name}'s {count} edge vertices, mean ratio {ratio:.3f}")
+    assert count > 20 and abs(ratio - 1.0) <= EDGE_GOAL, (name, ratio, count)
+
+
 def _room_with_box(lamp_inside: bool):
     """A closed 4 x 4 x 2.5 m room of thin walls and a closed 0.6 m box on its floor; a point
     light inside the box (sealed) or beside it (open)."""
