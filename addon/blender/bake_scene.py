@@ -20,7 +20,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -30,6 +29,7 @@ from ..core.errors import DeviceError, PbgiError, raise_if_cancelled
 from ..core.receivers import ReceiverCorners, vertex_receivers
 from ..core.scene import Receivers
 from ..core.settings import BakeSettings, OutputSettings
+from ..core.stages import CancelFn, ProgressFn
 from ..core.surfels import target_surfel_radius
 from ..core.texels import (
     EDGE_CLEARANCE_RADII,
@@ -46,9 +46,6 @@ from ..core.texels_device import (
 )
 from . import devices, preferences, preflight, properties, writeback
 from .extract import BakeTarget, Extraction, extract_scene
-
-ProgressFn = Callable[[str, float], None]
-CancelFn = Callable[[], bool]
 
 
 @dataclass

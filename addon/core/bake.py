@@ -36,7 +36,6 @@ receiver touching a surface that faces against it sees nothing (contact).
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
@@ -51,7 +50,7 @@ from .contact_light import Feet, find_feet, foot_light
 from .direct import direct_light
 from .emitters import emitter_lights, emitter_samples, emitters_only, traced_at_receivers
 from .enclosure import BURIED_BELOW, StraddlingSurfels, open_receivers
-from .errors import DeviceError, PbgiError, raise_if_cancelled
+from .errors import DeviceError, PbgiError
 from .gather import Gatherer, check_tree_fits
 from .occluded_clusters import separated_nodes
 from .receivers import (
@@ -65,10 +64,8 @@ from .receivers import (
 from .records import NODE_SEPARATED
 from .scene import Receivers, SceneArrays
 from .settings import BakeSettings
+from .stages import CancelFn, ProgressFn, Stages
 from .surfels import Surfels, make_surfels, target_surfel_radius, with_back_emission
-
-ProgressFn = Callable[[str, float], None]
-CancelFn = Callable[[], bool]
 
 
 @dataclass(frozen=True)
@@ -86,39 +83,6 @@ class BakeResult:
     rgb: np.ndarray
     stats: dict = field(default_factory=dict)
     corner_rgb: np.ndarray | None = None
-
-
-class _Stages:
-    """Timing and progress of the named stages of one bake."""
-
-    def __init__(self, progress: ProgressFn | None, cancel: CancelFn | None, weights: dict):
-        self.progress = progress
-        self.cancel = cancel
-        self.weights = weights
-        self.total = sum(weights.values())
-        self.done = 0.0
-        self.seconds: dict[str, float] = {}
-        self._name = ""
-        self._t0 = 0.0
-
-    def start(self, name: str) -> None:
-        self.check_cancel()
-        self._name, self._t0 = name, time.perf_counter()
-        self.report(0.0)
-
-    def finish(self) -> None:
-        self.seconds[self._name] = self.seconds.get(self._name, 0.0) + (
-            time.perf_counter() - self._t0)
-        self.done += self.weights.get(self._name, 0.0)
-        self.report(0.0)
-
-    def report(self, fraction: float) -> None:
-        if self.progress is not None:
-            part = self.weights.get(self._name, 0.0) * fraction
-            self.progress(self._name, min(1.0, (self.done + part) / max(self.total, 1e-9)))
-
-    def check_cancel(self) -> None:
-        raise_if_cancelled(self.cancel)
 
 
 SMOOTH_SOLID_ANGLE = 5.0
@@ -177,7 +141,7 @@ def bake(scene: SceneArrays, receivers: Receivers, settings: BakeSettings | None
     if runtime is not None or device not in (None, "", "AUTO"):
         rt = runtime or get_runtime(device)
         return _split_and_run(run, rt, scene, receivers, corners, settings,
-                              _Stages(progress, cancel, weights), progress, cancel,
+                              Stages(progress, cancel, weights), progress, cancel,
                               bounce_gathers)
     # AUTO: the best device first (GPUs, then CPUs: PoCL last); if it fails (build error, out
     # of resources, gone), the next one, and the result says so.
@@ -186,7 +150,7 @@ def bake(scene: SceneArrays, receivers: Receivers, settings: BakeSettings | None
         try:
             rt = get_runtime(info.id)
             result = _split_and_run(run, rt, scene, receivers, corners, settings,
-                                    _Stages(progress, cancel, weights), progress, cancel,
+                                    Stages(progress, cancel, weights), progress, cancel,
                                     bounce_gathers)
         except DeviceError as exc:
             failures.append(f"{info.label}: {exc}")
@@ -209,7 +173,7 @@ CONTACT_REACH_STEPS = 2.0
 
 
 def _split_and_run(run, rt: Runtime, scene: SceneArrays, receivers: Receivers,
-                   corners: ReceiverCorners | None, settings: BakeSettings, stages: _Stages,
+                   corners: ReceiverCorners | None, settings: BakeSettings, stages: Stages,
                    progress: ProgressFn | None, cancel: CancelFn | None,
                    bounce_gathers: int) -> BakeResult:
     """`run` (the light or the AO bake) on `rt`, at the receivers split at contact first when
@@ -239,7 +203,7 @@ def _split_and_run(run, rt: Runtime, scene: SceneArrays, receivers: Receivers,
                       result.rgb[split.corner_receiver])
 
 
-def _surfels(scene: SceneArrays, settings: BakeSettings, stages: _Stages, *,
+def _surfels(scene: SceneArrays, settings: BakeSettings, stages: Stages, *,
              occlusion: bool) -> tuple[Surfels, float]:
     """The surfels (stage "surfels") and the target surfel radius. Light bakes give emitters
     their backward twins; the AO bake (`occlusion`) does not: both sides occlude anyway."""
@@ -255,7 +219,7 @@ def _surfels(scene: SceneArrays, settings: BakeSettings, stages: _Stages, *,
 
 
 def _surfels_and_gatherer(rt: Runtime, scene: SceneArrays, settings: BakeSettings,
-                          stages: _Stages, *, occlusion: bool):
+                          stages: Stages, *, occlusion: bool):
     """The surfels, the cluster tree over them and its Gatherer (stages "surfels" and "tree"),
     and the target surfel radius (`_surfels`)."""
     surfels, radius0 = _surfels(scene, settings, stages, occlusion=occlusion)
@@ -263,7 +227,7 @@ def _surfels_and_gatherer(rt: Runtime, scene: SceneArrays, settings: BakeSetting
     return surfels, tree, gatherer, radius0
 
 
-def _tree_and_gatherer(rt: Runtime, surfels, settings: BakeSettings, stages: _Stages,
+def _tree_and_gatherer(rt: Runtime, surfels, settings: BakeSettings, stages: Stages,
                        radius0: float, occlusion: bool):
     """The cluster tree over `surfels` and its Gatherer (stage "tree")."""
     stages.start("tree")
@@ -314,7 +278,7 @@ def direct_at_surfels(rt: Runtime, scene: SceneArrays, surfels: Surfels,
 
 
 def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: BakeSettings,
-             stages: _Stages, progress: ProgressFn | None, cancel: CancelFn | None,
+             stages: Stages, progress: ProgressFn | None, cancel: CancelFn | None,
              bounce_gathers: int, bvh: TriangleBVH | None = None,
              feet: Feet | None = None) -> BakeResult:
     """The bake on one device (see the module docstring); `bvh`: the scene's, if built;
@@ -472,7 +436,7 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
 
 
 def _bake_ao_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: BakeSettings,
-                stages: _Stages, progress: ProgressFn | None, cancel: CancelFn | None,
+                stages: Stages, progress: ProgressFn | None, cancel: CancelFn | None,
                 _bounce_gathers: int = 0, bvh: TriangleBVH | None = None,
                 feet: Feet | None = None) -> BakeResult:
     """The AO bake on one device (see the module docstring): grey, 1 where nothing is within
