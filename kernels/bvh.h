@@ -98,8 +98,8 @@ static inline int bvh_triangle_hit(float3 org, float3 dir, float tmax,
  * closest hit: 1 when the ray meets its front, -1 its back, 0 for no hit; boxes beyond the
  * best hit so far are pruned. Hits within BVH_HIT_TIE (relative) of each other tie, and a
  * back wins the tie: coincident faces (a box's bottom on the floor, met from inside the box)
- * face each other, and the ray comes from inside the object whose back it meets. Children are visited near first, so the far one waits on the
- * stack: at most one entry per level. On overflow the traversal stops (as a miss, or with the
+ * face each other, and the ray comes from inside the object whose back it meets. Children
+ * are visited near first, so the far one waits on the stack: at most one entry per level. On overflow the traversal stops (as a miss, or with the
  * best hit so far) and `error` gets PBGI_ERROR_BVH_STACK, which the host turns into an
  * exception. A closest-hit query leaves the hit's distance in *hit_t and its triangle (tree
  * order) in *hit_tri, untouched for no hit. */

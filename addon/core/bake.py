@@ -49,7 +49,7 @@ from .contact import split_at_contact
 from .contact_light import Feet, find_feet, foot_light
 from .direct import direct_light
 from .emitters import emitter_lights, emitter_samples, emitters_only, traced_at_receivers
-from .enclosure import BURIED_BELOW, StraddlingSurfels, open_receivers
+from .enclosure import BURIED_BELOW, StraddlingSurfels, open_receivers, open_scale
 from .errors import DeviceError, PbgiError
 from .gather import Gatherer, check_tree_fits
 from .occluded_clusters import separated_nodes
@@ -60,6 +60,7 @@ from .receivers import (
     direct_light_points,
     inset_receivers,
     mean_direct_light,
+    smooth_edges,
 )
 from .records import NODE_SEPARATED
 from .scene import Receivers, SceneArrays
@@ -409,9 +410,11 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
         stages.start("direct at receivers")
         # At a smooth-shaded edge the direct light is the mean of the vertex's and the
         # gather's inset's, unless that lies inside another object (receivers.py).
-        if receiver_open is None:  # no gather ran: the enclosure stage's test
-            position, receiver_open = open_receivers(rt, scene, receivers, position,
-                                                     DIRECT_INSET_RADII * radius0, bvh, cancel)
+        if receiver_open is None:  # no gather ran: only the smooth edges' insets matter
+            smooth = np.flatnonzero(smooth_edges(receivers))
+            receiver_open = np.ones(receivers.count, np.float32)
+            receiver_open[smooth] = open_scale(rt, scene, position[smooth],
+                                               receivers.geometric_normal[smooth], bvh, cancel)
         at, edge = direct_light_points(receivers, position, radius0,
                                        receiver_open < BURIED_BELOW)
         normal = np.concatenate([receivers.normal, receivers.normal[edge]])

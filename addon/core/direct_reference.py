@@ -138,11 +138,11 @@ def back_face_fraction_reference(scene: SceneArrays, position, normal,
     w = cosine_hemisphere(n, _samples2(samples, rot))
     origins = np.repeat(org, samples, axis=0)
     facing = first_facing(origins, w.reshape(-1, 3), tris,
-                           two_sided_triangles(scene) & emitters_two_sided, far)
+                          two_sided_triangles(scene) & emitters_two_sided, far)
     back = facing.reshape(count, samples) < 0
     if near > 0:
         close = any_hit(origins, w.reshape(-1, 3), np.full(origins.shape[0], np.float32(near)),
-                          tris)
+                        tris)
         back |= close.reshape(count, samples)
     fraction = back.mean(axis=1).astype(np.float32)
     if max_open is not None:  # the kernel stops at the max_open-th open ray: 0

@@ -43,7 +43,7 @@ import numpy as np
 from .bvh import TriangleBVH
 from .cl_runtime import Runtime
 from .direct import BACK_FACE_SAMPLES, back_face_fraction
-from .receivers import inset_receivers
+from .receivers import inset_points
 from .scene import Receivers, SceneArrays
 from .surfels import Surfels
 
@@ -129,7 +129,7 @@ def open_receivers(rt: Runtime, scene: SceneArrays, receivers: Receivers, positi
     opened = open_scale(rt, scene, position, normal, bvh, cancel)
     buried = np.flatnonzero(opened < BURIED_BELOW)
     if buried.size:
-        near = inset_receivers(receivers, near_distance)[buried]
+        near = inset_points(receivers.position[buried], receivers.inset[buried], near_distance)
         near_open = open_scale(rt, scene, near, normal[buried], bvh, cancel)
         moved = near_open >= BURIED_BELOW
         position[buried[moved]] = near[moved]
