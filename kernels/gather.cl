@@ -36,8 +36,9 @@
  * twin uses the same): every build passes them as -D options. */
 #if !defined(NEAR_RADII) || !defined(SLIVER_REACH) || !defined(FLAT_CLUSTER) || \
     !defined(BACK_FACING_SHARE) || !defined(SPHERE_FACTOR) || !defined(CONTACT_COS) || \
-    !defined(CONTACT_REACH) || !defined(OPEN_BEHIND) || !defined(SOLID_ANGLE_CORRECTION)
-#error "gather.cl: NEAR_RADII, SLIVER_REACH, FLAT_CLUSTER, BACK_FACING_SHARE, SPHERE_FACTOR, CONTACT_*, OPEN_BEHIND, SOLID_ANGLE_CORRECTION: gather_rules.py"
+    !defined(CONTACT_REACH) || !defined(OPEN_BEHIND) || !defined(SOLID_ANGLE_CORRECTION) || \
+    !defined(OWN_CONVEX_COS) || !defined(OWN_CONVEX_REACH) || !defined(OWN_CONVEX_DEPTH)
+#error "gather.cl: NEAR_RADII, SLIVER_REACH, FLAT_CLUSTER, BACK_FACING_SHARE, SPHERE_FACTOR, CONTACT_*, OPEN_BEHIND, SOLID_ANGLE_CORRECTION, OWN_CONVEX_*: gather_rules.py"
 #endif
 #ifndef STACK_SIZE
 #define STACK_SIZE 64
@@ -91,13 +92,23 @@ inline int draw_surfel(RASTER_SPACE raster_cube *rc, __global const pbgi_surfel 
     float d = sqrt(d2);
     float cos_emit = -dot(n, c) / d;
     const bool facing = cos_emit >= 0.0f;
+    float nn = dot(n, N);
     if (!facing) { /* back-facing: sends nothing this way, but hides what is behind */
         if (s->flags & PBGI_SURFEL_TWO_SIDED)
             return 0; /* its backward twin draws this side */
+        /* On a convex surface a neighbor's tangent disk passes over the receiver: within
+         * OWN_CONVEX_REACH radii of its center, no more behind its plane than the surface
+         * bending from the surfel's normal to the receiver's puts it (lateral distance x
+         * sine of the angle, twice the sag) plus a facet's sag (OWN_CONVEX_DEPTH radii: the
+         * mesh's flat triangles under smooth normals), the receiver is on that surface,
+         * outside it, and the disk hides nothing. */
+        float depth = -cos_emit * d, lateral2 = fmax(0.0f, d2 - depth * depth);
+        if (nn >= OWN_CONVEX_COS && lateral2 <= OWN_CONVEX_REACH * OWN_CONVEX_REACH * r * r
+                && depth <= sqrt(lateral2 * fmax(0.0f, 1.0f - nn * nn)) + OWN_CONVEX_DEPTH * r)
+            return 0;
         cos_emit = -cos_emit;
         radiance = (float3)(0.0f);
     }
-    float nn = dot(n, N);
     if (dot(N, c) + r * sqrt(fmax(0.0f, 1.0f - nn * nn)) <= 0.0f)
         return 0; /* entirely below the tangent plane */
     float omega = s->area * cos_emit / d2;

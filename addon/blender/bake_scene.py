@@ -31,6 +31,7 @@ from ..core.scene import Receivers
 from ..core.settings import BakeSettings, OutputSettings
 from ..core.stages import CancelFn, ProgressFn
 from ..core.surfels import target_surfel_radius
+from ..core.texel_lattice import TexelLattice
 from ..core.texels import (
     EDGE_CLEARANCE_RADII,
     TexelCoverage,
@@ -362,9 +363,14 @@ def run_bake(job: BakeJob, progress: ProgressFn | None = None,
     from ..core import bake as core_bake  # the engine; imported late so the UI loads fast
 
     build_receivers(job, progress, cancel)
+    # Image targets: each object's texels, so the gather can run on a lattice of them (one
+    # lattice image per object, even where objects share an image: their texels never mix).
+    images = [(sl.coverage.texel, sl.coverage.size) for sl in job.slices
+              if sl.coverage is not None]
+    lattice = TexelLattice.of_images(images) if images else None
     result = core_bake.bake(job.extraction.scene, job.receivers, job.settings,
                             device=job.device, progress=progress, cancel=cancel,
-                            corners=job.corners)
+                            corners=job.corners, lattice=lattice)
     rgb = np.asarray(result.rgb)
     if rgb.shape != (job.receivers.count, 3):
         raise PbgiError(f"The engine returned {rgb.shape} values for {job.receivers.count} "

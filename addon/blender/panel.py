@@ -146,6 +146,7 @@ class PBGI_PT_output(_PBGIPanel, bpy.types.Panel):
         col.prop(settings, "image_depth")
         col.prop(settings, "uv_layer")
         col.prop(settings, "create_lightmap_uvs")
+        col.prop(settings, "adaptive_texels")
         layout.prop(settings, "selected_only")
 
 

@@ -217,6 +217,14 @@ class PBGI_SceneSettings(bpy.types.PropertyGroup):
                ("MORTON", "Morton Curve", "Morton curve over position, normal octant last")],
         default="MORTON",
     )
+    adaptive_texels: BoolProperty(
+        name="Adaptive Texels",
+        description="Image target: gather the bounced light on a coarse lattice of texels "
+                    "and interpolate it where the light and the surface are smooth, refining "
+                    "to every texel at contact, creases and shadow edges (off: gather at every "
+                    "texel; direct light is always traced at every texel)",
+        default=True,
+    )
     overwrite: BoolProperty(
         name="Overwrite",
         description="Replace an existing color attribute of the same name that pbgi did not "
@@ -248,7 +256,7 @@ SETTING_NAMES: tuple[str, ...] = (
     "create_lightmap_uvs",
     "selected_only", "max_solid_angle", "device", "surfel_budget", "surfel_size",
     "raster_resolution", "light_samples", "world_samples", "traversal", "use_reorder",
-    "reorder_method", "overwrite",
+    "reorder_method", "adaptive_texels", "overwrite",
 )
 
 
@@ -283,6 +291,7 @@ def to_bake_settings(values: dict[str, Any]) -> BakeSettings:
             world_samples=int(values["world_samples"]),
             traversal=str(values["traversal"]).lower(),
             reorder=str(values["reorder_method"]).lower() if values["use_reorder"] else "none",
+            adaptive_texels=bool(values["adaptive_texels"]),
         )
     except ValueError as exc:
         raise PbgiError(f"Invalid pbgi setting: {exc}") from exc

@@ -67,6 +67,7 @@ from .scene import Receivers, SceneArrays
 from .settings import BakeSettings
 from .stages import CancelFn, ProgressFn, Stages
 from .surfels import Surfels, make_surfels, target_surfel_radius, with_back_emission
+from .texel_lattice import TexelLattice, gather_on_lattice, lattice_step
 
 
 @dataclass(frozen=True)
@@ -103,12 +104,17 @@ with PLANE_JOINS on: docs/design.md section 4)."""
 def bake(scene: SceneArrays, receivers: Receivers, settings: BakeSettings | None = None, *,
          device: str | None = None, runtime: Runtime | None = None,
          progress: ProgressFn | None = None, cancel: CancelFn | None = None,
-         corners: ReceiverCorners | None = None) -> BakeResult:
+         corners: ReceiverCorners | None = None,
+         lattice: TexelLattice | None = None) -> BakeResult:
     """Bake the passes `settings` asks for at `receivers` (see the module docstring).
 
     `corners`: the mesh corners of vertex receivers; receivers whose corners are partly in
     contact with another object are then split (contact.py) and `corner_rgb` holds the value
     of every corner.
+
+    `lattice`: where each receiver of an image bake sits in its image; with
+    `settings.adaptive_texels` the gather then runs on a coarse lattice of texels and is
+    interpolated where smooth (texel_lattice.py). Not with `corners`.
 
     `runtime` or `device` (an id or name part from `list_devices`) picks the device; `None` or
     "AUTO" tries every device, best first, until one succeeds (`stats["failed_devices"]` lists
@@ -120,6 +126,15 @@ def bake(scene: SceneArrays, receivers: Receivers, settings: BakeSettings | None
                               ("settings", settings, BakeSettings)):
         if not isinstance(value, kind):
             raise ValueError(f"{name}: expected {kind.__name__}, got {type(value).__name__}")
+    if lattice is not None:
+        if not isinstance(lattice, TexelLattice):
+            raise ValueError(f"lattice: expected TexelLattice, got {type(lattice).__name__}")
+        if lattice.count != receivers.count:
+            raise ValueError(f"lattice: {lattice.count} texels for {receivers.count} receivers")
+        if corners is not None:
+            raise ValueError("lattice and corners: a bake is of texels or of mesh corners")
+        if not settings.adaptive_texels:
+            lattice = None
     light_passes = settings.use_direct or settings.use_indirect
     if receivers.count == 0:
         return BakeResult(np.zeros((0, 3), np.float32), {"receivers": 0, "surfels": 0},
@@ -143,7 +158,7 @@ def bake(scene: SceneArrays, receivers: Receivers, settings: BakeSettings | None
         rt = runtime or get_runtime(device)
         return _split_and_run(run, rt, scene, receivers, corners, settings,
                               Stages(progress, cancel, weights), progress, cancel,
-                              bounce_gathers)
+                              bounce_gathers, lattice)
     # AUTO: the best device first (GPUs, then CPUs: PoCL last); if it fails (build error, out
     # of resources, gone), the next one, and the result says so.
     failures: list[str] = []
@@ -152,7 +167,7 @@ def bake(scene: SceneArrays, receivers: Receivers, settings: BakeSettings | None
             rt = get_runtime(info.id)
             result = _split_and_run(run, rt, scene, receivers, corners, settings,
                                     Stages(progress, cancel, weights), progress, cancel,
-                                    bounce_gathers)
+                                    bounce_gathers, lattice)
         except DeviceError as exc:
             failures.append(f"{info.label}: {exc}")
             continue
@@ -176,11 +191,12 @@ CONTACT_REACH_STEPS = 2.0
 def _split_and_run(run, rt: Runtime, scene: SceneArrays, receivers: Receivers,
                    corners: ReceiverCorners | None, settings: BakeSettings, stages: Stages,
                    progress: ProgressFn | None, cancel: CancelFn | None,
-                   bounce_gathers: int) -> BakeResult:
+                   bounce_gathers: int, lattice: TexelLattice | None = None) -> BakeResult:
     """`run` (the light or the AO bake) on `rt`, at the receivers split at contact first when
     `corners` are given (contact.py); the result's `rgb` keeps the given receivers' rows."""
     if corners is None:
-        return run(rt, scene, receivers, settings, stages, progress, cancel, bounce_gathers)
+        return run(rt, scene, receivers, settings, stages, progress, cancel, bounce_gathers,
+                   lattice=lattice)
     stages.start("contact")
     radius0 = target_surfel_radius(scene, settings)
     bvh = TriangleBVH.build(scene)
@@ -281,9 +297,10 @@ def direct_at_surfels(rt: Runtime, scene: SceneArrays, surfels: Surfels,
 def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: BakeSettings,
              stages: Stages, progress: ProgressFn | None, cancel: CancelFn | None,
              bounce_gathers: int, bvh: TriangleBVH | None = None,
-             feet: Feet | None = None) -> BakeResult:
+             feet: Feet | None = None, lattice: TexelLattice | None = None) -> BakeResult:
     """The bake on one device (see the module docstring); `bvh`: the scene's, if built;
-    `feet`: the receivers that stand on another surface (contact_light.py)."""
+    `feet`: the receivers that stand on another surface (contact_light.py); `lattice`: the
+    receivers' texels, to gather on a lattice of them (texel_lattice.py)."""
     # A tree too big for the device is refused before any buffer is made (from the surfel
     # count: the tree itself is built once, below, without the buried surfels).
     surfels, radius0 = _surfels(scene, settings, stages, occlusion=False)
@@ -315,9 +332,10 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
 
     gather_seconds = {"receiver order": 0.0, "gather batches": 0.0}
 
-    def run_gather(pos, nrm, radiance, geo=None, accept=None) -> np.ndarray:
+    def run_gather(pos, nrm, radiance, geo=None, accept=None, report=stages.report
+                   ) -> np.ndarray:
         out = gatherer.gather(pos, nrm, radiance * surfel_open, geometric_normal=geo,
-                              max_solid_angle=accept, cancel=cancel, progress=stages.report)
+                              max_solid_angle=accept, cancel=cancel, progress=report)
         gather_seconds["receiver order"] += gatherer.last_order_seconds
         gather_seconds["gather batches"] += gatherer.last_kernel_seconds
         return out
@@ -387,7 +405,20 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
     if feet is None or not settings.use_indirect:
         feet = Feet.none()
     receiver_open = None
-    if np.any(final_radiance > 0):
+    lattice_stats = {}
+    if np.any(final_radiance > 0) and lattice is not None:
+        stages.start("gather at receivers")
+
+        def gather_rows(rows: np.ndarray) -> np.ndarray:
+            sub = receivers.subset(rows)
+            at, opened = open_receivers(rt, scene, sub, position[rows],
+                                        DIRECT_INSET_RADII * radius0, bvh, cancel)
+            return run_gather(at, sub.normal, final_radiance, sub.geometric_normal,
+                              report=None) * opened[:, None]
+
+        value += _on_lattice(lattice, receivers, gather_rows, radius0, stages, lattice_stats)
+        stages.finish()
+    elif np.any(final_radiance > 0):
         stages.start("enclosure")
         # An inset inside another object moves back to its vertex where that is open.
         position, receiver_open = open_receivers(rt, scene, receivers, position,
@@ -432,7 +463,8 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
         value = np.where(receivers.albedo > 0, value, 0.0)
     stats = {"surfels": surfels.count, "receivers": receivers.count, "nodes": tree.node_count,
              "device": rt.info.label, "seconds": dict(stages.seconds),
-             "gather_seconds": gather_seconds, "bounce_gathers": bounces_gathered}
+             "gather_seconds": gather_seconds, "bounce_gathers": bounces_gathered,
+             **lattice_stats}
     if progress is not None:
         progress("done", 1.0)
     return BakeResult(np.maximum(value, 0).astype(np.float32), stats)
@@ -441,27 +473,50 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
 def _bake_ao_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: BakeSettings,
                 stages: Stages, progress: ProgressFn | None, cancel: CancelFn | None,
                 _bounce_gathers: int = 0, bvh: TriangleBVH | None = None,
-                feet: Feet | None = None) -> BakeResult:
+                feet: Feet | None = None, lattice: TexelLattice | None = None) -> BakeResult:
     """The AO bake on one device (see the module docstring): grey, 1 where nothing is within
     `ao_distance`. Emission, lamps and albedo play no part; back faces occlude too. It traces
-    no rays: `bvh` is not needed."""
+    no rays: `bvh` is not needed. `lattice`: as `_bake_on`'s."""
     del bvh, feet
     surfels, tree, gatherer, radius0 = _surfels_and_gatherer(rt, scene, settings, stages,
                                                              occlusion=True)
     stages.start("occlusion")
     position = inset_receivers(receivers, INSET_RADII * radius0)
-    unoccluded = gatherer.gather(position, receivers.normal,
-                                 np.zeros((surfels.count, 3), np.float32),
-                                 geometric_normal=receivers.geometric_normal,
-                                 max_distance=settings.ao_distance, cancel=cancel,
-                                 progress=stages.report)
+    black = np.zeros((surfels.count, 3), np.float32)
+
+    def gather_rows(rows: np.ndarray, report=stages.report) -> np.ndarray:
+        return gatherer.gather(position[rows], receivers.normal[rows], black,
+                               geometric_normal=receivers.geometric_normal[rows],
+                               max_distance=settings.ao_distance, cancel=cancel,
+                               progress=report)
+
+    lattice_stats = {}
+    if lattice is None:
+        unoccluded = gather_rows(np.arange(receivers.count))
+    else:
+        unoccluded = _on_lattice(lattice, receivers, lambda rows: gather_rows(rows, None),
+                                 radius0, stages, lattice_stats)
     stages.finish()
     # No enclosure scale here (section 7's): at the footprint of a box without a bottom face
     # it zeroed floor points that Cycles sees partly open (cornell_ao 3.64% -> 2.70% without
     # it); contact (the kernel's) covers the closed cases.
     stats = {"surfels": surfels.count, "receivers": receivers.count, "nodes": tree.node_count,
-             "device": rt.info.label, "seconds": dict(stages.seconds)}
+             "device": rt.info.label, "seconds": dict(stages.seconds), **lattice_stats}
     if progress is not None:
         progress("done", 1.0)
     # Coverage is additive (overlaps make up for gaps), so the sum can leave 0..1 slightly.
     return BakeResult(np.clip(unoccluded, 0.0, 1.0).astype(np.float32), stats)
+
+
+def _on_lattice(lattice: TexelLattice, receivers: Receivers,
+                gather_rows: Callable[[np.ndarray], np.ndarray], radius0: float, stages: Stages,
+                stats: dict) -> np.ndarray:
+    """`gather_rows` (receiver rows -> float32 (n, 3)) at every receiver, gathered on the
+    lattice and interpolated where smooth (texel_lattice.py); `stats` gets 'lattice_step' and
+    'lattice_gathered' (the receivers gathered themselves)."""
+    step = lattice_step(lattice, receivers.position, radius0)
+    result = gather_on_lattice(lattice, receivers.position, receivers.normal, gather_rows,
+                               step, progress=stages.report)
+    stats["lattice_step"] = result.step
+    stats["lattice_gathered"] = int(result.gathered.sum())
+    return result.value

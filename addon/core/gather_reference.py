@@ -28,6 +28,9 @@ from .gather_rules import (
     GEO_SAME_COS,
     NEAR_RADII,
     OPEN_BEHIND,
+    OWN_CONVEX_COS,
+    OWN_CONVEX_DEPTH,
+    OWN_CONVEX_REACH,
     PLANE_FILLS,
     PLANE_JOINS,
     PLANE_SAME_COS,
@@ -461,11 +464,17 @@ def _draw_surfel(rc: RasterCube, s, radiance, x, frame, nn, near_omega,
     d = np.sqrt(d2)
     cos_emit = -(n @ c) / d
     facing = cos_emit >= 0
+    ndot = n @ nn
     if not facing:  # back-facing: black, but it hides what is behind it
         if int(s["flags"]) & SURFEL_TWO_SIDED:
             return  # its backward twin draws this side
+        depth = -cos_emit * d  # a neighbor's disk over the receiver's own convex surface
+        lateral2 = max(0.0, d2 - depth * depth)
+        if ndot >= OWN_CONVEX_COS and lateral2 <= (OWN_CONVEX_REACH * r) ** 2 \
+                and depth <= np.sqrt(lateral2 * max(0.0, 1.0 - ndot * ndot)) \
+                + OWN_CONVEX_DEPTH * r:
+            return
         cos_emit, radiance = -cos_emit, np.zeros(3)
-    ndot = n @ nn
     if nn @ c + r * np.sqrt(max(0.0, 1 - ndot * ndot)) <= 0:
         return
     omega = float(s["area"]) * cos_emit / d2

@@ -34,6 +34,13 @@ SPHERE_FACTOR = 4.0     # a splatted node's bounding sphere: at most this many m
 OPEN_BEHIND = 1         # 1: a splat-sized cluster centered behind a full pixel's front plane,
                         # not wholly, is opened (gather.cl open_if_behind)
 SOLID_ANGLE_CORRECTION = 1  # 1: a flat cluster's solid angle corrected for its extent
+OWN_CONVEX_COS = 0.866  # a back-facing surfel this parallel to the receiver (30 degrees),
+                        # the receiver at most as far behind its plane as the receiver's own
+                        # convex surface bending away from the surfel puts it, is that
+                        # surface's: skipped, not a black disk over the receiver (2: off)
+OWN_CONVEX_REACH = 2.0  # ... when the receiver lies within this many of its radii of its axis
+OWN_CONVEX_DEPTH = 0.05  # ... and behind its plane by at most that plus this many radii (the
+                         # sag of a mesh's flat triangles under smooth shading normals)
 CONTACT_COS = 0.5       # AO contact: the other surface faces the receiver this squarely ...
 CONTACT_REACH = 1.5     # ... and the receiver is within this many of its radii
 
@@ -47,7 +54,8 @@ RULES: dict[str, float | int] = {
     "SLIVER_REACH": SLIVER_REACH, "FLAT_CLUSTER": FLAT_CLUSTER,
     "BACK_FACING_SHARE": BACK_FACING_SHARE, "SPHERE_FACTOR": SPHERE_FACTOR,
     "CONTACT_COS": CONTACT_COS, "CONTACT_REACH": CONTACT_REACH,
-    "SOLID_ANGLE_CORRECTION": SOLID_ANGLE_CORRECTION,
+    "SOLID_ANGLE_CORRECTION": SOLID_ANGLE_CORRECTION, "OWN_CONVEX_COS": OWN_CONVEX_COS,
+    "OWN_CONVEX_REACH": OWN_CONVEX_REACH, "OWN_CONVEX_DEPTH": OWN_CONVEX_DEPTH,
 }
 """Name in C -> value, for `kernel_defines`."""
 

@@ -59,6 +59,7 @@ class BakeSettings:
     | `world_samples` | occlusion rays for the world color | 64 |
     | `traversal` | `auto`, `stack`, `chunked_local`, `chunked_constant` (gather.py) | `auto` |
     | `reorder` | receiver dispatch order: `none`, `kdtree` or `morton` (reorder.py) | `morton` |
+    | `adaptive_texels` | image bakes gather on a texel lattice, refined where not smooth | True |
 
     The passes default to Cycles' Diffuse bake (all three on); `bake_type` `ao` ignores them.
     `auto` is the stack traversal on every device (the chunked ones are faster on big GPU
@@ -80,12 +81,13 @@ class BakeSettings:
     world_samples: int = 64
     traversal: str = "auto"
     reorder: str = "morton"
+    adaptive_texels: bool = True
 
     def __post_init__(self) -> None:
         if self.bake_type not in BAKE_TYPES:
             raise ValueError(f"bake_type: expected one of {BAKE_TYPES}, got {self.bake_type!r}")
         _check_range("ao_distance", self.ao_distance)
-        for name in ("use_direct", "use_indirect", "use_color"):
+        for name in ("use_direct", "use_indirect", "use_color", "adaptive_texels"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name}: expected True or False, got {getattr(self, name)!r}")
         if not (self.use_direct or self.use_indirect or self.use_color):

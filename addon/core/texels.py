@@ -44,6 +44,9 @@ TEST_BUDGET_PER_TEXEL = 16    # texel tests allowed per image texel (sum of tria
 EDGE_CLEARANCE_RADII = 0.5    # texel receivers' distance from triangle edges, in surfel radii
 NORMAL_MIN_LENGTH = 1e-6      # interpolated normals shorter than this take the face's normal
 DIVISION_FLOOR = 1e-30        # divisors are at least this (zero-length sums, flat triangles)
+CREASE_DEGREES = 30.0         # texels keep their clearance from edges creased more than this
+CREASE_COS = float(np.cos(np.radians(CREASE_DEGREES)))
+NO_EDGE_ALTITUDE = float(np.finfo(np.float32).max)  # altitude of an edge that needs no clearance
 
 
 @dataclass(frozen=True)
@@ -298,7 +301,39 @@ def triangle_frames(tp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     geometric = (cross / np.maximum(twice_area, DIVISION_FLOOR)[:, None]).astype(np.float32)
     altitude = (twice_area[:, None] / np.maximum(np.linalg.norm(edge, axis=2), DIVISION_FLOOR)
                 ).astype(np.float32)
+    # An edge the triangle shares with a neighbor in (almost) its plane is no edge of the
+    # surface: no clearance from it (its altitude "infinite"), so the texels of a finely
+    # tessellated smooth mesh are not all pulled to their triangles' centroids.
+    altitude[smooth_shared_edges(tp, geometric)] = NO_EDGE_ALTITUDE
     return geometric, altitude
+
+
+def smooth_shared_edges(tp: np.ndarray, geometric: np.ndarray) -> np.ndarray:
+    """bool (T, 3): edge i of each triangle (the one opposite corner i) is shared with
+    exactly one other triangle (corners at the same positions) whose face normal is within
+    CREASE_DEGREES of its own. Boundary edges, creases and edges of three or more triangles
+    are False: texels keep their clearance from those."""
+    count = tp.shape[0]
+    smooth = np.zeros((count, 3), bool)
+    if count < 2:
+        return smooth
+    corners = np.ascontiguousarray(tp, np.float32).reshape(-1, 3) + np.float32(0.0)  # -0 = 0
+    _, vertex = np.unique(corners.view(np.dtype((np.void, 12))).ravel(), return_inverse=True)
+    vertex = vertex.reshape(count, 3).astype(np.int64)
+    a, b = vertex[:, [1, 2, 0]], vertex[:, [2, 0, 1]]
+    key = (np.minimum(a, b) * (int(vertex.max()) + 1) + np.maximum(a, b)).ravel()
+    order = np.argsort(key, kind="stable")
+    k = key[order]
+    start = np.flatnonzero(np.concatenate([[True], k[1:] != k[:-1]]))  # runs of one edge
+    two = start[np.diff(np.concatenate([start, [k.size]])) == 2]
+    first, second = order[two], order[two + 1]
+    t1, t2 = first // 3, second // 3
+    alike = np.einsum("ij,ij->i", geometric[t1], geometric[t2]) >= CREASE_COS
+    alike &= t1 != t2
+    flat = smooth.ravel()
+    flat[first[alike]] = True
+    flat[second[alike]] = True
+    return flat.reshape(count, 3)
 
 
 def texel_receivers(coverage: TexelCoverage, triangle_position, triangle_normal,

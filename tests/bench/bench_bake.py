@@ -62,6 +62,7 @@ from addon.core.scene import (  # noqa: E402
 )
 from addon.core.settings import BakeSettings  # noqa: E402
 from addon.core.surfels import target_surfel_radius  # noqa: E402
+from addon.core.texel_lattice import TexelLattice  # noqa: E402
 from addon.core.texels import EDGE_CLEARANCE_RADII  # noqa: E402
 from addon.core.texels_device import (  # noqa: E402
     extend_margin_on,
@@ -220,7 +221,8 @@ def run_once(job: Job, rt: Runtime) -> dict:
     start = time.perf_counter()
     receivers, coverage = job.make_receivers(rt)
     t_texels = time.perf_counter() - start
-    result = bake(job.scene, receivers, job.settings, runtime=rt, progress=progress)
+    result = bake(job.scene, receivers, job.settings, runtime=rt, progress=progress,
+                  lattice=lattice_of(coverage))
     if coverage is not None:
         t0 = time.perf_counter()
         image = np.zeros((coverage.size * coverage.size, 3), np.float32)
@@ -237,15 +239,24 @@ def run_once(job: Job, rt: Runtime) -> dict:
     return {"total": total, "stages": stages, "device_by_stage": device_by_stage,
             "per_kernel": per_kernel, "gather_seconds": result.stats.get("gather_seconds", {}),
             "device_peak_bytes": rt.device_bytes_peak, "receivers": receivers.count,
-            "surfels": result.stats["surfels"], "triangles": job.scene.triangle_count}
+            "surfels": result.stats["surfels"], "triangles": job.scene.triangle_count,
+            "rgb": result.rgb, "lattice_step": result.stats.get("lattice_step"),
+            "lattice_gathered": result.stats.get("lattice_gathered")}
+
+
+def lattice_of(coverage) -> TexelLattice | None:
+    """The image bake's texel lattice (texel_lattice.py), as the add-on passes it."""
+    if coverage is None:
+        return None
+    return TexelLattice.of_images([(coverage.texel, coverage.size)])
 
 
 def host_peak(job: Job, rt: Runtime) -> int:
     """Peak bytes of host allocations (tracemalloc) during one more bake."""
     tracemalloc.start()
     try:
-        receivers, _ = job.make_receivers(rt)
-        bake(job.scene, receivers, job.settings, runtime=rt)
+        receivers, coverage = job.make_receivers(rt)
+        bake(job.scene, receivers, job.settings, runtime=rt, lattice=lattice_of(coverage))
         return tracemalloc.get_traced_memory()[1]
     finally:
         tracemalloc.stop()
@@ -262,6 +273,10 @@ def table(name: str, run: dict) -> str:
         dev = run["device_by_stage"].get(stage, 0.0)
         lines.append(f"  {stage:24s} {sec:8.3f} {sec / total:6.1%} {dev:9.3f} "
                      f"{max(sec - dev, 0.0):8.3f}")
+    if run.get("lattice_step"):
+        lines.append(f"  texel lattice: first step {run['lattice_step']}, gathered at "
+                     f"{run['lattice_gathered']} of {run['receivers']} receivers "
+                     f"({run['lattice_gathered'] / max(run['receivers'], 1):.1%})")
     for what, sec in run["gather_seconds"].items():
         lines.append(f"  {'  of gathers: ' + what:24s} {sec:8.3f} {sec / total:6.1%}")
     lines.append(f"  {'kernel / transfer':32s} {'calls':>6s} {'device s':>9s} {'MiB':>8s}")
@@ -284,6 +299,10 @@ def main(argv=None) -> int:
     parser.add_argument("--resolutions", default="",
                         help="comma-separated raster resolutions to compare (default: the "
                              "settings' default)")
+    parser.add_argument("--texels", default="adaptive",
+                        help="comma-separated image-bake gathers to compare: adaptive (on a "
+                             "texel lattice, the default) and every (at every texel); with "
+                             "both, the table also gives their difference")
     parser.add_argument("--json", type=Path, default=REPO / "out" / "bench_bake.json")
     args = parser.parse_args(argv)
     rt = Runtime(args.device, profile=True)
@@ -293,11 +312,19 @@ def main(argv=None) -> int:
     parts_list = [int(p) for p in args.cube_parts.split(",") if p] or [None]
     resolutions = [int(r) for r in args.resolutions.split(",") if r] or [None]
     auto_parts = gather_module.auto_cube_parts
-    variants = [(parts, resolution) for resolution in resolutions for parts in parts_list]
+    texel_modes = [m for m in args.texels.split(",") if m]
+    if not texel_modes or set(texel_modes) - {"adaptive", "every"}:
+        raise SystemExit("--texels: adaptive, every or both")
     for base_job in jobs([s for s in args.scenes.split(",") if s], args):
-        for parts, resolution in variants:
+        modes = texel_modes if base_job.texels else ["adaptive"]
+        variants = [(parts, resolution, mode) for resolution in resolutions
+                    for parts in parts_list for mode in modes]
+        images = {}
+        for parts, resolution, mode in variants:
             job = base_job if resolution is None else base_job.with_settings(
                 replace(base_job.settings, raster_resolution=resolution))
+            if mode == "every":
+                job = job.with_settings(replace(job.settings, adaptive_texels=False))
             # The bake builds its Gatherer with the automatic cube_parts: pin it per variant.
             gather_module.auto_cube_parts = (auto_parts if parts is None
                                              else lambda is_gpu, res, n, p=parts: p)
@@ -311,9 +338,24 @@ def main(argv=None) -> int:
                                 "raster_resolution": job.settings.raster_resolution,
                                 "image_size": job.texels[2] if job.texels else None}
             name = job.name + ("" if parts is None else f"/p{parts}") + (
-                "" if resolution is None else f"/r{resolution}")
+                "" if resolution is None else f"/r{resolution}") + (
+                "/every" if mode == "every" else "")
+            images[(parts, resolution, mode)] = best.pop("rgb")
             results[name] = best
             texts.append(table(name, best))
+            every = images.get((parts, resolution, "every"))
+            adaptive = images.get((parts, resolution, "adaptive"))
+            if every is not None and adaptive is not None:
+                diff = adaptive.astype(np.float64) - every
+                best["adaptive_vs_every"] = {
+                    "relative_rmse": float(np.sqrt(np.mean(diff ** 2) / np.mean(
+                        every.astype(np.float64) ** 2))),
+                    "max_abs": float(np.abs(diff).max()),
+                    "p999_abs": float(np.quantile(np.abs(diff).max(axis=1), 0.999))}
+                texts[-1] += (f"\n  adaptive vs every texel: relative RMSE "
+                              f"{best['adaptive_vs_every']['relative_rmse']:.3%}, 99.9% of "
+                              f"texels within {best['adaptive_vs_every']['p999_abs']:.4f}, max "
+                              f"{best['adaptive_vs_every']['max_abs']:.4f}")
             print(texts[-1], flush=True)
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps({"device": rt.info.label, "machine": platform.node(),

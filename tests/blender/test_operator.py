@@ -227,7 +227,7 @@ INTERFACE_DEFAULTS = {
     "target": "VERTEX_COLORS", "bake_type": "DIFFUSE", "use_pass_direct": True,
     "use_pass_indirect": True, "use_pass_color": True, "bounces": 1, "attribute_name": "PBGI",
     "attribute_domain": "CORNER", "image_size": 1024, "margin": 16, "uv_layer": "",
-    "image_depth": "16", "create_lightmap_uvs": False,
+    "image_depth": "16", "create_lightmap_uvs": False, "adaptive_texels": True,
     "selected_only": False, "max_solid_angle": pytest.approx(0.03), "device": "AUTO",
     "surfel_budget": 100_000, "surfel_size": 0.0, "raster_resolution": 8, "overwrite": False,
 }

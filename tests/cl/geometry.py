@@ -56,6 +56,21 @@ def outward_box(lo, hi, n: int = 8) -> np.ndarray:
     return (inward_box(1.0, n)[:, ::-1] + 1.0) * 0.5 * (hi - lo) + lo
 
 
+def uv_sphere(radius: float, rings: int = 24, segments: int = 48) -> np.ndarray:
+    """A sphere of triangles about the origin (normals outward, corners on the sphere)."""
+    theta = np.linspace(0.0, np.pi, rings + 1)
+    phi = np.linspace(0.0, 2 * np.pi, segments + 1)
+
+    def p(i, j):
+        return radius * np.stack([np.sin(theta[i]) * np.cos(phi[j]),
+                                  np.sin(theta[i]) * np.sin(phi[j]), np.cos(theta[i])], -1)
+
+    i, j = np.meshgrid(np.arange(rings), np.arange(segments), indexing="ij")
+    i, j = i.ravel(), j.ravel()
+    a, b, c, d = p(i, j), p(i + 1, j), p(i + 1, j + 1), p(i, j + 1)
+    return np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
+
+
 def flat_normals(tv: np.ndarray) -> np.ndarray:
     n = np.cross(tv[:, 1] - tv[:, 0], tv[:, 2] - tv[:, 0])
     n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-30)

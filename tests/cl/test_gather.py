@@ -19,7 +19,7 @@ from addon.core.records import C_STRUCTS
 from addon.core.scene import Receivers
 from addon.core.settings import BakeSettings
 from addon.core.surfels import make_surfels
-from geometry import centroid_receivers, disk, inward_box, make_scene, quad
+from geometry import centroid_receivers, disk, inward_box, make_scene, quad, uv_sphere
 
 
 def _tree(scene, budget):
@@ -408,3 +408,33 @@ def test_flat_splats_are_foreshortened_rectangles(monkeypatch):
     square = deviation()
     print(f"pixel deviations: rectangles {rect:.3f}, squares {square:.3f}")
     assert rect < 0.85 * square, (rect, square)
+
+
+@pytest.mark.parametrize("own_convex", [True, False])
+def test_a_point_on_a_convex_sphere_sees_its_whole_hemisphere(runtime, monkeypatch, own_convex):
+    """A sphere (radius 0.3) inside a box whose walls emit 1: a point on the sphere sees the
+    walls over its whole hemisphere, E / pi = 1 (its own surface lies behind its tangent
+    plane). The sphere's surfels are tangent disks 0.09 wide, so a point between their
+    centers lies behind its neighbors' disks, by less than the sphere bending away puts it:
+    OWN_CONVEX_COS skips those disks (off, they covered up to half the view in black: the
+    stripes of 0.2 among 0.57 on a torus baked into an image). The kernel and its twin."""
+    import addon.core.gather_reference as twin
+    from addon.core import gather_rules
+
+    if not own_convex:
+        monkeypatch.setitem(gather_rules.RULES, "OWN_CONVEX_COS", 2.0)
+        monkeypatch.setattr(twin, "OWN_CONVEX_COS", 2.0)
+    scene = make_scene([(uv_sphere(0.3), (0.5,) * 3, (0, 0, 0)),
+                        (inward_box(2.0, 4), (0.5,) * 3, (1, 1, 1))])
+    surfels, tree = _tree(scene, 4000)
+    rng = np.random.default_rng(3)
+    nrm = rng.normal(size=(64, 3))
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    pos = 0.3 * nrm
+    got = Gatherer(runtime, tree).gather(pos, nrm, surfels.emission)[:, 0]
+    ref = gather_reference(tree, pos[::8], nrm[::8], surfels.emission)[:, 0]
+    np.testing.assert_allclose(got[::8], ref, rtol=2e-3, atol=2e-4)
+    if own_convex:
+        np.testing.assert_allclose(got, 1.0, atol=0.03)
+    else:
+        assert got.min() < 0.9  # the defect it guards against

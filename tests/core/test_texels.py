@@ -156,3 +156,51 @@ def test_uvs_far_outside_the_image_are_refused_quickly():
     with pytest.raises(UVTooLarge, match="Pack Islands"):
         rasterize_uv(tri, 256)
     rasterize_uv(tri / 1e4 * 3.0, 256)  # a few tiles of REPEAT still bake
+
+
+def test_only_creases_and_boundaries_keep_texels_clear():
+    """The diagonal of a flat quad and an edge between two triangles 10 degrees apart are no
+    edges of the surface; a 90-degree fold, the boundary and an edge of three triangles are."""
+    from addon.core.texels import smooth_shared_edges, triangle_frames
+
+    quad = np.array([[[0, 0, 0], [1, 0, 0], [1, 1, 0]], [[0, 0, 0], [1, 1, 0], [0, 1, 0]]],
+                    np.float32)
+    fold = np.array([[[1, 0, 0], [1, 0, 1], [1, 1, 0]]], np.float32)  # up from x = 1
+    geometric, _ = triangle_frames(np.concatenate([quad, fold]))
+    smooth = smooth_shared_edges(np.concatenate([quad, fold]), geometric)
+    # edge k lies opposite corner k: the quad's diagonal is edge 1 of the first triangle,
+    # edge 2 of the second; the fold meets the first triangle along its edge 0
+    np.testing.assert_array_equal(smooth, [[False, True, False], [False, False, True],
+                                           [False, False, False]])
+    tilt = np.radians(10.0)
+    bent = quad.copy()
+    bent[1, 2] = [0, 1, np.sin(tilt)]  # the second triangle 10 degrees off the first's plane
+    geometric, _ = triangle_frames(bent)
+    assert smooth_shared_edges(bent, geometric)[0, 1]
+    three = np.concatenate([quad, [[[0, 0, 0], [1, 1, 0], [0.5, 0.5, -1]]]]).astype(np.float32)
+    geometric, _ = triangle_frames(three)
+    assert not smooth_shared_edges(three, geometric).any()
+
+
+def test_texels_of_a_fine_smooth_mesh_are_not_pulled_to_their_triangles_centroids():
+    """A plane of 2 x 16^2 triangles baked at 64^2 with a clearance wider than the
+    triangles: inside, every texel keeps its own point (its triangle's edges are all shared
+    and flat); before, the clearance pulled each to its triangle's centroid."""
+    n = 16
+    g = np.linspace(0.0, 1.0, n + 1)
+    i, j = [a.ravel() for a in np.meshgrid(np.arange(n), np.arange(n), indexing="ij")]
+
+    def p(a, b):
+        return np.stack([g[a], g[b], np.zeros(a.size)], 1)
+
+    tri = np.concatenate([np.stack([p(i, j), p(i + 1, j), p(i + 1, j + 1)], 1),
+                          np.stack([p(i, j), p(i + 1, j + 1), p(i, j + 1)], 1)])
+    uv = tri[:, :, :2]
+    coverage = rasterize_uv(uv, 64)
+    normals = np.tile([0.0, 0.0, 1.0], (tri.shape[0], 3, 1))
+    rec = texel_receivers(coverage, tri, normals, min_edge_distance=0.2)
+    y, x = np.divmod(coverage.texel, 64)
+    center = np.stack([(x + 0.5) / 64, (y + 0.5) / 64], 1)
+    inside = np.all((center > 0.2) & (center < 0.8), axis=1)
+    np.testing.assert_allclose(rec.position[inside, :2], center[inside], atol=1e-5)
+    assert np.unique(np.round(rec.position[inside], 5), axis=0).shape[0] == inside.sum()

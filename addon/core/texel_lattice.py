@@ -1,0 +1,303 @@
+"""The gathered light of an image bake at fewer texels: a coarse lattice, refined where needed.
+
+How it works
+------------
+An image bake has one receiver per covered texel, far more than the surfels resolve: at 4096^2
+a surfel of the default budget spans ten texels or more, and the gather's result, built from
+those surfels, varies on their scale. So the gather runs level by level (docs/design.md
+section 11). At step s (a power of two; the first is the largest whose s texels span at most
+`STEP_RADII` surfel radii, `lattice_step`), the texels still without a value are grouped in
+2s x 2s blocks (their column and row rounded down to multiples of 2s); where a block's 3 x 3
+samples, s texels apart, are all covered texels of the same image, they are gathered (once
+each), and a texel of the block takes the bilinear interpolation of the four samples around it
+if
+
+- the light is near linear across the block: every second difference along its rows and
+  columns (v0 - 2 v1 + v2) within `tolerance` of the samples' level (or of `FLOOR_FRACTION`
+  of the image's mean, in the dark), so a gradient interpolates (exactly, were it linear:
+  the error of a bend of that size is an eighth of it) while a contact shadow, a closed
+  shell's edge or a color bleed's rim refines, and
+- the surface between them is one smooth piece: the texel's normal within `NORMAL_COS` of
+  every corner's (a crease inside one UV island refines), opposite cell edges alike in
+  length and the bilinear blend of the corners' positions near the texel's (corners on two
+  islands that happen to be neighbors in the image never mix).
+
+Other texels wait for the next step, s / 2; at step 1 every texel left is gathered itself. A
+corner is always gathered, never interpolated. Direct light is not interpolated (bake.py
+traces it at every texel: hard shadows are sharp); only the gather (and the enclosure test that
+scales it) run at the lattice's texels.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from .validate import as_array as _as
+
+STEP_RADII = 1.0
+"""The first step spans at most this many surfel radii: the gather varies on the surfels'
+scale, so corners one radius apart miss nothing the gather itself resolves (measured:
+docs/design.md section 11)."""
+MAX_STEP = 16
+"""The first step is at most this many texels."""
+DEFAULT_TOLERANCE = 0.01
+"""Corners within 1% of their mean interpolate (measured: docs/design.md section 11)."""
+FLOOR_FRACTION = 0.25
+"""Below this fraction of the image's mean gathered light, the tolerance is relative to that
+level instead: dark corners need not agree to 1% of themselves."""
+NORMAL_COS = float(np.cos(np.radians(10.0)))
+"""A texel interpolates only from corners whose normals are within 10 degrees of its own."""
+POSITION_TOLERANCE = 0.5
+"""The corners' blended position lies within this fraction of the block's shortest edge of
+the texel's (texel receivers kept clear of triangle edges sit up to half a surfel radius off
+their texel's center, so this only separates pieces, it does not measure curvature)."""
+EDGE_RATIO = 2.0
+"""Opposite edges of a block differ in length by at most this factor."""
+SPACING_SAMPLES = 200_000
+"""Texels per image sampled for the world size of a texel."""
+
+
+@dataclass(frozen=True)
+class TexelLattice:
+    """Where each receiver of an image bake sits in its image.
+
+    - `image`: int32 (R,), the image (0 .. I - 1). Each baked object takes an index of its
+      own, even where objects share one image, so their texels never mix.
+    - `x`, `y`: int32 (R,), the texel's column and row (0 .. size - 1).
+    - `sizes`: int64 (I,), each image's width (= height) in texels.
+    """
+
+    image: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    sizes: np.ndarray
+
+    def __post_init__(self) -> None:
+        image = _as("TexelLattice.image", self.image, np.int32, (-1,))
+        x = _as("TexelLattice.x", self.x, np.int32, (image.shape[0],))
+        y = _as("TexelLattice.y", self.y, np.int32, (image.shape[0],))
+        sizes = _as("TexelLattice.sizes", self.sizes, np.int64, (-1,))
+        if image.size and (image.min() < 0 or image.max() >= sizes.size):
+            raise ValueError("TexelLattice.image: an index outside sizes")
+        if image.size:
+            size = sizes[image]
+            if x.min() < 0 or y.min() < 0 or np.any(x >= size) or np.any(y >= size):
+                raise ValueError("TexelLattice.x, y: a texel outside its image")
+        for name, value in (("image", image), ("x", x), ("y", y), ("sizes", sizes)):
+            object.__setattr__(self, name, value)
+
+    @property
+    def count(self) -> int:
+        return int(self.image.shape[0])
+
+    @classmethod
+    def of_images(cls, texels: list[tuple[np.ndarray, int]]) -> TexelLattice:
+        """The lattice of receivers made image by image: `texels` holds, in receiver order,
+        each image's flat texel indices (int (R_i,), y * size + x, e.g. `TexelCoverage.texel`)
+        and its size."""
+        parts = [np.asarray(t, np.int64) for t, _ in texels]
+        sizes = np.array([int(s) for _, s in texels], np.int64)
+        image = np.concatenate([np.full(p.size, i, np.int32) for i, p in enumerate(parts)]
+                               or [np.zeros(0, np.int32)])
+        flat = np.concatenate(parts or [np.zeros(0, np.int64)])
+        size = sizes[image] if image.size else np.zeros(0, np.int64)
+        return cls(image, (flat % np.maximum(size, 1)).astype(np.int32),
+                   (flat // np.maximum(size, 1)).astype(np.int32), sizes)
+
+    def row_map(self) -> RowMap:
+        """Texel -> receiver row lookups (-1: no receiver)."""
+        return RowMap(self)
+
+
+class RowMap:
+    """Receiver row of any texel of a lattice: one int32 per texel of every image."""
+
+    def __init__(self, lattice: TexelLattice):
+        self.sizes = lattice.sizes
+        self.offset = np.concatenate([[0], np.cumsum(lattice.sizes ** 2)]).astype(np.int64)
+        self.rows = np.full(int(self.offset[-1]), -1, np.int32)
+        self.rows[self.offset[lattice.image] + lattice.y.astype(np.int64) * self.sizes[
+            lattice.image] + lattice.x] = np.arange(lattice.count, dtype=np.int32)
+
+    def at(self, image: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """int64 rows of texels (x, y) of `image` (int arrays of one shape); -1 outside the
+        image or where no receiver is."""
+        size = self.sizes[image]
+        inside = (x >= 0) & (y >= 0) & (x < size) & (y < size)
+        key = self.offset[image] + np.where(inside, y, 0) * size + np.where(inside, x, 0)
+        return np.where(inside, self.rows[key], -1).astype(np.int64)
+
+
+def texel_spacing(lattice: TexelLattice, position: np.ndarray) -> np.ndarray:
+    """float64 (I,): each image's median world distance between texels side by side (0 where
+    no two are), from up to SPACING_SAMPLES texels per image."""
+    lookup = lattice.row_map()
+    spacing = np.zeros(lattice.sizes.size)
+    for i in range(lattice.sizes.size):
+        rows = np.flatnonzero(lattice.image == i)
+        if rows.size > SPACING_SAMPLES:
+            rows = rows[:: rows.size // SPACING_SAMPLES]
+        right = lookup.at(lattice.image[rows], lattice.x[rows] + 1, lattice.y[rows])
+        both = right >= 0
+        if both.any():
+            spacing[i] = float(np.median(np.linalg.norm(
+                position[right[both]] - position[rows[both]], axis=1)))
+    return spacing
+
+
+def lattice_step(lattice: TexelLattice, position: np.ndarray, radius: float) -> int:
+    """The first step: the largest power of two up to MAX_STEP whose span, at the finest of
+    the images' texel spacings, is at most STEP_RADII x `radius` (the surfel radius)."""
+    spacing = texel_spacing(lattice, position)
+    spacing = spacing[spacing > 0]
+    if spacing.size == 0 or radius <= 0:
+        return 1
+    span = STEP_RADII * radius / float(spacing.max()) * (1 + 1e-6)  # (float rounding)
+    step = 1
+    while step * 2 <= min(span, MAX_STEP):
+        step *= 2
+    return step
+
+
+@dataclass(frozen=True)
+class LatticeGather:
+    """The result of `gather_on_lattice`.
+
+    - `value`: float32 (R, K), every receiver's value.
+    - `gathered`: bool (R,), the receivers gathered themselves (the rest are interpolated).
+    - `step`: the first step in texels.
+    """
+
+    value: np.ndarray
+    gathered: np.ndarray
+    step: int
+
+
+def gather_on_lattice(lattice: TexelLattice, position: np.ndarray, normal: np.ndarray,
+                      gather: Callable[[np.ndarray], np.ndarray], step: int,
+                      tolerance: float = DEFAULT_TOLERANCE,
+                      progress: Callable[[float], None] | None = None) -> LatticeGather:
+    """Every receiver's value of `gather(rows)` (int64 (n,) receiver rows -> float (n, K)),
+    gathered on the lattice from `step` down and interpolated where smooth (module docstring).
+    `position`, `normal`: float (R, 3) the receivers'. `progress(fraction)` after each level."""
+    p = np.asarray(position, np.float64)
+    n = np.asarray(normal, np.float64)
+    count = lattice.count
+    lookup = lattice.row_map()
+    value: np.ndarray | None = None
+    gathered = np.zeros(count, bool)
+    known = np.zeros(count, bool)
+    floor = np.zeros(lattice.sizes.size)
+
+    def fetch(rows: np.ndarray) -> None:
+        nonlocal value
+        rows = np.unique(rows[~gathered[rows]])
+        if rows.size == 0:
+            return
+        got = np.asarray(gather(rows), np.float32)
+        if value is None:
+            value = np.zeros((count, got.shape[1]), np.float32)
+        value[rows], gathered[rows], known[rows] = got, True, True
+
+    pending = np.arange(count, dtype=np.int64)
+    s = max(1, int(step))
+    levels, level = max(1, s.bit_length()), 0
+    while s > 1 and pending.size:
+        block = _Blocks(lattice, lookup, pending, s)
+        fetch(block.samples[block.complete].ravel())
+        if level == 0 and value is not None:
+            # The dark floor of the tolerance, per image, from the first samples' light.
+            for i in range(floor.size):
+                rows = np.flatnonzero(gathered & (lattice.image == i))
+                if rows.size:
+                    floor[i] = FLOOR_FRACTION * float(value[rows].mean())
+        if value is not None and block.complete.any():
+            smooth = np.zeros(block.complete.size, bool)
+            done = np.flatnonzero(block.complete)
+            smooth[done] = _near_linear(value[block.samples[done]], tolerance,
+                                        floor[block.image[done]])
+            take = np.flatnonzero(smooth[block.of_texel] & ~known[pending])
+            rows, corner, weight = block.corners(take)
+            ok = _one_piece(p[rows], n[rows], p[corner], n[corner], weight)
+            rows, corner, weight = rows[ok], corner[ok], weight[ok]
+            value[rows] = np.einsum("mk,mkc->mc", weight, value[corner])
+            known[rows] = True
+        pending = pending[~known[pending]]
+        s //= 2
+        level += 1
+        if progress is not None:
+            progress(level / levels)
+    if pending.size:
+        fetch(pending)
+    if value is None:
+        value = np.zeros((count, 3), np.float32)
+    if progress is not None:
+        progress(1.0)
+    return LatticeGather(value, gathered, max(1, int(step)))
+
+
+class _Blocks:
+    """The 2s x 2s blocks of one level that hold pending texels, each with its 3 x 3 samples
+    s texels apart (rows, -1 where no receiver is; sample (i, j) at index 3 j + i)."""
+
+    def __init__(self, lattice: TexelLattice, lookup: RowMap, pending: np.ndarray, s: int):
+        self.s, self.pending = s, pending
+        image = lattice.image[pending]
+        x, y = lattice.x[pending].astype(np.int64), lattice.y[pending].astype(np.int64)
+        span = 2 * s
+        across = -(-lattice.sizes // span)  # blocks per image row
+        offset = np.concatenate([[0], np.cumsum(across * across)])
+        key = offset[image] + (y // span) * across[image] + x // span
+        unique, self.of_texel = np.unique(key, return_inverse=True)
+        first = np.zeros(unique.size, np.int64)
+        first[self.of_texel] = np.arange(pending.size)  # any texel of each block
+        self.image = image[first]
+        bx, by = x[first] - x[first] % span, y[first] - y[first] % span
+        i, j = np.arange(9) % 3, np.arange(9) // 3
+        self.samples = lookup.at(np.repeat(self.image[:, None], 9, axis=1),
+                                 bx[:, None] + i * s, by[:, None] + j * s)  # (blocks, 9)
+        self.complete = np.all(self.samples >= 0, axis=1)
+        self.x, self.y = x - (x - x % span), y - (y - y % span)  # within the block
+
+    def corners(self, take: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """For pending texels `take` (indices into `pending`): their rows, the rows of their
+        s x s cell's corners (m, 4; order 00, 10, 01, 11) and the bilinear weights (m, 4)."""
+        s = self.s
+        i0, j0 = self.x[take] // s, self.y[take] // s  # the cell: 0 or 1 each way
+        base = 3 * j0 + i0
+        corner = self.samples[self.of_texel[take][:, None], base[:, None] + [0, 1, 3, 4]]
+        fx = (self.x[take] - i0 * s) / s
+        fy = (self.y[take] - j0 * s) / s
+        weight = np.stack([(1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy], axis=1)
+        return self.pending[take], corner, weight
+
+
+def _near_linear(sample: np.ndarray, tolerance: float, floor: np.ndarray) -> np.ndarray:
+    """bool (b,): the 3 x 3 samples (float (b, 9, K)) of each block bend by at most
+    `tolerance` of their level (their mean, or `floor` (b,) where that is larger): every
+    second difference along a row or a column (v0 - 2 v1 + v2), so a gradient interpolates
+    and a jump, a kink or a bump at the samples refines."""
+    v = sample.reshape(sample.shape[0], 3, 3, -1)  # (b, j, i, K)
+    along_x = np.abs(v[:, :, 0] - 2 * v[:, :, 1] + v[:, :, 2]).max(axis=(1, 2))
+    along_y = np.abs(v[:, 0] - 2 * v[:, 1] + v[:, 2]).max(axis=(1, 2))
+    level = np.maximum(sample.mean(axis=(1, 2)), floor)
+    return np.maximum(along_x, along_y) <= tolerance * level
+
+
+def _one_piece(p: np.ndarray, n: np.ndarray, corner_p: np.ndarray, corner_n: np.ndarray,
+               weight: np.ndarray) -> np.ndarray:
+    """bool (m,): the texels (position, normal (m, 3)) lie on one smooth piece with their
+    block's corners (float (m, 4, 3), order 00, 10, 01, 11; `weight` (m, 4) bilinear)."""
+    facing = np.einsum("mj,mkj->mk", n, corner_n).min(axis=1) >= NORMAL_COS
+    edge = np.linalg.norm(corner_p[:, [1, 3, 2, 3]] - corner_p[:, [0, 2, 0, 1]], axis=2)
+    # edges: 00-10 and 01-11 (along x), 00-01 and 10-11 (along y)
+    shortest = edge.min(axis=1)
+    alike = (np.maximum(edge[:, 0], edge[:, 1]) <= EDGE_RATIO * np.minimum(edge[:, 0], edge[:, 1])
+             ) & (np.maximum(edge[:, 2], edge[:, 3])
+                  <= EDGE_RATIO * np.minimum(edge[:, 2], edge[:, 3]))
+    blended = np.einsum("mk,mkj->mj", weight, corner_p)
+    near = np.linalg.norm(blended - p, axis=1) <= POSITION_TOLERANCE * shortest
+    return facing & alike & near & (shortest > 0)
