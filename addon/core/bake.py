@@ -406,19 +406,7 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
         feet = Feet.none()
     receiver_open = None
     lattice_stats = {}
-    if np.any(final_radiance > 0) and lattice is not None:
-        stages.start("gather at receivers")
-
-        def gather_rows(rows: np.ndarray) -> np.ndarray:
-            sub = receivers.subset(rows)
-            at, opened = open_receivers(rt, scene, sub, position[rows],
-                                        DIRECT_INSET_RADII * radius0, bvh, cancel)
-            return run_gather(at, sub.normal, final_radiance, sub.geometric_normal,
-                              report=None) * opened[:, None]
-
-        value += _on_lattice(lattice, receivers, gather_rows, radius0, stages, lattice_stats)
-        stages.finish()
-    elif np.any(final_radiance > 0):
+    if np.any(final_radiance > 0):
         stages.start("enclosure")
         # An inset inside another object moves back to its vertex where that is open.
         position, receiver_open = open_receivers(rt, scene, receivers, position,
@@ -429,7 +417,14 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
         # it sees there is the surface at its foot (contact_light.py).
         mask_normal = receivers.geometric_normal.copy()
         mask_normal[feet.receiver] = feet.plane_normal
-        gathered = run_gather(position, receivers.normal, final_radiance, mask_normal)
+        if lattice is None:
+            gathered = run_gather(position, receivers.normal, final_radiance, mask_normal)
+        else:  # texels: on a lattice of them, those not wholly open each (texel_lattice.py)
+            gathered = _on_lattice(
+                lattice, receivers, lambda rows: run_gather(
+                    position[rows], receivers.normal[rows], final_radiance,
+                    mask_normal[rows], report=None),
+                radius0, stages, lattice_stats, receiver_open < 1.0)
         if feet.count:
             gathered[feet.receiver] += foot_light(
                 feet, surfels, direct_at_points(rt, scene, settings, bvh, cancel,
@@ -510,13 +505,13 @@ def _bake_ao_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings:
 
 def _on_lattice(lattice: TexelLattice, receivers: Receivers,
                 gather_rows: Callable[[np.ndarray], np.ndarray], radius0: float, stages: Stages,
-                stats: dict) -> np.ndarray:
+                stats: dict, must_gather: np.ndarray | None = None) -> np.ndarray:
     """`gather_rows` (receiver rows -> float32 (n, 3)) at every receiver, gathered on the
-    lattice and interpolated where smooth (texel_lattice.py); `stats` gets 'lattice_step' and
-    'lattice_gathered' (the receivers gathered themselves)."""
+    lattice and interpolated where smooth, `must_gather` (bool (R,)) each (texel_lattice.py);
+    `stats` gets 'lattice_step' and 'lattice_gathered' (the receivers gathered themselves)."""
     step = lattice_step(lattice, receivers.position, radius0)
     result = gather_on_lattice(lattice, receivers.position, receivers.normal, gather_rows,
-                               step, progress=stages.report)
+                               step, must_gather=must_gather, progress=stages.report)
     stats["lattice_step"] = result.step
     stats["lattice_gathered"] = int(result.gathered.sum())
     return result.value

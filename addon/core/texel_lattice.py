@@ -17,10 +17,12 @@ if
   of the image's mean, in the dark), so a gradient interpolates (exactly, were it linear:
   the error of a bend of that size is an eighth of it) while a contact shadow, a closed
   shell's edge or a color bleed's rim refines, and
-- the surface between them is one smooth piece: the texel's normal within `NORMAL_COS` of
-  every corner's (a crease inside one UV island refines), opposite cell edges alike in
-  length and the bilinear blend of the corners' positions near the texel's (corners on two
-  islands that happen to be neighbors in the image never mix).
+- the samples lie on one smooth piece: every normal within `NORMAL_COS` of the center's (a
+  crease inside one UV island refines), each row's and column's two steps alike in length
+  and nearly straight (samples on two islands that happen to be neighbors in the image
+  never mix), and no receiver of the block is one the caller marks `must_gather` (bake.py:
+  those not wholly open, at contact and inside closed shells, whose light changes within a
+  texel).
 
 Other texels wait for the next step, s / 2; at step 1 every texel left is gathered itself. A
 corner is always gathered, never interpolated. Direct light is not interpolated (bake.py
@@ -58,6 +60,8 @@ EDGE_RATIO = 2.0
 """Opposite edges of a block differ in length by at most this factor."""
 SPACING_SAMPLES = 200_000
 """Texels per image sampled for the world size of a texel."""
+INTERPOLATE_BATCH = 1 << 21
+"""Texels interpolated per batch (bounded temporaries at any image size)."""
 
 
 @dataclass(frozen=True)
@@ -133,18 +137,24 @@ class RowMap:
 
 def texel_spacing(lattice: TexelLattice, position: np.ndarray) -> np.ndarray:
     """float64 (I,): each image's median world distance between texels side by side (0 where
-    no two are), from up to SPACING_SAMPLES texels per image."""
+    no two are), from up to SPACING_SAMPLES texels per image (evenly spread over each)."""
     lookup = lattice.row_map()
+    per_image = np.bincount(lattice.image, minlength=lattice.sizes.size)
+    stride = np.maximum(per_image // SPACING_SAMPLES, 1)
+    rows = np.flatnonzero((lattice.x.astype(np.int64) + 3 * lattice.y.astype(np.int64))
+                          % stride[lattice.image] == 0)
+    right = lookup.at(lattice.image[rows], lattice.x[rows] + 1, lattice.y[rows])
+    rows, right = rows[right >= 0], right[right >= 0]
+    distance = np.linalg.norm(np.asarray(position[right], np.float64)
+                              - np.asarray(position[rows], np.float64), axis=1)
+    image = lattice.image[rows]
+    order = np.lexsort((distance, image))
+    image, distance = image[order], distance[order]
+    first = np.searchsorted(image, np.arange(lattice.sizes.size))
+    last = np.searchsorted(image, np.arange(lattice.sizes.size), side="right")
     spacing = np.zeros(lattice.sizes.size)
-    for i in range(lattice.sizes.size):
-        rows = np.flatnonzero(lattice.image == i)
-        if rows.size > SPACING_SAMPLES:
-            rows = rows[:: rows.size // SPACING_SAMPLES]
-        right = lookup.at(lattice.image[rows], lattice.x[rows] + 1, lattice.y[rows])
-        both = right >= 0
-        if both.any():
-            spacing[i] = float(np.median(np.linalg.norm(
-                position[right[both]] - position[rows[both]], axis=1)))
+    has = last > first
+    spacing[has] = distance[(first[has] + last[has] - 1) // 2]
     return spacing
 
 
@@ -179,22 +189,27 @@ class LatticeGather:
 def gather_on_lattice(lattice: TexelLattice, position: np.ndarray, normal: np.ndarray,
                       gather: Callable[[np.ndarray], np.ndarray], step: int,
                       tolerance: float = DEFAULT_TOLERANCE,
+                      must_gather: np.ndarray | None = None,
                       progress: Callable[[float], None] | None = None) -> LatticeGather:
-    """Every receiver's value of `gather(rows)` (int64 (n,) receiver rows -> float (n, K)),
-    gathered on the lattice from `step` down and interpolated where smooth (module docstring).
-    `position`, `normal`: float (R, 3) the receivers'. `progress(fraction)` after each level."""
-    p = np.asarray(position, np.float64)
-    n = np.asarray(normal, np.float64)
+    """Every receiver's value of `gather(rows)` (int64 (n,) receiver rows, ascending -> float
+    (n, K)), gathered on the lattice from `step` down and interpolated where smooth (module
+    docstring). `position`, `normal`: float (R, 3) the receivers'. `must_gather`: bool (R,),
+    receivers never interpolated nor used as samples (a block holding one refines).
+    `progress(fraction)` after each level."""
     count = lattice.count
     lookup = lattice.row_map()
     value: np.ndarray | None = None
     gathered = np.zeros(count, bool)
     known = np.zeros(count, bool)
+    asked = np.zeros(count, bool)
     floor = np.zeros(lattice.sizes.size)
 
     def fetch(rows: np.ndarray) -> None:
         nonlocal value
-        rows = np.unique(rows[~gathered[rows]])
+        asked[rows] = True
+        asked[gathered] = False
+        rows = np.flatnonzero(asked)
+        asked[rows] = False
         if rows.size == 0:
             return
         got = np.asarray(gather(rows), np.float32)
@@ -206,25 +221,30 @@ def gather_on_lattice(lattice: TexelLattice, position: np.ndarray, normal: np.nd
     s = max(1, int(step))
     levels, level = max(1, s.bit_length()), 0
     while s > 1 and pending.size:
-        block = _Blocks(lattice, lookup, pending, s)
-        fetch(block.samples[block.complete].ravel())
+        blocks = _Blocks(lattice, lookup, pending, s)
+        usable = blocks.complete.copy()
+        if must_gather is not None:
+            usable &= ~np.any(must_gather[np.maximum(blocks.samples, 0)], axis=1)
+            usable &= np.bincount(blocks.of_texel, weights=must_gather[pending],
+                                  minlength=usable.size) == 0
+        fetch(blocks.samples[usable].ravel())
         if level == 0 and value is not None:
             # The dark floor of the tolerance, per image, from the first samples' light.
-            for i in range(floor.size):
-                rows = np.flatnonzero(gathered & (lattice.image == i))
-                if rows.size:
-                    floor[i] = FLOOR_FRACTION * float(value[rows].mean())
-        if value is not None and block.complete.any():
-            smooth = np.zeros(block.complete.size, bool)
-            done = np.flatnonzero(block.complete)
-            smooth[done] = _near_linear(value[block.samples[done]], tolerance,
-                                        floor[block.image[done]])
-            take = np.flatnonzero(smooth[block.of_texel] & ~known[pending])
-            rows, corner, weight = block.corners(take)
-            ok = _one_piece(p[rows], n[rows], p[corner], n[corner], weight)
-            rows, corner, weight = rows[ok], corner[ok], weight[ok]
-            value[rows] = np.einsum("mk,mkc->mc", weight, value[corner])
-            known[rows] = True
+            g = np.flatnonzero(gathered)
+            total = np.bincount(lattice.image[g], weights=value[g].mean(axis=1),
+                                minlength=floor.size)
+            floor = FLOOR_FRACTION * total / np.maximum(
+                np.bincount(lattice.image[g], minlength=floor.size), 1)
+        if value is not None and usable.any():
+            done = np.flatnonzero(usable)
+            rows = blocks.samples[done]
+            usable[done] = (_near_linear(value[rows], tolerance, floor[blocks.image[done]])
+                            & _one_piece(position[rows].astype(np.float64),
+                                         normal[rows].astype(np.float64)))
+            take = np.flatnonzero(usable[blocks.of_texel] & ~known[pending])
+            for lo in range(0, take.size, INTERPOLATE_BATCH):
+                blocks.interpolate(take[lo:lo + INTERPOLATE_BATCH], value)
+            known[pending[take]] = True
         pending = pending[~known[pending]]
         s //= 2
         level += 1
@@ -251,28 +271,39 @@ class _Blocks:
         across = -(-lattice.sizes // span)  # blocks per image row
         offset = np.concatenate([[0], np.cumsum(across * across)])
         key = offset[image] + (y // span) * across[image] + x // span
-        unique, self.of_texel = np.unique(key, return_inverse=True)
-        first = np.zeros(unique.size, np.int64)
-        first[self.of_texel] = np.arange(pending.size)  # any texel of each block
-        self.image = image[first]
-        bx, by = x[first] - x[first] % span, y[first] - y[first] % span
+        present = np.zeros(int(offset[-1]), bool)
+        present[key] = True
+        unique = np.flatnonzero(present)
+        compact = np.zeros(present.size, np.int64)
+        compact[unique] = np.arange(unique.size)
+        self.of_texel = compact[key]
+        self.image = np.searchsorted(offset, unique, side="right") - 1
+        local = unique - offset[self.image]
+        bx = (local % across[self.image]) * span
+        by = (local // across[self.image]) * span
         i, j = np.arange(9) % 3, np.arange(9) // 3
         self.samples = lookup.at(np.repeat(self.image[:, None], 9, axis=1),
                                  bx[:, None] + i * s, by[:, None] + j * s)  # (blocks, 9)
         self.complete = np.all(self.samples >= 0, axis=1)
-        self.x, self.y = x - (x - x % span), y - (y - y % span)  # within the block
+        self.x = (x % span).astype(np.int32)  # within the block
+        self.y = (y % span).astype(np.int32)
 
-    def corners(self, take: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """For pending texels `take` (indices into `pending`): their rows, the rows of their
-        s x s cell's corners (m, 4; order 00, 10, 01, 11) and the bilinear weights (m, 4)."""
+    def interpolate(self, take: np.ndarray, value: np.ndarray) -> None:
+        """value[rows of the pending texels `take`] = the bilinear blend of the four samples
+        of their s x s cell."""
         s = self.s
-        i0, j0 = self.x[take] // s, self.y[take] // s  # the cell: 0 or 1 each way
-        base = 3 * j0 + i0
-        corner = self.samples[self.of_texel[take][:, None], base[:, None] + [0, 1, 3, 4]]
-        fx = (self.x[take] - i0 * s) / s
-        fy = (self.y[take] - j0 * s) / s
-        weight = np.stack([(1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy], axis=1)
-        return self.pending[take], corner, weight
+        x, y = self.x[take], self.y[take]
+        i0, j0 = x // s, y // s  # the cell: 0 or 1 each way
+        at = self.of_texel[take] * 9 + (3 * j0 + i0)  # the cell's sample 00 in samples.ravel()
+        flat = self.samples.ravel()
+        fx = ((x - i0 * s).astype(np.float32) * np.float32(1.0 / s))[:, None]
+        fy = ((y - j0 * s).astype(np.float32) * np.float32(1.0 / s))[:, None]
+        v00, v10 = np.take(value, flat[at], axis=0), np.take(value, flat[at + 1], axis=0)
+        v01, v11 = np.take(value, flat[at + 3], axis=0), np.take(value, flat[at + 4], axis=0)
+        v00 += fx * (v10 - v00)
+        v01 += fx * (v11 - v01)
+        v00 += fy * (v01 - v00)
+        value[self.pending[take]] = v00
 
 
 def _near_linear(sample: np.ndarray, tolerance: float, floor: np.ndarray) -> np.ndarray:
@@ -287,17 +318,21 @@ def _near_linear(sample: np.ndarray, tolerance: float, floor: np.ndarray) -> np.
     return np.maximum(along_x, along_y) <= tolerance * level
 
 
-def _one_piece(p: np.ndarray, n: np.ndarray, corner_p: np.ndarray, corner_n: np.ndarray,
-               weight: np.ndarray) -> np.ndarray:
-    """bool (m,): the texels (position, normal (m, 3)) lie on one smooth piece with their
-    block's corners (float (m, 4, 3), order 00, 10, 01, 11; `weight` (m, 4) bilinear)."""
-    facing = np.einsum("mj,mkj->mk", n, corner_n).min(axis=1) >= NORMAL_COS
-    edge = np.linalg.norm(corner_p[:, [1, 3, 2, 3]] - corner_p[:, [0, 2, 0, 1]], axis=2)
-    # edges: 00-10 and 01-11 (along x), 00-01 and 10-11 (along y)
-    shortest = edge.min(axis=1)
-    alike = (np.maximum(edge[:, 0], edge[:, 1]) <= EDGE_RATIO * np.minimum(edge[:, 0], edge[:, 1])
-             ) & (np.maximum(edge[:, 2], edge[:, 3])
-                  <= EDGE_RATIO * np.minimum(edge[:, 2], edge[:, 3]))
-    blended = np.einsum("mk,mkj->mj", weight, corner_p)
-    near = np.linalg.norm(blended - p, axis=1) <= POSITION_TOLERANCE * shortest
-    return facing & alike & near & (shortest > 0)
+def _one_piece(p: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """bool (b,): each block's 3 x 3 samples (positions, normals float (b, 9, 3)) lie on one
+    smooth piece: every normal within NORMAL_COS of the center's (a crease refines), each
+    row's and column's two steps alike in length (EDGE_RATIO) and bending by at most
+    POSITION_TOLERANCE of the shorter (samples on two islands that happen to be neighbors
+    in the image never mix)."""
+    facing = np.einsum("bkj,bj->bk", n, n[:, 4]).min(axis=1) >= NORMAL_COS
+    q = p.reshape(-1, 3, 3, 3)  # (b, j, i, xyz)
+    ok = facing
+    for first, middle, last in ((q[:, :, 0], q[:, :, 1], q[:, :, 2]),
+                                (q[:, 0], q[:, 1], q[:, 2])):
+        a = np.linalg.norm(middle - first, axis=2)  # (b, 3): three rows (or columns)
+        b = np.linalg.norm(last - middle, axis=2)
+        short = np.minimum(a, b)
+        bend = np.linalg.norm(first - 2 * middle + last, axis=2)
+        ok = ok & np.all((np.maximum(a, b) <= EDGE_RATIO * short) & (short > 0)
+                         & (bend <= POSITION_TOLERANCE * short), axis=1)
+    return ok
