@@ -67,7 +67,7 @@ from .scene import Receivers, SceneArrays
 from .settings import BakeSettings
 from .stages import CancelFn, ProgressFn, Stages
 from .surfels import Surfels, make_surfels, target_surfel_radius, with_back_emission
-from .texel_lattice import TexelLattice, gather_on_lattice, lattice_step
+from .texel_lattice import TexelLattice, bake_lattice, gather_texels
 
 
 @dataclass(frozen=True)
@@ -126,15 +126,8 @@ def bake(scene: SceneArrays, receivers: Receivers, settings: BakeSettings | None
                               ("settings", settings, BakeSettings)):
         if not isinstance(value, kind):
             raise ValueError(f"{name}: expected {kind.__name__}, got {type(value).__name__}")
-    if lattice is not None:
-        if not isinstance(lattice, TexelLattice):
-            raise ValueError(f"lattice: expected TexelLattice, got {type(lattice).__name__}")
-        if lattice.count != receivers.count:
-            raise ValueError(f"lattice: {lattice.count} texels for {receivers.count} receivers")
-        if corners is not None:
-            raise ValueError("lattice and corners: a bake is of texels or of mesh corners")
-        if not settings.adaptive_texels:
-            lattice = None
+    lattice = bake_lattice(lattice, receivers.count, corners is not None,
+                           settings.adaptive_texels)
     light_passes = settings.use_direct or settings.use_indirect
     if receivers.count == 0:
         return BakeResult(np.zeros((0, 3), np.float32), {"receivers": 0, "surfels": 0},
@@ -420,11 +413,12 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
         if lattice is None:
             gathered = run_gather(position, receivers.normal, final_radiance, mask_normal)
         else:  # texels: on a lattice of them, those not wholly open each (texel_lattice.py)
-            gathered = _on_lattice(
-                lattice, receivers, lambda rows: run_gather(
+            on_lattice = gather_texels(
+                lattice, receivers.position, receivers.normal, lambda rows: run_gather(
                     position[rows], receivers.normal[rows], final_radiance,
                     mask_normal[rows], report=None),
-                radius0, stages, lattice_stats, receiver_open < 1.0)
+                radius0, receiver_open < 1.0, stages.report)
+            gathered, lattice_stats = on_lattice.value, on_lattice.stats()
         if feet.count:
             gathered[feet.receiver] += foot_light(
                 feet, surfels, direct_at_points(rt, scene, settings, bvh, cancel,
@@ -489,8 +483,10 @@ def _bake_ao_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings:
     if lattice is None:
         unoccluded = gather_rows(np.arange(receivers.count))
     else:
-        unoccluded = _on_lattice(lattice, receivers, lambda rows: gather_rows(rows, None),
-                                 radius0, stages, lattice_stats)
+        on_lattice = gather_texels(lattice, receivers.position, receivers.normal,
+                                   lambda rows: gather_rows(rows, None), radius0,
+                                   progress=stages.report)
+        unoccluded, lattice_stats = on_lattice.value, on_lattice.stats()
     stages.finish()
     # No enclosure scale here (section 7's): at the footprint of a box without a bottom face
     # it zeroed floor points that Cycles sees partly open (cornell_ao 3.64% -> 2.70% without
@@ -501,17 +497,3 @@ def _bake_ao_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings:
         progress("done", 1.0)
     # Coverage is additive (overlaps make up for gaps), so the sum can leave 0..1 slightly.
     return BakeResult(np.clip(unoccluded, 0.0, 1.0).astype(np.float32), stats)
-
-
-def _on_lattice(lattice: TexelLattice, receivers: Receivers,
-                gather_rows: Callable[[np.ndarray], np.ndarray], radius0: float, stages: Stages,
-                stats: dict, must_gather: np.ndarray | None = None) -> np.ndarray:
-    """`gather_rows` (receiver rows -> float32 (n, 3)) at every receiver, gathered on the
-    lattice and interpolated where smooth, `must_gather` (bool (R,)) each (texel_lattice.py);
-    `stats` gets 'lattice_step' and 'lattice_gathered' (the receivers gathered themselves)."""
-    step = lattice_step(lattice, receivers.position, radius0)
-    result = gather_on_lattice(lattice, receivers.position, receivers.normal, gather_rows,
-                               step, must_gather=must_gather, progress=stages.report)
-    stats["lattice_step"] = result.step
-    stats["lattice_gathered"] = int(result.gathered.sum())
-    return result.value

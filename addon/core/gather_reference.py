@@ -1,9 +1,6 @@
-"""Slow, obvious numpy twin of `kernels/gather.cl` and `kernels/raster.h`.
-
-Same traversal order, same splatting, same compositing, one receiver at a time in Python:
-tests compare it with the kernel on small random scenes. The rule constants (DEPTH_TOL,
-BACK_TOL, PLANE_*, NEAR_RADII, SUBS, ...) are the kernel's own: both take them from
-`gather_rules.py`.
+"""Slow, obvious numpy twin of `kernels/gather.cl` and `kernels/raster.h`: the same traversal
+order, splatting and compositing, one receiver at a time in Python (tests compare it with the
+kernel on small random scenes); the rule constants are the kernel's own (`gather_rules.py`).
 
 `raytraced_gather.py` holds a second, independent answer to what the gather estimates: the
 same surfel radiance seen by brute-force ray tracing against the triangles.
@@ -28,9 +25,6 @@ from .gather_rules import (
     GEO_SAME_COS,
     NEAR_RADII,
     OPEN_BEHIND,
-    OWN_CONVEX_COS,
-    OWN_CONVEX_DEPTH,
-    OWN_CONVEX_REACH,
     PLANE_FILLS,
     PLANE_JOINS,
     PLANE_SAME_COS,
@@ -41,6 +35,7 @@ from .gather_rules import (
     SLIVER_REACH,
     SPHERE_FACTOR,
     SUBS,
+    own_convex_surface,
     solid_angle_correction,
 )
 from .raster_cube import pixel_directions, pixel_of, pixel_solid_angles, pixel_weights
@@ -469,10 +464,7 @@ def _draw_surfel(rc: RasterCube, s, radiance, x, frame, nn, near_omega,
         if int(s["flags"]) & SURFEL_TWO_SIDED:
             return  # its backward twin draws this side
         depth = -cos_emit * d  # a neighbor's disk over the receiver's own convex surface
-        lateral2 = max(0.0, d2 - depth * depth)
-        if ndot >= OWN_CONVEX_COS and lateral2 <= (OWN_CONVEX_REACH * r) ** 2 \
-                and depth <= np.sqrt(lateral2 * max(0.0, 1.0 - ndot * ndot)) \
-                + OWN_CONVEX_DEPTH * r:
+        if own_convex_surface(ndot, depth, d2 - depth * depth, r):
             return
         cos_emit, radiance = -cos_emit, np.zeros(3)
     if nn @ c + r * np.sqrt(max(0.0, 1 - ndot * ndot)) <= 0:

@@ -60,6 +60,15 @@ RULES: dict[str, float | int] = {
 """Name in C -> value, for `kernel_defines`."""
 
 
+def own_convex_surface(cos_normals: float, depth: float, lateral2: float, radius: float) -> bool:
+    """The twin's OWN_CONVEX_* test (gather.cl draw_surfel): a back-facing surfel of `radius`
+    whose normal makes `cos_normals` with the receiver's, the receiver `depth` behind its
+    plane and `lateral2` (squared) from its axis, lies on the receiver's own convex surface."""
+    return (cos_normals >= OWN_CONVEX_COS and lateral2 <= (OWN_CONVEX_REACH * radius) ** 2
+            and depth <= np.sqrt(max(0.0, lateral2) * max(0.0, 1.0 - cos_normals ** 2))
+            + OWN_CONVEX_DEPTH * radius)
+
+
 def kernel_defines() -> dict[str, str]:
     """The -D options of every gather.cl build: floats as single-precision literals."""
     return {name: f"{value!r}f" if isinstance(value, float) else str(value)

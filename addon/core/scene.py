@@ -343,11 +343,6 @@ class Receivers:
     def count(self) -> int:
         return int(self.position.shape[0])
 
-    def subset(self, rows: np.ndarray) -> Receivers:
-        """The receivers of `rows` (int (n,)), in that order."""
-        return Receivers(**{k: getattr(self, k)[rows] for k in
-                            ("position", "normal", "albedo", "inset", "geometric_normal")})
-
     @classmethod
     def concatenate(cls, parts: list[Receivers]) -> Receivers:
         """All receivers of `parts`, in order."""

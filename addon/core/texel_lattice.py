@@ -185,6 +185,35 @@ class LatticeGather:
     gathered: np.ndarray
     step: int
 
+    def stats(self) -> dict[str, int]:
+        """For the bake's stats: 'lattice_step', 'lattice_gathered' (receivers gathered)."""
+        return {"lattice_step": self.step, "lattice_gathered": int(self.gathered.sum())}
+
+
+def bake_lattice(lattice: TexelLattice | None, receivers: int, with_corners: bool,
+                 adaptive: bool) -> TexelLattice | None:
+    """The lattice a bake of `receivers` receivers uses: `lattice` checked (one texel per
+    receiver, not with mesh corners), None when there is none or `adaptive` is off."""
+    if lattice is None:
+        return None
+    if not isinstance(lattice, TexelLattice):
+        raise ValueError(f"lattice: expected TexelLattice, got {type(lattice).__name__}")
+    if lattice.count != receivers:
+        raise ValueError(f"lattice: {lattice.count} texels for {receivers} receivers")
+    if with_corners:
+        raise ValueError("lattice and corners: a bake is of texels or of mesh corners")
+    return lattice if adaptive else None
+
+
+def gather_texels(lattice: TexelLattice, position: np.ndarray, normal: np.ndarray,
+                  gather: Callable[[np.ndarray], np.ndarray], radius: float,
+                  must_gather: np.ndarray | None = None,
+                  progress: Callable[[float], None] | None = None) -> LatticeGather:
+    """`gather_on_lattice` from the first step for surfels of `radius` (`lattice_step`)."""
+    step = lattice_step(lattice, position, radius)
+    return gather_on_lattice(lattice, position, normal, gather, step,
+                             must_gather=must_gather, progress=progress)
+
 
 def gather_on_lattice(lattice: TexelLattice, position: np.ndarray, normal: np.ndarray,
                       gather: Callable[[np.ndarray], np.ndarray], step: int,

@@ -3,7 +3,7 @@ per kernel and per transfer kind (OpenCL profiling events), peak host and device
 
     python tests/bench/bench_bake.py [--device NVIDIA] [--scenes cornell,interior,interior_ao,torus]
         [--image-size 4096] [--subdivide 2] [--repeat 2] [--cube-parts 1,6]
-        [--resolutions 8,12] [--json out/bench_bake.json]
+        [--resolutions 8,12] [--texels adaptive,every] [--json out/bench_bake.json]
 
 No bpy: the scenes are arrays (`addon.core.bake.bake` is what the Blender edge calls after
 extraction), so this runs on the GPU machine too.
@@ -19,7 +19,9 @@ extraction), so this runs on the GPU machine too.
 - `torus`: a 200k-triangle torus on a floor, lit by a sun and a point lamp, baked into a
   `--image-size`^2 image (texel receivers: `rasterize_uv`, `texel_receivers`, `extend_margin`
   on the bake's device as the add-on runs them, `addon.core.texels_device`'s `*_on`, are the
-  "texels" stage), 1 bounce.
+  "texels" stage), 1 bounce, the gather on the texel lattice (`texel_lattice.py`, as the
+  add-on bakes images); `--texels adaptive,every` bakes it on the lattice and at every texel
+  (`name/every`) in one run and prints how far the two images differ.
 
 Each scene is baked `--repeat` times; the fastest is reported (the first also builds the
 kernels). Host memory is the tracemalloc peak of one further bake (numpy reports its arrays to

@@ -416,14 +416,13 @@ def test_a_point_on_a_convex_sphere_sees_its_whole_hemisphere(runtime, monkeypat
     walls over its whole hemisphere, E / pi = 1 (its own surface lies behind its tangent
     plane). The sphere's surfels are tangent disks 0.09 wide, so a point between their
     centers lies behind its neighbors' disks, by less than the sphere bending away puts it:
-    OWN_CONVEX_COS skips those disks (off, they covered up to half the view in black: the
-    stripes of 0.2 among 0.57 on a torus baked into an image). The kernel and its twin."""
-    import addon.core.gather_reference as twin
+    OWN_CONVEX_* skip those disks (off, they covered up to half the view in black: the
+    stripes of 0.22 among 0.57 on a torus baked into an image). The kernel and its twin."""
     from addon.core import gather_rules
 
     if not own_convex:
         monkeypatch.setitem(gather_rules.RULES, "OWN_CONVEX_COS", 2.0)
-        monkeypatch.setattr(twin, "OWN_CONVEX_COS", 2.0)
+        monkeypatch.setattr(gather_rules, "OWN_CONVEX_COS", 2.0)
     scene = make_scene([(uv_sphere(0.3), (0.5,) * 3, (0, 0, 0)),
                         (inward_box(2.0, 4), (0.5,) * 3, (1, 1, 1))])
     surfels, tree = _tree(scene, 4000)
