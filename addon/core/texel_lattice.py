@@ -25,9 +25,9 @@ if
   texel).
 
 Other texels wait for the next step, s / 2; at step 1 every texel left is gathered itself. A
-corner is always gathered, never interpolated. Direct light is not interpolated (bake.py
-traces it at every texel: hard shadows are sharp); only the gather (and the enclosure test that
-scales it) run at the lattice's texels.
+sample is always gathered, never interpolated. Direct light is not interpolated (bake.py
+traces it, and runs the enclosure test, at every texel: hard shadows are sharp); only the
+gather runs at the lattice's texels.
 """
 
 from __future__ import annotations
@@ -41,23 +41,27 @@ from .validate import as_array as _as
 
 STEP_RADII = 1.0
 """The first step spans at most this many surfel radii: the gather varies on the surfels'
-scale, so corners one radius apart miss nothing the gather itself resolves (measured:
+scale, so samples one radius apart miss nothing the gather itself resolves (measured:
 docs/design.md section 11)."""
 MAX_STEP = 16
 """The first step is at most this many texels."""
 DEFAULT_TOLERANCE = 0.01
-"""Corners within 1% of their mean interpolate (measured: docs/design.md section 11)."""
+"""A block whose samples' second differences are within 1% of their level interpolates
+(measured: docs/design.md section 11)."""
 FLOOR_FRACTION = 0.25
 """Below this fraction of the image's mean gathered light, the tolerance is relative to that
-level instead: dark corners need not agree to 1% of themselves."""
+level instead: dark samples need not bend less than 1% of themselves."""
 NORMAL_COS = float(np.cos(np.radians(10.0)))
-"""A texel interpolates only from corners whose normals are within 10 degrees of its own."""
+"""A block interpolates only where every sample's normal is within 10 degrees of its
+center's."""
 POSITION_TOLERANCE = 0.5
-"""The corners' blended position lies within this fraction of the block's shortest edge of
-the texel's (texel receivers kept clear of triangle edges sit up to half a surfel radius off
-their texel's center, so this only separates pieces, it does not measure curvature)."""
+"""A block's rows and columns of sample positions bend (p0 - 2 p1 + p2) by at most this
+fraction of their shorter step (texel receivers kept clear of creases sit up to half a surfel
+radius off their texel's center, so this only separates pieces, it does not measure
+curvature)."""
 EDGE_RATIO = 2.0
-"""Opposite edges of a block differ in length by at most this factor."""
+"""The two steps of a block's row or column of samples differ in length by at most this
+factor."""
 SPACING_SAMPLES = 200_000
 """Texels per image sampled for the world size of a texel."""
 INTERPOLATE_BATCH = 1 << 21
@@ -135,10 +139,12 @@ class RowMap:
         return np.where(inside, self.rows[key], -1).astype(np.int64)
 
 
-def texel_spacing(lattice: TexelLattice, position: np.ndarray) -> np.ndarray:
+def texel_spacing(lattice: TexelLattice, position: np.ndarray,
+                  lookup: RowMap | None = None) -> np.ndarray:
     """float64 (I,): each image's median world distance between texels side by side (0 where
-    no two are), from up to SPACING_SAMPLES texels per image (evenly spread over each)."""
-    lookup = lattice.row_map()
+    no two are), from up to SPACING_SAMPLES texels per image (evenly spread over each).
+    `lookup`: the lattice's `row_map()`, if made already."""
+    lookup = lookup or lattice.row_map()
     per_image = np.bincount(lattice.image, minlength=lattice.sizes.size)
     stride = np.maximum(per_image // SPACING_SAMPLES, 1)
     rows = np.flatnonzero((lattice.x.astype(np.int64) + 3 * lattice.y.astype(np.int64))
@@ -158,10 +164,12 @@ def texel_spacing(lattice: TexelLattice, position: np.ndarray) -> np.ndarray:
     return spacing
 
 
-def lattice_step(lattice: TexelLattice, position: np.ndarray, radius: float) -> int:
-    """The first step: the largest power of two up to MAX_STEP whose span, at the finest of
-    the images' texel spacings, is at most STEP_RADII x `radius` (the surfel radius)."""
-    spacing = texel_spacing(lattice, position)
+def lattice_step(lattice: TexelLattice, position: np.ndarray, radius: float,
+                 lookup: RowMap | None = None) -> int:
+    """The first step: the largest power of two up to MAX_STEP whose span, at the coarsest of
+    the images' texel spacings, is at most STEP_RADII x `radius` (the surfel radius).
+    `lookup`: as `texel_spacing`'s."""
+    spacing = texel_spacing(lattice, position, lookup)
     spacing = spacing[spacing > 0]
     if spacing.size == 0 or radius <= 0:
         return 1
@@ -210,23 +218,25 @@ def gather_texels(lattice: TexelLattice, position: np.ndarray, normal: np.ndarra
                   must_gather: np.ndarray | None = None,
                   progress: Callable[[float], None] | None = None) -> LatticeGather:
     """`gather_on_lattice` from the first step for surfels of `radius` (`lattice_step`)."""
-    step = lattice_step(lattice, position, radius)
+    lookup = lattice.row_map()
+    step = lattice_step(lattice, position, radius, lookup)
     return gather_on_lattice(lattice, position, normal, gather, step,
-                             must_gather=must_gather, progress=progress)
+                             must_gather=must_gather, progress=progress, lookup=lookup)
 
 
 def gather_on_lattice(lattice: TexelLattice, position: np.ndarray, normal: np.ndarray,
                       gather: Callable[[np.ndarray], np.ndarray], step: int,
                       tolerance: float = DEFAULT_TOLERANCE,
                       must_gather: np.ndarray | None = None,
-                      progress: Callable[[float], None] | None = None) -> LatticeGather:
+                      progress: Callable[[float], None] | None = None,
+                      lookup: RowMap | None = None) -> LatticeGather:
     """Every receiver's value of `gather(rows)` (int64 (n,) receiver rows, ascending -> float
     (n, K)), gathered on the lattice from `step` down and interpolated where smooth (module
     docstring). `position`, `normal`: float (R, 3) the receivers'. `must_gather`: bool (R,),
     receivers never interpolated nor used as samples (a block holding one refines).
-    `progress(fraction)` after each level."""
+    `progress(fraction)` after each level; `lookup`: as `texel_spacing`'s."""
     count = lattice.count
-    lookup = lattice.row_map()
+    lookup = lookup or lattice.row_map()
     value: np.ndarray | None = None
     gathered = np.zeros(count, bool)
     known = np.zeros(count, bool)
