@@ -52,7 +52,7 @@ from .emitters import emitter_lights, emitter_samples, emitters_only, traced_at_
 from .enclosure import BURIED_BELOW, StraddlingSurfels, open_receivers, open_scale
 from .errors import DeviceError, PbgiError
 from .gather import Gatherer, check_tree_fits
-from .occluded_clusters import separated_nodes
+from .occluded_clusters import occluder_flags
 from .receivers import (
     DIRECT_INSET_RADII,
     INSET_RADII,
@@ -62,7 +62,6 @@ from .receivers import (
     mean_direct_light,
     smooth_edges,
 )
-from .records import NODE_SEPARATED
 from .scene import Receivers, SceneArrays
 from .settings import BakeSettings
 from .stages import CancelFn, ProgressFn, Stages
@@ -316,9 +315,10 @@ def _bake_on(rt: Runtime, scene: SceneArrays, receivers: Receivers, settings: Ba
     tree = build_cluster_tree(surfels)
     stages.finish()
     # Clusters whose parts an occluder separates (a ceiling's along the top of a wall between
-    # a lit and a dim room) are opened, never splatted whole (occluded_clusters.py).
+    # a lit and a dim room) are opened, never splatted whole; those with objects standing on
+    # them (boxes on a floor) are splatted only when smaller (occluded_clusters.py).
     stages.start("separated clusters")
-    tree.nodes["flags"][separated_nodes(rt, scene, tree, radius0, bvh, cancel)] |= NODE_SEPARATED
+    tree.nodes["flags"] |= occluder_flags(rt, scene, tree, radius0, bvh, cancel)
     stages.finish()
     gatherer = _gatherer(rt, tree, settings, radius0, occlusion=False)
     surfel_open = straddling.open[:, None]

@@ -16,6 +16,7 @@ from .gather_rules import (
     BACK_FACING_SHARE,
     BACK_TOL,
     BLACK_HIDDEN,
+    CLUTTERED_SPHERE_FACTOR,
     CONTACT_COS,
     CONTACT_REACH,
     DEPTH_TOL,
@@ -39,7 +40,7 @@ from .gather_rules import (
     solid_angle_correction,
 )
 from .raster_cube import pixel_directions, pixel_of, pixel_solid_angles, pixel_weights
-from .records import NODE_SEPARATED, SURFEL_TRIANGLE, SURFEL_TWO_SIDED
+from .records import NODE_CLUTTERED, NODE_SEPARATED, SURFEL_TRIANGLE, SURFEL_TWO_SIDED
 from .sh import eval_lobe_corrected, eval_two_sided
 
 
@@ -70,8 +71,7 @@ def _rect_stretch(face: int, a: float, b: float, u: np.ndarray, pn) -> float:
     length = float(np.linalg.norm(perp))
     if length <= 1e-4:
         return 1.0
-    perp = perp / length
-    c = max(abs(float(u @ pn)), RECT_MIN)
+    perp, c = perp / length, max(abs(float(u @ pn)), RECT_MIN)
     axis, sign, ia, ib = _FACE_AXES[face]
     dm = sign * perp[axis]
     da, db = perp[ia] - a * dm, perp[ib] - b * dm
@@ -406,7 +406,8 @@ def render_cube(tree: ClusterTree, power: np.ndarray, radiance: np.ndarray, x0: 
                 continue
             omega = area / dist2
             sphere = np.pi * (he @ he) / dist2
-            if (omega < max_solid_angle and sphere < SPHERE_FACTOR * max_solid_angle
+            factor = CLUTTERED_SPHERE_FACTOR if nd["flags"] & NODE_CLUTTERED else SPHERE_FACTOR
+            if (omega < max_solid_angle and sphere < factor * max_solid_angle
                     and not nd["flags"] & NODE_SEPARATED):
                 if straddles:  # AO: the share of its depth range within the distance
                     near = float(np.sqrt(gap @ gap))

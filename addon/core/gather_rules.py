@@ -31,6 +31,7 @@ SLIVER_REACH = 64.0     # slivers longer than this many radii are squares past t
 FLAT_CLUSTER = 0.99     # |area vector| / area from which a cluster is drawn on its plane
 BACK_FACING_SHARE = 0.02  # a cluster faces away below this share of its two-sided area
 SPHERE_FACTOR = 4.0     # a splatted node's bounding sphere: at most this many max_solid_angle
+CLUTTERED_SPHERE_FACTOR = 1.0  # ... this many for a node with objects standing on it
 OPEN_BEHIND = 1         # 1: a splat-sized cluster centered behind a full pixel's front plane,
                         # not wholly, is opened (gather.cl open_if_behind)
 SOLID_ANGLE_CORRECTION = 1  # 1: a flat cluster's solid angle corrected for its extent
@@ -53,6 +54,7 @@ RULES: dict[str, float | int] = {
     "SUBS": SUBS, "DISK_SPREAD": DISK_SPREAD, "NEAR_RADII": NEAR_RADII,
     "SLIVER_REACH": SLIVER_REACH, "FLAT_CLUSTER": FLAT_CLUSTER,
     "BACK_FACING_SHARE": BACK_FACING_SHARE, "SPHERE_FACTOR": SPHERE_FACTOR,
+    "CLUTTERED_SPHERE_FACTOR": CLUTTERED_SPHERE_FACTOR,
     "CONTACT_COS": CONTACT_COS, "CONTACT_REACH": CONTACT_REACH,
     "SOLID_ANGLE_CORRECTION": SOLID_ANGLE_CORRECTION, "OWN_CONVEX_COS": OWN_CONVEX_COS,
     "OWN_CONVEX_REACH": OWN_CONVEX_REACH, "OWN_CONVEX_DEPTH": OWN_CONVEX_DEPTH,

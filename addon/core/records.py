@@ -47,13 +47,17 @@ NODE_DTYPE = np.dtype([
 """One cluster-tree node: bounds of its disks, area-weighted center, left child (the right one
 follows; -1 for a leaf), its surfel range in tree order, the SH of its projected area, its
 area vector sum_i A_i n_i (the dominant lobe, drawn exactly: see sh.py) and its `flags`
-(NODE_SEPARATED). The power terms
+(NODE_SEPARATED, NODE_CLUTTERED). The power terms
 (POWER_TERMS floats per RGB channel per node) live in a separate array because they change every
 bounce while these records do not."""
 
 NODE_SEPARATED = 1
 """Node `flags` bit: an occluder separates parts of the node (a floor's cluster under a wall
 standing on it, occluded_clusters.py); the gather opens it instead of splatting it whole."""
+NODE_CLUTTERED = 2
+"""Node `flags` bit: objects stand on the node's flat surface, or it holds such a node (boxes
+on a floor, occluded_clusters.py); the gather splats it only when its bounding sphere is
+smaller (CLUTTERED_SPHERE_FACTOR): one splat would show the floor the objects hide."""
 
 POWER_TERMS = SH_COEFFS + 3
 """Per RGB channel: 9 SH coefficients of emitted power, then its power vector sum B A n."""
@@ -115,7 +119,7 @@ C_STRUCTS = {"pbgi_surfel": SURFEL_DTYPE, "pbgi_node": NODE_DTYPE}
 def record_defines() -> dict[str, int]:
     """The -D options that give the kernels the flags, error bits and sizes defined here."""
     return {"PBGI_SURFEL_TRIANGLE": SURFEL_TRIANGLE, "PBGI_SURFEL_TWO_SIDED": SURFEL_TWO_SIDED,
-            "PBGI_NODE_SEPARATED": NODE_SEPARATED,
+            "PBGI_NODE_SEPARATED": NODE_SEPARATED, "PBGI_NODE_CLUTTERED": NODE_CLUTTERED,
             "PBGI_SH_COEFFS": SH_COEFFS, "PBGI_POWER_TERMS": POWER_TERMS,
             "PBGI_ERROR_STACK_OVERFLOW": GATHER_ERROR_STACK_OVERFLOW,
             "PBGI_ERROR_PENDING_OVERFLOW": GATHER_ERROR_PENDING_OVERFLOW,

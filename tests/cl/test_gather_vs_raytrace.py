@@ -120,3 +120,49 @@ def test_lit_room_past_a_wall_under_one_ceiling(runtime, monkeypatch):
                         lambda: {**defines(), "OPEN_BEHIND": "0", "FRONT_FILLS": "1.0f"})
     without = Gatherer(runtime, tree, offset=1e-4).gather(points, normals, radiance)
     assert np.all(got.mean(axis=1) < 0.9 * without.mean(axis=1)), (got, without)
+
+
+def test_a_lit_floor_seen_past_boxes_standing_on_it(runtime):
+    """A lit floor with a grid of dark boxes standing on it, seen at grazing angles from a
+    point on a wall beside it: splatted whole, the floor's clusters showed the floor the boxes
+    hide, in the boxes' depth range, and the raster cube added both up (the suite's clutter
+    room: its walls 1.16-1.24x of Cycles). Clusters with objects standing on them
+    (NODE_CLUTTERED, occluded_clusters.py) are splatted only when smaller: kernel == twin with
+    the flags, and the gather is nearer the ray-traced value than without them at each point
+    (measured: 1.13x / 1.13x / 1.08x of it, without 1.17x / 1.15x / 1.18x: the floor's pieces
+    beside a box still share its depth range in part)."""
+    from addon.core.gather_reference import gather_reference
+    from addon.core.occluded_clusters import occluder_flags
+    from addon.core.records import NODE_CLUTTERED
+
+    floor = quad((0.0, 0.0, 0.0), (1.5, 0.0, 0.0), (0.0, 1.5, 0.0), 16)
+    boxes = [outward_box((x - 0.07, y - 0.07, 0.0), (x + 0.07, y + 0.07, 0.14), 2)
+             for x in np.linspace(-1.1, 1.1, 6) for y in np.linspace(-1.1, 1.1, 6)]
+    scene = make_scene([(floor, (0.5,) * 3, (0, 0, 0)),
+                        (np.concatenate(boxes), (0.5,) * 3, (0, 0, 0))])
+    settings = BakeSettings(surfel_budget=8000)
+    surfels = make_surfels(scene, settings)
+    on_floor = (surfels.position[:, 2] < 1e-3) & (surfels.normal[:, 2] > 0.999)
+    radiance = np.where(on_floor[:, None], 1.0, 0.05).astype(np.float32) * np.ones(3, np.float32)
+    tree = build_cluster_tree(surfels)
+    radius = float(np.median(surfels.radius))
+    flags = occluder_flags(runtime, scene, tree, radius, None)
+    assert 0.1 < np.mean(flags & NODE_CLUTTERED > 0) < 0.9
+    points = np.array([[-1.55, 0.0, 0.5], [-1.55, 0.6, 0.3], [0.3, 1.55, 0.4]])
+    normals = np.array([[1.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+    plain = Gatherer(runtime, tree, offset=1e-4).gather(points, normals, radiance)
+    tree.nodes["flags"] |= flags
+    got = Gatherer(runtime, tree, offset=1e-4).gather(points, normals, radiance)
+    twin = gather_reference(tree, points[:1], normals[:1], radiance, offset=1e-4)
+    np.testing.assert_allclose(got[:1], twin, rtol=2e-3, atol=2e-4 * twin.max())
+    excess, excess_without = [], []
+    for k in range(len(points)):
+        want, _ = raytraced_gather(scene, surfels, radiance, points[k], normals[k],
+                                   count=20000, seed=20 + k)
+        print(f"point {points[k]}: traced {want[0]:.4f}, flagged {got[k, 0]:.4f}, "
+              f"without {plain[k, 0]:.4f}")
+        assert abs(got[k, 0] - want[0]) < abs(plain[k, 0] - want[0]), k
+        np.testing.assert_allclose(got[k], want, rtol=0.15, err_msg=f"point {points[k]}")
+        excess.append(got[k, 0] / want[0] - 1.0)
+        excess_without.append(plain[k, 0] / want[0] - 1.0)
+    assert np.mean(excess) < 0.8 * np.mean(excess_without), (excess, excess_without)

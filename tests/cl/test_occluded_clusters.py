@@ -11,7 +11,7 @@ from addon.core.direct import segment_blocked
 from addon.core.gather import Gatherer
 from addon.core.gather_reference import gather_reference
 from addon.core.ray_reference import any_hit, triangle_edges
-from addon.core.records import NODE_SEPARATED
+from addon.core.records import NODE_CLUTTERED, NODE_SEPARATED
 from addon.core.settings import BakeSettings
 from addon.core.surfels import make_surfels, target_surfel_radius
 from geometry import make_scene, outward_box, quad
@@ -98,3 +98,56 @@ def test_a_separated_node_is_opened_never_splatted(runtime):
     want = gather_reference(tree, pos[:3], nrm[:3], radiance)
     np.testing.assert_allclose(got[:3], want, rtol=2e-3, atol=2e-4 * max(1.0, want.max()))
     assert np.abs(got - plain).max() > 1e-5 * plain.max()
+
+
+def test_nodes_beside_a_box_on_the_floor_are_cluttered(runtime):
+    """A 20 cm box standing on a 4 x 4 m floor: the flat nodes it stands on or beside (within
+    their own size) are cluttered, and every node above them; the nodes far from it are not,
+    and on the bare floor none is."""
+    floor = quad((0, 0, 0), (2, 0, 0), (0, 2, 0), 16)
+    box = outward_box((0.9, 0.9, 0.0), (1.1, 1.1, 0.2), 2)
+    settings = BakeSettings(surfel_budget=6000)
+    floor_scene = make_scene([(floor, (0.5,) * 3, (0, 0, 0))])
+    surfels = make_surfels(floor_scene, settings)
+    tree = build_cluster_tree(surfels)
+    scene = make_scene([(floor, (0.5,) * 3, (0, 0, 0)), (box, (0.5,) * 3, (0, 0, 0))])
+    radius = target_surfel_radius(scene, settings)
+    flagged = occluded.cluttered_nodes(runtime, scene, tree, radius, None)
+    assert not occluded.cluttered_nodes(runtime, floor_scene, tree, radius, None).any()
+    lo, hi = tree.nodes["lo"].astype(np.float64), tree.nodes["hi"].astype(np.float64)
+    center, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    # Reach of the traced lines: twice the half extent from the center, in x and y.
+    gap = np.maximum(np.abs(center[:, :2] - 1.0) - 0.1 - occluded.CLUTTER_REACH * half[:, :2],
+                     0.0)
+    far = np.any(gap > radius, axis=1)
+    assert flagged.sum() >= 8 and flagged[0]
+    assert not np.any(flagged & far)
+    parent = occluded.node_parents(tree.nodes["first_child"].astype(np.int64))
+    assert np.all(flagged[parent[np.flatnonzero(flagged)[1:]]])  # ancestors too
+    flags = occluded.occluder_flags(runtime, scene, tree, radius, None)
+    assert np.array_equal(flags & NODE_CLUTTERED > 0, flagged)
+
+
+def test_a_cluttered_node_is_splatted_only_when_smaller(runtime):
+    """Every node cluttered: more nodes visited than with none, and the light changes; some
+    cluttered: kernel == numpy twin."""
+    _scene, _floor, tree, _radius = _floor_and_wall()
+    rng = np.random.default_rng(4)
+    radiance = rng.uniform(0, 1, (tree.surfels.shape[0], 3)).astype(np.float32)
+    pos = np.column_stack([rng.uniform(-3.5, 3.5, 6), rng.uniform(-0.8, 0.8, 6),
+                           rng.uniform(0.05, 0.6, 6)])
+    nrm = np.column_stack([rng.uniform(-0.5, 0.5, (6, 2)), -np.ones(6)])
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    counting = Gatherer(runtime, tree, counters=True)
+    plain_light = counting.gather(pos, nrm, radiance)
+    plain = counting.last_counters.copy()
+    tree.nodes["flags"] |= NODE_CLUTTERED
+    counting = Gatherer(runtime, tree, counters=True)
+    light = counting.gather(pos, nrm, radiance)
+    assert counting.last_counters[:, 0].sum() > 1.2 * plain[:, 0].sum()  # nodes visited
+    assert np.abs(light - plain_light).max() > 1e-5 * plain_light.max()
+    tree.nodes["flags"] = 0
+    tree.nodes["flags"][rng.random(tree.node_count) < 0.5] |= NODE_CLUTTERED
+    got = Gatherer(runtime, tree).gather(pos, nrm, radiance)
+    want = gather_reference(tree, pos[:3], nrm[:3], radiance)
+    np.testing.assert_allclose(got[:3], want, rtol=2e-3, atol=2e-4 * max(1.0, want.max()))
