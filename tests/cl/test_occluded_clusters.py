@@ -41,6 +41,17 @@ def _sides(tree, node_index):
     return bool(np.any(x < AT - WALL)), bool(np.any(x > AT + WALL))
 
 
+def _random_light_and_receivers(tree, rng):
+    """Random surfel radiance float32 (S, 3), and 6 receivers over the floor facing it
+    (positions, unit normals: float64 (6, 3))."""
+    radiance = rng.uniform(0, 1, (tree.surfels.shape[0], 3)).astype(np.float32)
+    pos = np.column_stack([rng.uniform(-3.5, 3.5, 6), rng.uniform(-0.8, 0.8, 6),
+                           rng.uniform(0.05, 0.6, 6)])
+    nrm = np.column_stack([rng.uniform(-0.5, 0.5, (6, 2)), -np.ones(6)])
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    return radiance, pos, nrm
+
+
 def test_segment_blocked_matches_numpy(runtime):
     """The kernel's answer is the brute-force one on random segments through a triangle soup."""
     rng = np.random.default_rng(5)
@@ -79,11 +90,7 @@ def test_a_separated_node_is_opened_never_splatted(runtime):
     flagged: kernel == numpy twin, and the light differs from no flags."""
     _scene, _floor, tree, _radius = _floor_and_wall()
     rng = np.random.default_rng(2)
-    radiance = rng.uniform(0, 1, (tree.surfels.shape[0], 3)).astype(np.float32)
-    pos = np.column_stack([rng.uniform(-3.5, 3.5, 6), rng.uniform(-0.8, 0.8, 6),
-                           rng.uniform(0.05, 0.6, 6)])
-    nrm = np.column_stack([rng.uniform(-0.5, 0.5, (6, 2)), -np.ones(6)])
-    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    radiance, pos, nrm = _random_light_and_receivers(tree, rng)
     counting = Gatherer(runtime, tree, counters=True)
     plain = counting.gather(pos, nrm, radiance)
     assert counting.last_counters[:, 1].min() > 0  # cluster splats
@@ -133,11 +140,7 @@ def test_a_cluttered_node_is_splatted_only_when_smaller(runtime):
     cluttered: kernel == numpy twin."""
     _scene, _floor, tree, _radius = _floor_and_wall()
     rng = np.random.default_rng(4)
-    radiance = rng.uniform(0, 1, (tree.surfels.shape[0], 3)).astype(np.float32)
-    pos = np.column_stack([rng.uniform(-3.5, 3.5, 6), rng.uniform(-0.8, 0.8, 6),
-                           rng.uniform(0.05, 0.6, 6)])
-    nrm = np.column_stack([rng.uniform(-0.5, 0.5, (6, 2)), -np.ones(6)])
-    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    radiance, pos, nrm = _random_light_and_receivers(tree, rng)
     counting = Gatherer(runtime, tree, counters=True)
     plain_light = counting.gather(pos, nrm, radiance)
     plain = counting.last_counters.copy()
