@@ -38,7 +38,8 @@
     !defined(BACK_FACING_SHARE) || !defined(SPHERE_FACTOR) || !defined(CONTACT_COS) || \
     !defined(CLUTTERED_SPHERE_FACTOR) || \
     !defined(CONTACT_REACH) || !defined(OPEN_BEHIND) || !defined(SOLID_ANGLE_CORRECTION) || \
-    !defined(OWN_CONVEX_COS) || !defined(OWN_CONVEX_REACH) || !defined(OWN_CONVEX_DEPTH)
+    !defined(OWN_CONVEX_COS) || !defined(OWN_CONVEX_REACH) || !defined(OWN_CONVEX_DEPTH) || \
+    !defined(OWN_PLANE)
 #error "gather.cl: NEAR_RADII, SLIVER_REACH, FLAT_CLUSTER, BACK_FACING_SHARE, *SPHERE_FACTOR, CONTACT_*, OPEN_BEHIND, SOLID_ANGLE_CORRECTION, OWN_CONVEX_*: gather_rules.py"
 #endif
 #ifndef STACK_SIZE
@@ -110,6 +111,16 @@ inline int draw_surfel(RASTER_SPACE raster_cube *rc, __global const pbgi_surfel 
         cos_emit = -cos_emit;
         radiance = (float3)(0.0f);
     }
+#if OWN_PLANE
+    else if (nn >= OWN_CONVEX_COS && -dot(n, c) <= OWN_CONVEX_DEPTH * r
+             && d2 <= DISK_SPREAD * DISK_SPREAD * r * r) {
+        /* The receiver lies on the disk (a neighbor on its own smooth surface, no farther in
+         * front of its plane than a facet's sag): seen from there it shows only its edge, but
+         * the exact rays meet it at t ~ 0 on either side as float rounding goes, and the
+         * whole hemisphere took its light (a lone texel of the torus 7x its neighbors). */
+        return 0;
+    }
+#endif
     if (dot(N, c) + r * sqrt(fmax(0.0f, 1.0f - nn * nn)) <= 0.0f)
         return 0; /* entirely below the tangent plane */
     float omega = s->area * cos_emit / d2;

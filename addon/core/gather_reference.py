@@ -30,13 +30,13 @@ from .gather_rules import (
     PLANE_JOINS,
     PLANE_SAME_COS,
     PLANE_TOL,
-    RECT_MAX,
-    RECT_MIN,
     RECT_SPLATS,
     SLIVER_REACH,
     SPHERE_FACTOR,
     SUBS,
     own_convex_surface,
+    own_plane,
+    rect_stretch,
     solid_angle_correction,
 )
 from .raster_cube import pixel_directions, pixel_of, pixel_solid_angles, pixel_weights
@@ -53,32 +53,6 @@ def _splat_depth(w: np.ndarray, u: np.ndarray, z: float, pn: np.ndarray, reach: 
     if abs(dn) < 1e-6:
         return z + reach
     return float(np.clip(z * float(u @ pn) / dn, z - reach, z + reach))
-
-
-_FACE_AXES = ((2, 1.0, 0, 1), (0, 1.0, 1, 2), (0, -1.0, 1, 2), (1, 1.0, 0, 2), (1, -1.0, 0, 2))
-"""Per face: the local axis along it, its sign, and the axes of the face coordinates a, b."""
-
-
-def _rect_stretch(face: int, a: float, b: float, u: np.ndarray, pn) -> float:
-    """raster.h splat_square with RECT_SPLATS: a flat splat (local plane normal `pn`) seen along
-    u is foreshortened by |u . pn| across the direction pn leans away from u; the splat's
-    rectangle keeps the square's area on the face, its sides in the ratio s^2 (returned:
-    half-widths h s along a, h / s along b) of that foreshortened footprint's spreads along a
-    and b, s within [1 / RECT_MAX, RECT_MAX]."""
-    if pn is None:
-        return 1.0
-    perp = pn - (pn @ u) * u
-    length = float(np.linalg.norm(perp))
-    if length <= 1e-4:
-        return 1.0
-    perp, c = perp / length, max(abs(float(u @ pn)), RECT_MIN)
-    axis, sign, ia, ib = _FACE_AXES[face]
-    dm = sign * perp[axis]
-    da, db = perp[ia] - a * dm, perp[ib] - b * dm
-    if da * da + db * db <= 1e-12:
-        return 1.0
-    va, vb = c * c * da * da + db * db, c * c * db * db + da * da
-    return float(np.clip((va / vb) ** 0.25, 1.0 / RECT_MAX, RECT_MAX))
 
 
 class RasterCube:
@@ -254,7 +228,7 @@ class RasterCube:
                 continue
             j = 1 + a * a + b * b
             h = 0.5 * np.sqrt(omega * j * np.sqrt(j))
-            s = _rect_stretch(face, a, b, u, pn) if RECT_SPLATS else 1.0
+            s = rect_stretch(face, a, b, u, pn) if RECT_SPLATS else 1.0
             ha, hb = h * s, h / s
             pieces.append((face, a, b, h, ha, hb))
             share += _overlap(a - ha, a + ha, -1, 1) * _overlap(b - hb, b + hb, -1, 1) / (4 * h * h)
@@ -468,6 +442,8 @@ def _draw_surfel(rc: RasterCube, s, radiance, x, frame, nn, near_omega,
         if own_convex_surface(ndot, depth, d2 - depth * depth, r):
             return
         cos_emit, radiance = -cos_emit, np.zeros(3)
+    elif own_plane(ndot, -(n @ c), d2, r):
+        return  # the receiver on the disk: it shows only its edge
     if nn @ c + r * np.sqrt(max(0.0, 1 - ndot * ndot)) <= 0:
         return
     omega = float(s["area"]) * cos_emit / d2

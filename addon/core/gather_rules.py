@@ -2,7 +2,9 @@
 kernels/gather.cl test nodes and fragments against. They reach C as -D options
 (`kernel_defines`, which every build of gather.cl takes; the kernels define no defaults and
 refuse to build without them) and the numpy twin (gather_reference.py) imports them, so the
-kernel and its twin cannot drift apart. docs/design.md section 4 says what each rule does.
+kernel and its twin cannot drift apart; the twin's copies of the tests that take several of
+them (`own_convex_surface`, `own_plane`, `rect_stretch`, `solid_angle_correction`) live here
+too. docs/design.md section 4 says what each rule does.
 """
 
 from __future__ import annotations
@@ -42,6 +44,9 @@ OWN_CONVEX_COS = 0.866  # a back-facing surfel this parallel to the receiver (30
 OWN_CONVEX_REACH = 2.0  # ... when the receiver lies within this many of its radii of its axis
 OWN_CONVEX_DEPTH = 0.05  # ... and behind its plane by at most that plus this many radii (the
                          # sag of a mesh's flat triangles under smooth shading normals)
+OWN_PLANE = 1           # 1: a facing surfel as parallel, the receiver on its disk (within
+                        # DISK_SPREAD radii of its center, at most OWN_CONVEX_DEPTH radii in
+                        # front of its plane) is skipped: it shows only its edge (0: off)
 CONTACT_COS = 0.5       # AO contact: the other surface faces the receiver this squarely ...
 CONTACT_REACH = 1.5     # ... and the receiver is within this many of its radii
 
@@ -58,6 +63,7 @@ RULES: dict[str, float | int] = {
     "CONTACT_COS": CONTACT_COS, "CONTACT_REACH": CONTACT_REACH,
     "SOLID_ANGLE_CORRECTION": SOLID_ANGLE_CORRECTION, "OWN_CONVEX_COS": OWN_CONVEX_COS,
     "OWN_CONVEX_REACH": OWN_CONVEX_REACH, "OWN_CONVEX_DEPTH": OWN_CONVEX_DEPTH,
+    "OWN_PLANE": OWN_PLANE,
 }
 """Name in C -> value, for `kernel_defines`."""
 
@@ -90,3 +96,37 @@ def solid_angle_correction(n: np.ndarray, w: np.ndarray, he: np.ndarray, dist: f
     tr = float(c.sum() - (n * n) @ c)
     ratio = 1.0 + (15.0 * float((pw * pw) @ c) - 3.0 * tr) / (2.0 * dist * dist)
     return min(max(ratio, 0.5), 1.5)
+
+
+def own_plane(cos_normals: float, height: float, distance2: float, radius: float) -> bool:
+    """The twin's OWN_PLANE test (gather.cl draw_surfel): a facing surfel of `radius` whose
+    normal makes `cos_normals` with the receiver's, the receiver `height` in front of its plane
+    and `distance2` (squared) from its center, has the receiver on its disk."""
+    return bool(OWN_PLANE and cos_normals >= OWN_CONVEX_COS and height <= OWN_CONVEX_DEPTH * radius
+                and distance2 <= (DISK_SPREAD * radius) ** 2)
+
+
+_FACE_AXES = ((2, 1.0, 0, 1), (0, 1.0, 1, 2), (0, -1.0, 1, 2), (1, 1.0, 0, 2), (1, -1.0, 0, 2))
+"""Per face: the local axis along it, its sign, and the axes of the face coordinates a, b."""
+
+
+def rect_stretch(face: int, a: float, b: float, u: np.ndarray, pn) -> float:
+    """raster.h splat_square with RECT_SPLATS: a flat splat (local plane normal `pn`) seen along
+    u is foreshortened by |u . pn| across the direction pn leans away from u; the splat's
+    rectangle keeps the square's area on the face, its sides in the ratio s^2 (returned:
+    half-widths h s along a, h / s along b) of that foreshortened footprint's spreads along a
+    and b, s within [1 / RECT_MAX, RECT_MAX]."""
+    if pn is None:
+        return 1.0
+    perp = pn - (pn @ u) * u
+    length = float(np.linalg.norm(perp))
+    if length <= 1e-4:
+        return 1.0
+    perp, c = perp / length, max(abs(float(u @ pn)), RECT_MIN)
+    axis, sign, ia, ib = _FACE_AXES[face]
+    dm = sign * perp[axis]
+    da, db = perp[ia] - a * dm, perp[ib] - b * dm
+    if da * da + db * db <= 1e-12:
+        return 1.0
+    va, vb = c * c * da * da + db * db, c * c * db * db + da * da
+    return float(np.clip((va / vb) ** 0.25, 1.0 / RECT_MAX, RECT_MAX))

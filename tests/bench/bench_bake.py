@@ -242,8 +242,36 @@ def run_once(job: Job, rt: Runtime) -> dict:
             "per_kernel": per_kernel, "gather_seconds": result.stats.get("gather_seconds", {}),
             "device_peak_bytes": rt.device_bytes_peak, "receivers": receivers.count,
             "surfels": result.stats["surfels"], "triangles": job.scene.triangle_count,
-            "rgb": result.rgb, "lattice_step": result.stats.get("lattice_step"),
+            "rgb": result.rgb, "where": (receivers.position, receivers.normal,
+                                         None if coverage is None else
+                                         (coverage.texel, coverage.size)),
+            "lattice_step": result.stats.get("lattice_step"),
             "lattice_gathered": result.stats.get("lattice_gathered")}
+
+
+def worst_texels(adaptive: np.ndarray, every: np.ndarray, position: np.ndarray,
+                 normal: np.ndarray, texels, count: int = 5) -> list[dict]:
+    """Where the lattice's image differs most from the every-texel one: per receiver row, its
+    texel (x, y), position, normal, both values, and the every-texel values of the texels
+    beside it (a lone outlier or a feature the lattice smoothed over)."""
+    diff = np.abs(adaptive.astype(np.float64) - every).max(axis=1)
+    index, size = (texels[0], texels[1]) if texels is not None else (None, 0)
+    row_of = {} if index is None else {int(t): k for k, t in enumerate(index)}
+    out = []
+    for k in np.argsort(-diff)[:count]:
+        row = {"row": int(k), "position": np.round(position[k].astype(np.float64), 4).tolist(),
+               "normal": np.round(normal[k].astype(np.float64), 3).tolist(),
+               "lattice": np.round(adaptive[k].astype(np.float64), 4).tolist(),
+               "every": np.round(every[k].astype(np.float64), 4).tolist()}
+        if index is not None:
+            x, y = int(index[k]) % size, int(index[k]) // size
+            row["texel"] = [x, y]
+            near = [row_of.get((y + dy) * size + x + dx) for dy in (-1, 0, 1)
+                    for dx in (-1, 0, 1) if (dx or dy)]
+            row["neighbors_every"] = [round(float(every[j].mean()), 4) for j in near
+                                      if j is not None]
+        out.append(row)
+    return out
 
 
 def lattice_of(coverage) -> TexelLattice | None:
@@ -343,6 +371,9 @@ def main(argv=None) -> int:
                 "" if resolution is None else f"/r{resolution}") + (
                 "/every" if mode == "every" else "")
             images[(parts, resolution, mode)] = best.pop("rgb")
+            where = best.pop("where")
+            for run in runs:
+                run.pop("rgb", None), run.pop("where", None)
             results[name] = best
             texts.append(table(name, best))
             every = images.get((parts, resolution, "every"))
@@ -353,11 +384,16 @@ def main(argv=None) -> int:
                     "relative_rmse": float(np.sqrt(np.mean(diff ** 2) / np.mean(
                         every.astype(np.float64) ** 2))),
                     "max_abs": float(np.abs(diff).max()),
-                    "p999_abs": float(np.quantile(np.abs(diff).max(axis=1), 0.999))}
+                    "p999_abs": float(np.quantile(np.abs(diff).max(axis=1), 0.999)),
+                    "worst": worst_texels(adaptive, every, *where)}
                 texts[-1] += (f"\n  adaptive vs every texel: relative RMSE "
                               f"{best['adaptive_vs_every']['relative_rmse']:.3%}, 99.9% of "
                               f"texels within {best['adaptive_vs_every']['p999_abs']:.4f}, max "
                               f"{best['adaptive_vs_every']['max_abs']:.4f}")
+                for row in best["adaptive_vs_every"]["worst"][:3]:
+                    texts[-1] += (f"\n    texel {row['texel']} at {row['position']}: "
+                                  f"lattice {row['lattice']}, every {row['every']}; "
+                                  f"neighbors (every) {row['neighbors_every']}")
             print(texts[-1], flush=True)
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps({"device": rt.info.label, "machine": platform.node(),

@@ -437,3 +437,34 @@ def test_a_point_on_a_convex_sphere_sees_its_whole_hemisphere(runtime, monkeypat
         np.testing.assert_allclose(got, 1.0, atol=0.03)
     else:
         assert got.min() < 0.9  # the defect it guards against
+
+
+def test_a_receiver_on_a_neighbors_disk_does_not_see_it(runtime, monkeypatch):
+    """A receiver lying in a facing surfel's plane, on its disk, with a normal 2 degrees off
+    (a smooth surface's neighbor): seen from there the disk shows only its edge, but its exact
+    rays meet it at t ~ 0 on either side as float rounding goes (a lone texel of the bench's
+    4096^2 torus read 7x its neighbors, its twin 1x). OWN_PLANE skips such disks: none is
+    drawn exactly, the light stays that of the floor's far part seen at 2 degrees, and kernel
+    == twin; without the rule they are drawn."""
+    from addon.core import gather_rules
+
+    scene = make_scene([(quad((0, 0, 0), (1, 0, 0), (0, 1, 0), 8), (0.5,) * 3, (1, 1, 1))])
+    surfels, tree = _tree(scene, 3000)
+    rng = np.random.default_rng(8)
+    pick = rng.choice(surfels.count, 16, replace=False)
+    angle = rng.uniform(0, 2 * np.pi, 16)
+    along = np.column_stack([np.cos(angle), np.sin(angle), np.zeros(16)])
+    pos = surfels.position[pick] + 0.6 * surfels.radius[pick, None] * along
+    tilt = np.radians(2.0)
+    nrm = np.column_stack([np.sin(tilt) * along[:, :2], np.full(16, np.cos(tilt))])
+    light = np.ones((surfels.count, 3), np.float32)
+    counting = Gatherer(runtime, tree, counters=True)
+    got = counting.gather(pos, nrm, light)[:, 0]
+    near_with = counting.last_counters[:, 3].copy()
+    ref = gather_reference(tree, pos[:4], nrm[:4], light)[:, 0]
+    np.testing.assert_allclose(got[:4], ref, rtol=2e-3, atol=2e-4)
+    assert got.max() < 0.05, got
+    monkeypatch.setitem(gather_rules.RULES, "OWN_PLANE", 0)
+    counting = Gatherer(runtime, tree, counters=True)
+    counting.gather(pos, nrm, light)
+    assert np.all(counting.last_counters[:, 3] > near_with)
