@@ -40,7 +40,7 @@
     !defined(CONTACT_REACH) || !defined(OPEN_BEHIND) || !defined(SOLID_ANGLE_CORRECTION) || \
     !defined(OWN_CONVEX_COS) || !defined(OWN_CONVEX_REACH) || !defined(OWN_CONVEX_DEPTH) || \
     !defined(OWN_PLANE)
-#error "gather.cl: NEAR_RADII, SLIVER_REACH, FLAT_CLUSTER, BACK_FACING_SHARE, *SPHERE_FACTOR, CONTACT_*, OPEN_BEHIND, SOLID_ANGLE_CORRECTION, OWN_CONVEX_*: gather_rules.py"
+#error "gather.cl: NEAR_RADII, SLIVER_REACH, FLAT_CLUSTER, BACK_FACING_SHARE, *SPHERE_FACTOR, CONTACT_*, OPEN_BEHIND, SOLID_ANGLE_CORRECTION, OWN_CONVEX_*, OWN_PLANE: gather_rules.py"
 #endif
 #ifndef STACK_SIZE
 #define STACK_SIZE 64
@@ -207,11 +207,11 @@ inline int node_test(const pbgi_node *nd, float3 x, float3 N, float max_solid_an
     /* The bounding sphere must be small too: a thin node that mixes surfaces at different
      * depths has a small projected area but must not become one splat. */
     float sphere = M_PI_F * dot(*he, *he) / dist2;
-    /* An occluder separates its parts (occluded_clusters.py): never one splat (but skipped
-     * edge-on above, as its parts would be). */
     /* Objects standing on it (NODE_CLUTTERED): one splat would show the floor they hide. */
     const float sphere_factor = nd->flags & PBGI_NODE_CLUTTERED ? CLUTTERED_SPHERE_FACTOR
                                                                 : SPHERE_FACTOR;
+    /* An occluder separates its parts (occluded_clusters.py): never one splat (but skipped
+     * edge-on above, as its parts would be). */
     if (*omega < max_solid_angle && sphere < sphere_factor * max_solid_angle
             && !(nd->flags & PBGI_NODE_SEPARATED)) {
         if (straddles) { /* AO: the share of the box's depth range within the distance */

@@ -56,14 +56,14 @@ against 4.76% with it; what they leave is a strip of a few radii along the wall.
 
 
 CLUTTER_LIFT_RADII = 1.0
-"""A flat node's midlines are traced this many surfel radii above its plane: what stands
-taller on it clutters it."""
+"""The lines across a flat node are traced this many surfel radii above its plane: what
+stands taller on it clutters it."""
 CLUTTER_REACH = 2.0
 """The lines reach this many of the node's half extents from its center: objects standing
 beside it within its own size count (their splats share its depth range too)."""
 CLUTTER_LINES = (-0.75, -0.25, 0.25, 0.75)
 """Where the traced lines cross the node along each in-plane axis, as fractions of its half
-extent across (a radius inside its box)."""
+extent across."""
 
 
 def occluder_flags(rt, scene: SceneArrays, tree: ClusterTree, radius: float,
@@ -105,7 +105,7 @@ def cluttered_nodes(rt, scene: SceneArrays, tree: ClusterTree, radius: float,
     flat, unit = _flat_units(nodes)
     at = np.flatnonzero(flat)
     n = unit[at]
-    # Two in-plane axes per node, then the midlines along each, a radius inside the box.
+    # Two in-plane axes per node, then CLUTTER_LINES lines along each, CLUTTER_REACH long.
     helper = np.where(np.abs(n[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
     t1 = np.cross(n, helper)
     t1 /= np.linalg.norm(t1, axis=1)[:, None]

@@ -242,35 +242,33 @@ def run_once(job: Job, rt: Runtime) -> dict:
             "per_kernel": per_kernel, "gather_seconds": result.stats.get("gather_seconds", {}),
             "device_peak_bytes": rt.device_bytes_peak, "receivers": receivers.count,
             "surfels": result.stats["surfels"], "triangles": job.scene.triangle_count,
-            "rgb": result.rgb, "where": (receivers.position, receivers.normal,
-                                         None if coverage is None else
-                                         (coverage.texel, coverage.size)),
+            "rgb": result.rgb, "where": None if coverage is None else (
+                receivers.position, receivers.normal, coverage.texel, coverage.size),
             "lattice_step": result.stats.get("lattice_step"),
             "lattice_gathered": result.stats.get("lattice_gathered")}
 
 
 def worst_texels(adaptive: np.ndarray, every: np.ndarray, position: np.ndarray,
-                 normal: np.ndarray, texels, count: int = 5) -> list[dict]:
+                 normal: np.ndarray, texel: np.ndarray, size: int, count: int = 5) -> list[dict]:
     """Where the lattice's image differs most from the every-texel one: per receiver row, its
     texel (x, y), position, normal, both values, and the every-texel values of the texels
-    beside it (a lone outlier or a feature the lattice smoothed over)."""
+    beside it (a lone outlier or a feature the lattice smoothed over). `texel`: each row's
+    flat texel index, ascending (`TexelCoverage.texel`)."""
     diff = np.abs(adaptive.astype(np.float64) - every).max(axis=1)
-    index, size = (texels[0], texels[1]) if texels is not None else (None, 0)
-    row_of = {} if index is None else {int(t): k for k, t in enumerate(index)}
     out = []
     for k in np.argsort(-diff)[:count]:
-        row = {"row": int(k), "position": np.round(position[k].astype(np.float64), 4).tolist(),
-               "normal": np.round(normal[k].astype(np.float64), 3).tolist(),
-               "lattice": np.round(adaptive[k].astype(np.float64), 4).tolist(),
-               "every": np.round(every[k].astype(np.float64), 4).tolist()}
-        if index is not None:
-            x, y = int(index[k]) % size, int(index[k]) // size
-            row["texel"] = [x, y]
-            near = [row_of.get((y + dy) * size + x + dx) for dy in (-1, 0, 1)
-                    for dx in (-1, 0, 1) if (dx or dy)]
-            row["neighbors_every"] = [round(float(every[j].mean()), 4) for j in near
-                                      if j is not None]
-        out.append(row)
+        x, y = int(texel[k]) % size, int(texel[k]) // size
+        beside = np.array([(y + dy) * size + x + dx for dy in (-1, 0, 1) for dx in (-1, 0, 1)
+                           if dx or dy])
+        rows = np.minimum(np.searchsorted(texel, beside), texel.size - 1)
+        rows = rows[texel[rows] == beside]
+        out.append({"row": int(k), "texel": [x, y],
+                    "position": np.round(position[k].astype(np.float64), 4).tolist(),
+                    "normal": np.round(normal[k].astype(np.float64), 3).tolist(),
+                    "lattice": np.round(adaptive[k].astype(np.float64), 4).tolist(),
+                    "every": np.round(every[k].astype(np.float64), 4).tolist(),
+                    "neighbors_every": np.round(every[rows].mean(axis=1).astype(np.float64),
+                                                4).tolist()})
     return out
 
 
@@ -372,8 +370,9 @@ def main(argv=None) -> int:
                 "/every" if mode == "every" else "")
             images[(parts, resolution, mode)] = best.pop("rgb")
             where = best.pop("where")
-            for run in runs:
-                run.pop("rgb", None), run.pop("where", None)
+            for run in runs:  # the others' arrays are not kept
+                run.pop("rgb", None)
+                run.pop("where", None)
             results[name] = best
             texts.append(table(name, best))
             every = images.get((parts, resolution, "every"))
